@@ -1,0 +1,1 @@
+"""Numerical studies on the model: path landscapes, optimal control, stability, tuning, figures."""

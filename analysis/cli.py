@@ -1,0 +1,126 @@
+"""Command-line commands of the analysis layer: ``plan``, ``critical``.
+
+Handlers import their numerical modules when they run, so that ``softdubins``
+starts fast; :func:`register` itself imports nothing heavy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import textwrap
+from typing import Any
+
+from hybrid.cli import UsageError, add_json_flag, emit, parse_floats
+
+__all__ = ["register"]
+
+
+def _add(subparsers: argparse._SubParsersAction, name: str, help_text: str,  # type: ignore[type-arg]
+         examples: str) -> argparse.ArgumentParser:
+    return subparsers.add_parser(
+        name,
+        help=help_text,
+        description=help_text,
+        epilog="examples:\n" + textwrap.indent(textwrap.dedent(examples).strip(), "  "),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Register the analysis commands."""
+    plan = _add(
+        subparsers,
+        "plan",
+        "plan the shortest modified Dubins path between two poses",
+        """
+        softdubins plan --start 0,0,0.5236 --goal 10,0,0.7854
+        softdubins plan --start 0,0,210 --goal 100,0 --rmin 10 --deg --plot path.png
+        softdubins plan --start 0,0,0 --goal 5,5 --rule paper --json
+        """,
+    )
+    plan.add_argument("--start", required=True, metavar="X,Y,THETA",
+                      help="start pose (world units, heading CCW from +x)")
+    plan.add_argument("--goal", required=True, metavar="X,Y[,PHI]",
+                      help="goal position, and heading if prescribed (free without PHI)")
+    plan.add_argument("--rmin", type=float, default=1.0,
+                      help="minimum turning radius, world units (default 1)")
+    plan.add_argument("--word", choices=["RS+R", "RS-R", "RS+", "RS-", "S+R", "S-R"],
+                      help="force this word instead of the shortest")
+    plan.add_argument("--rule", choices=["best", "paper"], default="best",
+                      help="free heading: shortest of the four two-segment words, or the "
+                           "paper's rule (RS+ for 0<=alpha<pi, else RS-)")
+    plan.add_argument("--deg", action="store_true", help="angles in degrees")
+    plan.add_argument("--plot", metavar="FILE", help="write a picture of the path")
+    add_json_flag(plan)
+    plan.set_defaults(func=_plan)
+
+    critical = _add(
+        subparsers,
+        "critical",
+        "critical goal headings where the shortest of RS+R / RS-R changes",
+        """
+        softdubins critical --alpha 0.5236 --d 10
+        softdubins critical --alpha 210 --d 10 --deg --json
+        """,
+    )
+    critical.add_argument("--alpha", required=True, type=float,
+                          help="start heading in the planning frame")
+    critical.add_argument("--d", required=True, type=float, help="distance / R_min")
+    critical.add_argument("--deg", action="store_true", help="angles in degrees")
+    critical.add_argument("--plot", metavar="FILE", help="write L(beta) of both words")
+    add_json_flag(critical)
+    critical.set_defaults(func=_critical)
+
+
+def _plan(args: argparse.Namespace) -> int:
+    from hybrid.geometry import Pose
+    from hybrid.planner import plan
+
+    start = parse_floats(args.start, name="--start", counts=(3,), degrees=args.deg)
+    goal = parse_floats(args.goal, name="--goal", counts=(2, 3), degrees=args.deg)
+    if not (math.isfinite(args.rmin) and args.rmin > 0):
+        raise UsageError(f"--rmin must be a finite number > 0, got {args.rmin!r}")
+    path = plan(Pose(*start), goal[0], goal[1], goal[2] if len(goal) == 3 else None,
+                rmin=args.rmin, word=args.word, rule=args.rule)
+    result = path.to_dict()
+    if args.plot:
+        from analysis.figures import plot_path, save
+
+        result["plot"] = str(save(plot_path(path, goal=goal), args.plot))
+    emit(result, args.json, _plan_text(result, args.deg))
+    return 0
+
+
+def _plan_text(result: dict[str, Any], degrees: bool) -> str:
+    unit = "deg" if degrees else "rad"
+    end = result["final_pose"]
+    theta = math.degrees(end["theta"]) if degrees else end["theta"]
+    lines = [f"word      {result['word']}",
+             f"length    {result['length']:.6g}",
+             f"duration  {result['duration']:.6g} s"]
+    lines += [f"  {s['mode']:<3} length {s['length']:<10.6g} duration {s['duration']:.6g} s"
+              for s in result["segments"]]
+    lines.append(f"final     x={end['x']:.6g} y={end['y']:.6g} theta={theta:.6g} {unit}")
+    if "plot" in result:
+        lines.append(f"plot      {result['plot']}")
+    return "\n".join(lines)
+
+
+def _critical(args: argparse.Namespace) -> int:
+    from analysis.landscape import critical_angles
+
+    alpha = math.radians(args.alpha) if args.deg else args.alpha
+    if not (math.isfinite(alpha) and math.isfinite(args.d)) or args.d < 0:
+        raise UsageError(f"--alpha must be finite and --d finite and >= 0, got "
+                         f"{args.alpha!r}, {args.d!r}")
+    angles = critical_angles(alpha, args.d)
+    result: dict[str, Any] = {"alpha": alpha, "d": args.d, "beta_c": angles}
+    if args.plot:
+        from analysis.figures import plot_critical, save
+
+        result["plot"] = str(save(plot_critical(alpha, args.d), args.plot))
+    shown = [math.degrees(b) if args.deg else b for b in angles]
+    text = "beta_c " + ", ".join(f"{b:.6f}" for b in shown) + (" deg" if args.deg else " rad")
+    emit(result, args.json, text)
+    return 0

@@ -1,0 +1,1 @@
+"""The bench: camera, tracker, function generator, executor and the digital twin."""
