@@ -1,0 +1,286 @@
+"""The hybrid automaton: modes + guards + priority + terminal DONE and SAFE modes.
+
+Mode selection, highest priority first:
+
+1. ``SAFE`` — the observation is not valid (NaN/inf pose or goal, bad s0).  Output
+   off.  Not absorbing: selection resumes when observations are valid again (the
+   bench executor may choose to abort instead).
+2. ``DONE`` — s ≤ goal radius.  Output off.  Absorbing: once ``previous`` is DONE
+   the automaton stays DONE (a :class:`Mission` resets ``previous`` when it moves on
+   to the next waypoint).
+3. Hysteresis (optional, margin h rad): if the previous mode's guard, widened by h
+   on both sides in v, still holds the observation, keep the previous mode.
+4. The layout's guards, in priority order (a valid layout is a partition, so at
+   most one holds; an observation held by none — impossible for a checked layout —
+   gives SAFE).
+
+Internally modes are integer codes: 0 … M-1 the layout's modes in the controller's
+mode order, then ``M`` = DONE and ``M + 1`` = SAFE.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hybrid.geometry import check_finite
+from hybrid.guards import Layout, Schedule, check_partition, deviation_angle
+
+__all__ = ["DONE", "SAFE", "Automaton", "Mission", "Observation", "observe"]
+
+#: Terminal mode: goal reached, output off.
+DONE: Final = "DONE"
+#: Safety mode: no valid observation, output off.
+SAFE: Final = "SAFE"
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the feedback law sees, for a batch of robots.
+
+    Attributes
+    ----------
+    s : numpy.ndarray
+        Distance to the goal, normalised (R_min = 1); NaN where invalid.
+    s_ratio : numpy.ndarray
+        s / s0, dimensionless (0 when s0 = s = 0, inf when only s0 = 0).
+    v : numpy.ndarray
+        Deviation angle, rad in (-π, π] (v > 0: goal to the right).
+    valid : numpy.ndarray of bool
+        False where the pose, goal or s0 is NaN/inf, or s0 < 0.
+    """
+
+    s: NDArray[np.float64]
+    s_ratio: NDArray[np.float64]
+    v: NDArray[np.float64]
+    valid: NDArray[np.bool_]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the fields as lists."""
+        return {k: np.asarray(getattr(self, k)).tolist() for k in ("s", "s_ratio", "v", "valid")}
+
+
+def observe(pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike) -> Observation:
+    """Compute the observation (s, s/s0, v, valid) from poses.
+
+    Parameters
+    ----------
+    pose : array_like, shape (..., 3)
+        ``[x, y, theta]``, world frame, normalised lengths (R_min = 1), rad.
+    goal_xy : array_like, shape (..., 2)
+        Goal position, world frame, normalised; broadcast against ``pose``.
+    s0 : array_like, shape (...)
+        Distance to the goal when it was set, normalised, ≥ 0.
+
+    Returns
+    -------
+    Observation
+        Invalid entries (non-finite input, s0 < 0) have ``valid`` False and NaN fields.
+    """
+    p = np.asarray(pose, dtype=float)
+    g = np.asarray(goal_xy, dtype=float)
+    if p.shape[-1:] != (3,):
+        raise ValueError(f"pose must have shape (..., 3), got {p.shape}")
+    if g.shape[-1:] != (2,):
+        raise ValueError(f"goal_xy must have shape (..., 2), got {g.shape}")
+    s0a = np.asarray(s0, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dx = g[..., 0] - p[..., 0]
+        dy = g[..., 1] - p[..., 1]
+        s = np.hypot(dx, dy)
+        valid = (np.isfinite(p).all(axis=-1) & np.isfinite(g).all(axis=-1)
+                 & np.isfinite(s0a) & (s0a >= 0.0))
+        ratio = np.where(s0a > 0.0, s / np.where(s0a > 0.0, s0a, 1.0),
+                         np.where(s == 0.0, 0.0, np.inf))
+        v = deviation_angle(p, g)
+    nan = np.nan
+    return Observation(np.where(valid, s, nan), np.where(valid, ratio, nan),
+                       np.where(valid, v, nan), np.asarray(valid))
+
+
+@dataclass(frozen=True)
+class Automaton:
+    """Guard-based mode selection with terminal and safety modes.
+
+    Parameters
+    ----------
+    mode_names : tuple of str
+        The controller's modes, in code order (codes 0 … M-1).
+    layout : Layout
+        Guard layout; every guard must name one of ``mode_names``.
+    schedule : Schedule
+        Threshold v_t(s/s0), rad.
+    goal_radius : float
+        Reach radius, normalised (R_min units), > 0.
+    hysteresis : float, optional
+        Margin h ≥ 0, rad, by which the previous mode's guard is widened.
+    check : bool, optional
+        Run :func:`hybrid.guards.check_partition` on construction.
+    """
+
+    mode_names: tuple[str, ...]
+    layout: Layout
+    schedule: Schedule
+    goal_radius: float
+    hysteresis: float = 0.0
+    check: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mode_names", tuple(self.mode_names))
+        for name in self.layout.mode_names:
+            if name not in self.mode_names:
+                raise ValueError(f"layout {self.layout.name!r} uses mode {name!r}, which is "
+                                 f"not among the modes {list(self.mode_names)}")
+        if DONE in self.mode_names or SAFE in self.mode_names:
+            raise ValueError(f"mode names {DONE!r} and {SAFE!r} are reserved")
+        radius = float(check_finite("goal_radius", self.goal_radius))
+        if radius <= 0.0:
+            raise ValueError(f"goal_radius must be > 0, got {self.goal_radius!r}")
+        h = float(check_finite("hysteresis", self.hysteresis))
+        if not 0.0 <= h < math.pi / 2:
+            raise ValueError(f"hysteresis must be in [0, pi/2) rad, got {self.hysteresis!r}")
+        object.__setattr__(self, "goal_radius", radius)
+        object.__setattr__(self, "hysteresis", h)
+        if self.check:
+            check_partition(self.layout, self.schedule)
+
+    @property
+    def done_code(self) -> int:
+        """Integer code of DONE (= number of modes)."""
+        return len(self.mode_names)
+
+    @property
+    def safe_code(self) -> int:
+        """Integer code of SAFE (= number of modes + 1)."""
+        return len(self.mode_names) + 1
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """All names indexed by code: the modes, then DONE and SAFE."""
+        return (*self.mode_names, DONE, SAFE)
+
+    def _guard_codes(self) -> NDArray[np.intp]:
+        return np.array([self.mode_names.index(m) for m in self.layout.mode_names], dtype=np.intp)
+
+    def select_codes(self, obs: Observation,
+                     previous: NDArray[np.intp] | None = None) -> NDArray[np.intp]:
+        """Vectorised mode selection; returns integer codes (see the module docstring).
+
+        Parameters
+        ----------
+        obs : Observation
+            Batch of observations.
+        previous : numpy.ndarray of int, optional
+            Previous codes (same shape), for DONE absorption and hysteresis; any
+            negative entry means "none".
+        """
+        shape = np.shape(obs.s)
+        valid = np.asarray(obs.valid, dtype=bool)
+        r = np.where(valid, obs.s_ratio, 0.0)
+        v = np.where(valid, obs.v, 0.0)
+        vt = self.schedule(r)
+        member = self.layout.membership(r, v, vt)
+        gcodes = self._guard_codes()
+        chosen = np.where(member.any(axis=0), gcodes[np.argmax(member, axis=0)], self.safe_code)
+        if previous is not None and self.hysteresis > 0.0:
+            chosen = self._hold(previous, r, v, vt, chosen)
+        chosen = np.where(np.asarray(obs.s) <= self.goal_radius, self.done_code, chosen)
+        if previous is not None:
+            prev = np.broadcast_to(np.asarray(previous), shape)
+            chosen = np.where(prev == self.done_code, self.done_code, chosen)
+        return np.asarray(np.where(valid, chosen, self.safe_code), dtype=np.intp)
+
+    def _hold(self, previous: ArrayLike, r: NDArray[np.float64], v: NDArray[np.float64],
+              vt: NDArray[np.float64], chosen: NDArray[np.intp]) -> NDArray[np.intp]:
+        prev = np.broadcast_to(np.asarray(previous), np.shape(chosen))
+        widened = self.layout.membership(r, v, vt, margin=self.hysteresis)
+        out = np.array(chosen, copy=True)
+        for row, code in enumerate(self._guard_codes()):
+            keep = (prev == code) & widened[row]
+            out[keep] = code
+        return out
+
+    def codes_of(self, names: ArrayLike) -> NDArray[np.intp]:
+        """Codes of mode names (unknown names, None and "" give -1)."""
+        arr = np.asarray(names, dtype=object)
+        lookup = {n: i for i, n in enumerate(self.names)}
+        flat = [lookup.get(x, -1) if isinstance(x, str) else -1 for x in arr.ravel()]
+        return np.asarray(flat, dtype=np.intp).reshape(arr.shape)
+
+    def names_of(self, codes: ArrayLike) -> NDArray[np.str_]:
+        """Mode names of codes."""
+        return np.asarray(self.names)[np.asarray(codes, dtype=np.intp)]
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A sequence of goals (waypoints, then the final goal), s0 reset at each.
+
+    Parameters
+    ----------
+    goals : array_like, shape (K, 2)
+        Waypoints in visiting order, the last being the destination; world frame,
+        normalised lengths.
+    """
+
+    goals: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        goals = check_finite("goals", self.goals)
+        if goals.ndim != 2 or goals.shape[1] != 2 or goals.shape[0] < 1:
+            raise ValueError(f"goals must have shape (K, 2) with K >= 1, got {goals.shape}")
+        goals = goals.copy()
+        goals.setflags(write=False)
+        object.__setattr__(self, "goals", goals)
+
+    @property
+    def size(self) -> int:
+        """Number of goals K."""
+        return int(self.goals.shape[0])
+
+    def goal_of(self, index: ArrayLike) -> NDArray[np.float64]:
+        """Goal positions (..., 2) for waypoint indices (clipped to the last goal)."""
+        return self.goals[np.clip(np.asarray(index, dtype=np.intp), 0, self.size - 1)]
+
+    def is_final(self, index: ArrayLike) -> NDArray[np.bool_]:
+        """Whether each index is the destination."""
+        return np.asarray(index) >= self.size - 1
+
+    def length(self, start_xy: ArrayLike) -> float:
+        """Polyline length start → waypoints → goal, normalised."""
+        pts = np.vstack([np.asarray(start_xy, dtype=float).reshape(1, 2), self.goals])
+        return float(np.hypot(*np.diff(pts, axis=0).T).sum())
+
+    def advance(self, pose: ArrayLike, index: NDArray[np.intp], reached: NDArray[np.bool_]
+                ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """Move reached, non-final entries to their next goal.
+
+        Parameters
+        ----------
+        pose : array_like, shape (..., 3)
+            Current poses, world frame.
+        index : numpy.ndarray of int
+            Current waypoint indices.
+        reached : numpy.ndarray of bool
+            Whether each entry has reached its current goal.
+
+        Returns
+        -------
+        index, s0 : numpy.ndarray
+            The new indices and, for entries that advanced, the new s0 (distance from
+            the pose to the new goal); NaN for entries that did not advance.
+        """
+        move = np.asarray(reached) & ~self.is_final(index)
+        new_index = np.where(move, index + 1, index)
+        p = np.asarray(pose, dtype=float)
+        goal = self.goal_of(new_index)
+        s0 = np.hypot(goal[..., 0] - p[..., 0], goal[..., 1] - p[..., 1])
+        return new_index.astype(np.intp), np.where(move, s0, np.nan)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"goals": [[x, y], ...]}``."""
+        return {"goals": self.goals.tolist()}

@@ -1,0 +1,549 @@
+"""The controller: the one place the control law lives, and its TOML file.
+
+A :class:`Controller` bundles the modes (name, u1, u2, drive frequency), the guard
+layout, the threshold schedule, the goal radius, the sample time, R_min in mm, an
+evidence table and a content hash.  The simulator and the bench executor call the
+same object: :meth:`Controller.observe` then :meth:`Controller.select`.
+
+File format (schema version 1)::
+
+    schema_version = 1
+    name = "paper"
+    description = "..."
+    sample_time = 0.0666666        # s
+    goal_radius = 0.25             # R_min units
+    rmin_mm = 30.0                 # mm, converts normalised lengths at the bench
+    hysteresis = 0.0               # rad
+    content_hash = "sha256:..."    # of every other field, canonical JSON
+
+    [modes."S+"]                   # in code order
+    u1 = 0.37                      # 1/s (R_min per second), signed
+    u2 = 0.0                       # rad/s, world frame (negative = clockwise)
+    frequency_hz = 30.0            # drive frequency that selects this motion
+
+    [schedule]                     # see hybrid.guards.PowerSchedule / KnotSchedule
+    kind = "power"
+    far = 0.1
+    ...
+
+    [layout]                       # see hybrid.guards.layout_from_dict
+    name = "paper"
+    [[layout.guards]]
+    mode = "R"
+    [[layout.guards.cells]]
+    lo = { pi = 0.0, vt = 1.0, closed = false }
+    hi = { pi = 1.0, vt = 0.0, closed = true }
+
+    [[evidence]]                   # optional, any number
+    metric = "reach_rate"
+    value = 0.98
+    ci = [0.97, 0.99]
+    runs = 5000
+    source = "softdubins simulate ..."
+    conditions = { noise = "gauss", amplitude = 0.01 }
+
+Loading validates every field and raises :class:`ValueError` naming the field for a
+malformed, out-of-range or tampered (hash mismatch) file.
+
+**Placeholders.**  The paper gives neither the drive frequencies nor R_min in mm.
+:func:`paper_controller` uses S- 10 Hz, S+ 30 Hz, R 50 Hz — ordered as §II
+describes (backward at low, forward at medium, turning at high frequency) — and
+R_min = 30 mm; calibrate both on the bench and override them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Final
+
+import numpy as np
+import tomli_w
+from numpy.typing import ArrayLike, NDArray
+
+from hybrid.automaton import DONE, SAFE, Automaton, Observation, observe
+from hybrid.guards import (
+    LAYOUTS,
+    PAPER_SCHEDULE,
+    Layout,
+    PartitionError,
+    Schedule,
+    layout_from_dict,
+    schedule_from_dict,
+)
+from hybrid.modes import PAPER_MODES, Mode
+
+__all__ = [
+    "DEFAULT_FREQUENCIES_HZ",
+    "DEFAULT_GOAL_RADIUS",
+    "DEFAULT_RMIN_MM",
+    "DEFAULT_SAMPLE_TIME",
+    "SCHEMA_VERSION",
+    "Controller",
+    "ModeSpec",
+    "Observation",
+    "load_controller",
+    "paper_controller",
+    "save_controller",
+]
+
+SCHEMA_VERSION: Final = 1
+#: Camera frame period of the paper's bench, s (15 frames per second).
+DEFAULT_SAMPLE_TIME: Final = 1.0 / 15.0
+#: Reach radius in R_min units (the paper does not state one; 1/4 of R_min is about
+#: ten times the largest step per sample, 0.027).
+DEFAULT_GOAL_RADIUS: Final = 0.25
+#: Placeholder R_min in mm (the paper does not give it).
+DEFAULT_RMIN_MM: Final = 30.0
+#: Placeholder drive frequencies in Hz (the paper does not give them).
+DEFAULT_FREQUENCIES_HZ: Final[Mapping[str, float]] = MappingProxyType(
+    {"S+": 30.0, "S-": 10.0, "R": 50.0})
+
+#: Limits checked on load (and on construction).
+LIMITS: Final[Mapping[str, tuple[float, float]]] = MappingProxyType({
+    "u1": (-10.0, 10.0),            # 1/s
+    "u2": (-10.0, 10.0),            # rad/s
+    "frequency_hz": (1e-3, 1e5),    # Hz
+    "sample_time": (1e-4, 10.0),    # s
+    "goal_radius": (1e-6, 100.0),   # R_min units
+    "rmin_mm": (1e-3, 1e5),         # mm
+})
+
+_TOP_FIELDS: Final = ("schema_version", "name", "description", "sample_time", "goal_radius",
+                      "rmin_mm", "hysteresis", "modes", "schedule", "layout", "evidence",
+                      "content_hash")
+_EVIDENCE_FIELDS: Final = {"metric", "value", "ci", "runs", "source", "note", "conditions"}
+
+
+def _number(name: str, value: Any, limits: tuple[float, float] | None = None, *,
+            low_open: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if limits is not None:
+        lo, hi = limits
+        if number < lo or number > hi or (low_open and number <= lo):
+            raise ValueError(f"{name} must be in [{lo:g}, {hi:g}], got {value!r}")
+    return number
+
+
+def _text(name: str, value: Any, *, empty: bool = False) -> str:
+    if not isinstance(value, str) or (not empty and not value):
+        raise ValueError(f"{name} must be a {'' if empty else 'non-empty '}string, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class ModeSpec:
+    """One actuated mode of the controller.
+
+    Parameters
+    ----------
+    name : str
+        Mode name (e.g. ``"S+"``); ``"DONE"`` and ``"SAFE"`` are reserved.
+    u1 : float
+        Normalised linear velocity, 1/s, signed (negative: backward).
+    u2 : float
+        World-frame yaw rate, rad/s (negative: clockwise, right turn).
+    frequency_hz : float
+        Drive frequency that selects this motion, Hz.
+    """
+
+    name: str
+    u1: float
+    u2: float
+    frequency_hz: float
+
+    def __post_init__(self) -> None:
+        where = f"modes.{self.name}"
+        _text("modes name", self.name)
+        if self.name in (DONE, SAFE):
+            raise ValueError(f"modes: the name {self.name!r} is reserved")
+        for key in ("u1", "u2", "frequency_hz"):
+            object.__setattr__(self, key, _number(f"{where}.{key}", getattr(self, key),
+                                                  LIMITS[key]))
+
+    @property
+    def mode(self) -> Mode:
+        """The kinematic :class:`hybrid.modes.Mode`."""
+        return Mode(self.name, self.u1, self.u2)
+
+    def to_dict(self) -> dict[str, float]:
+        """Return ``{"u1", "u2", "frequency_hz"}`` (the name is the table key)."""
+        return {"u1": self.u1, "u2": self.u2, "frequency_hz": self.frequency_hz}
+
+
+def _evidence_entry(i: int, entry: Any) -> dict[str, Any]:
+    where = f"evidence[{i}]"
+    if not isinstance(entry, Mapping):
+        raise ValueError(f"{where} must be a table, got {entry!r}")
+    for key in entry:
+        if key not in _EVIDENCE_FIELDS:
+            raise ValueError(f"{where}.{key} is not a known field")
+    for key in ("metric", "value"):
+        if key not in entry:
+            raise ValueError(f"{where}.{key} is missing")
+    out: dict[str, Any] = {"metric": _text(f"{where}.metric", entry["metric"]),
+                           "value": _number(f"{where}.value", entry["value"])}
+    if "ci" in entry:
+        ci = entry["ci"]
+        if not isinstance(ci, list | tuple) or len(ci) != 2:
+            raise ValueError(f"{where}.ci must be [low, high], got {ci!r}")
+        lo, hi = (_number(f"{where}.ci", c) for c in ci)
+        if not lo <= out["value"] <= hi:
+            raise ValueError(f"{where}.ci must satisfy low <= value <= high, got {ci!r}")
+        out["ci"] = [lo, hi]
+    if "runs" in entry:
+        runs = entry["runs"]
+        if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
+            raise ValueError(f"{where}.runs must be an integer >= 1, got {runs!r}")
+        out["runs"] = int(runs)
+    for key in ("source", "note"):
+        if key in entry:
+            out[key] = _text(f"{where}.{key}", entry[key], empty=True)
+    if "conditions" in entry:
+        out["conditions"] = _conditions(f"{where}.conditions", entry["conditions"])
+    return out
+
+
+def _conditions(where: str, data: Any) -> dict[str, Any]:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where} must be a table, got {data!r}")
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, bool | str):
+            out[key] = value
+        elif isinstance(value, int | float):
+            out[key] = _number(f"{where}.{key}", value)
+        elif isinstance(value, list | tuple):
+            out[key] = [_number(f"{where}.{key}", x) for x in value]
+        else:
+            raise ValueError(f"{where}.{key} must be a string, number, boolean or list of "
+                             f"numbers, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Controller:
+    """A complete feedback controller (the only place the control law lives).
+
+    Parameters
+    ----------
+    modes : mapping of str to ModeSpec
+        The actuated modes, in code order.
+    layout : Layout
+        Guard layout over (s/s0, v); checked to be a partition.
+    schedule : Schedule
+        Threshold v_t(s/s0), rad.
+    goal_radius : float
+        Reach radius, R_min units.
+    sample_time : float
+        Control period, s.
+    rmin_mm : float
+        R_min in mm (length unit of the normalised frame at the bench).
+    hysteresis : float, optional
+        Guard widening for the previous mode, rad (0: none, as in the paper).
+    name, description : str, optional
+        Identification.
+    evidence : sequence of dict, optional
+        Evidence records (see the module docstring).
+    """
+
+    modes: Mapping[str, ModeSpec]
+    layout: Layout
+    schedule: Schedule
+    goal_radius: float = DEFAULT_GOAL_RADIUS
+    sample_time: float = DEFAULT_SAMPLE_TIME
+    rmin_mm: float = DEFAULT_RMIN_MM
+    hysteresis: float = 0.0
+    name: str = "controller"
+    description: str = ""
+    evidence: tuple[Mapping[str, Any], ...] = ()
+    automaton: Automaton = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        modes = dict(self.modes)
+        if not modes:
+            raise ValueError("modes must not be empty")
+        for key, spec in modes.items():
+            if not isinstance(spec, ModeSpec) or spec.name != key:
+                raise ValueError(f"modes.{key} must be a ModeSpec named {key!r}, got {spec!r}")
+        freqs = [m.frequency_hz for m in modes.values()]
+        for i, f in enumerate(freqs):
+            for j in range(i):
+                if math.isclose(f, freqs[j], rel_tol=1e-6):
+                    names = list(modes)
+                    raise ValueError(f"modes.{names[i]}.frequency_hz equals that of "
+                                     f"{names[j]} ({f!r} Hz): frequencies must be distinct")
+        object.__setattr__(self, "modes", MappingProxyType(modes))
+        for key in ("goal_radius", "sample_time", "rmin_mm"):
+            object.__setattr__(self, key, _number(key, getattr(self, key), LIMITS[key],
+                                                  low_open=True))
+        object.__setattr__(self, "hysteresis",
+                           _number("hysteresis", self.hysteresis, (0.0, math.pi / 2)))
+        _text("name", self.name)
+        _text("description", self.description, empty=True)
+        object.__setattr__(self, "evidence",
+                           tuple(_evidence_entry(i, e) for i, e in enumerate(self.evidence)))
+        try:
+            automaton = Automaton(tuple(modes), self.layout, self.schedule, self.goal_radius,
+                                  self.hysteresis)
+        except PartitionError as exc:
+            raise ValueError(f"layout: {exc}") from exc
+        except ValueError as exc:
+            raise ValueError(f"layout: {exc}") from None
+        object.__setattr__(self, "automaton", automaton)
+
+    # ------------------------------------------------------------- the law
+    @property
+    def mode_names(self) -> tuple[str, ...]:
+        """Actuated mode names, in code order."""
+        return tuple(self.modes)
+
+    def observe(self, pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike) -> Observation:
+        """Observation (s, s/s0, v, valid) of poses; see :func:`hybrid.automaton.observe`.
+
+        Parameters
+        ----------
+        pose : array_like, shape (..., 3)
+            ``[x, y, theta]``, world frame, normalised lengths (R_min = 1), rad.
+        goal_xy : array_like, shape (..., 2)
+            Goal positions, world frame, normalised.
+        s0 : array_like, shape (...)
+            Distance to the goal when it was set, normalised.
+        """
+        return observe(pose, goal_xy, s0)
+
+    def threshold(self, s_ratio: ArrayLike) -> NDArray[np.float64]:
+        """Threshold v_t in rad at normalised distances ``s_ratio`` = s/s0."""
+        return self.schedule(s_ratio)
+
+    def select_codes(self, obs: Observation,
+                     previous: NDArray[np.intp] | None = None) -> NDArray[np.intp]:
+        """Vectorised selection as integer codes (modes in order, then DONE, SAFE)."""
+        return self.automaton.select_codes(obs, previous)
+
+    def select(self, obs: Observation, previous: ArrayLike | None = None) -> NDArray[np.str_]:
+        """Vectorised mode selection.
+
+        Parameters
+        ----------
+        obs : Observation
+            From :meth:`observe`.
+        previous : array_like of str, optional
+            The modes chosen at the previous sample (same shape; None or "" for none).
+            Used for hysteresis and to keep DONE absorbing.
+
+        Returns
+        -------
+        numpy.ndarray of str
+            Names among :attr:`mode_names` + ``("DONE", "SAFE")``.
+        """
+        prev = None if previous is None else self.automaton.codes_of(previous)
+        return self.automaton.names_of(self.automaton.select_codes(obs, prev))
+
+    # ---------------------------------------------------------- frequencies
+    def frequency_of(self, name: str) -> float:
+        """Drive frequency in Hz of mode ``name``.
+
+        Raises
+        ------
+        ValueError
+            For DONE and SAFE (output off: they have no frequency) and unknown names.
+        """
+        if name in (DONE, SAFE):
+            raise ValueError(f"mode {name!r} turns the output off; it has no frequency")
+        if name not in self.modes:
+            raise ValueError(f"unknown mode {name!r}; expected one of {list(self.modes)}")
+        return self.modes[name].frequency_hz
+
+    def mode_of_frequency(self, hz: float, *, rel_tol: float = 1e-6) -> str:
+        """Name of the mode driven at ``hz`` Hz (within ``rel_tol``); ValueError if none."""
+        hz = _number("hz", hz)
+        for spec in self.modes.values():
+            if math.isclose(spec.frequency_hz, hz, rel_tol=rel_tol):
+                return spec.name
+        raise ValueError(f"no mode is driven at {hz!r} Hz; configured: "
+                         f"{ {n: m.frequency_hz for n, m in self.modes.items()} }")
+
+    def velocities(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(u1, u2)`` arrays indexed by code; DONE and SAFE have zero velocity."""
+        u1 = np.array([m.u1 for m in self.modes.values()] + [0.0, 0.0])
+        u2 = np.array([m.u2 for m in self.modes.values()] + [0.0, 0.0])
+        return u1, u2
+
+    # --------------------------------------------------------------- record
+    def content(self) -> dict[str, Any]:
+        """Every field except the hash, as plain TOML-compatible data."""
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "name": self.name,
+            "description": self.description,
+            "sample_time": self.sample_time,
+            "goal_radius": self.goal_radius,
+            "rmin_mm": self.rmin_mm,
+            "hysteresis": self.hysteresis,
+            "modes": {n: m.to_dict() for n, m in self.modes.items()},
+            "schedule": self.schedule.to_dict(),
+            "layout": self.layout.to_dict(),
+            "evidence": [dict(e) for e in self.evidence],
+        }
+
+    @property
+    def content_hash(self) -> str:
+        """``"sha256:<hex>"`` of the canonical JSON of :meth:`content`."""
+        return _hash(self.content())
+
+    def to_dict(self) -> dict[str, Any]:
+        """:meth:`content` plus ``content_hash``."""
+        return {**self.content(), "content_hash": self.content_hash}
+
+    def replace(self, **changes: Any) -> Controller:
+        """A copy with some constructor fields changed (``layout`` may be a name)."""
+        fields = {k: getattr(self, k) for k in ("modes", "layout", "schedule", "goal_radius",
+                                                 "sample_time", "rmin_mm", "hysteresis", "name",
+                                                 "description", "evidence")}
+        fields.update(changes)
+        if isinstance(fields["layout"], str):
+            fields["layout"] = _named_layout(fields["layout"])
+        return Controller(**fields)
+
+
+def _hash(content: Mapping[str, Any]) -> str:
+    text = json.dumps(content, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
+
+
+def _named_layout(name: str) -> Layout:
+    if name not in LAYOUTS:
+        raise ValueError(f"layout must be one of {sorted(LAYOUTS)}, got {name!r}")
+    return LAYOUTS[name]
+
+
+def paper_controller(**overrides: Any) -> Controller:
+    """The paper's controller: modes of eq. (16–18), eq. (19) schedule, Table III layout.
+
+    Defaults: goal radius :data:`DEFAULT_GOAL_RADIUS` (0.25 R_min), sample time 1/15 s,
+    no hysteresis, placeholder frequencies :data:`DEFAULT_FREQUENCIES_HZ` and
+    placeholder R_min :data:`DEFAULT_RMIN_MM` (the paper gives neither).
+
+    Parameters
+    ----------
+    **overrides
+        Any :class:`Controller` field; ``layout`` may be a built-in name
+        (``"paper"``, ``"rsminus"``, ``"forward"``), and ``frequencies`` a mapping
+        mode name → Hz replacing some of the default frequencies.
+    """
+    freqs = dict(DEFAULT_FREQUENCIES_HZ)
+    freqs.update(overrides.pop("frequencies", {}))
+    layout = overrides.pop("layout", "paper")
+    if isinstance(layout, str):
+        layout = _named_layout(layout)
+    modes = {m.name: ModeSpec(m.name, m.u1, m.u2, freqs[m.name])
+             for m in (PAPER_MODES.forward, PAPER_MODES.backward, PAPER_MODES.right)
+             if m.name in layout.mode_names}
+    fields: dict[str, Any] = {"modes": modes, "layout": layout, "schedule": PAPER_SCHEDULE,
+                              "name": "paper" if layout.name == "paper" else f"paper-{layout.name}",
+                              "description": layout.description}
+    fields.update(overrides)
+    return Controller(**fields)
+
+
+# -------------------------------------------------------------------- file I/O
+
+
+def save_controller(ctrl: Controller, path: str | Path) -> Path:
+    """Write ``ctrl`` as TOML (with its content hash); returns the path."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("wb") as fh:
+        tomli_w.dump(ctrl.to_dict(), fh)
+    return out
+
+
+def load_controller(path: str | Path) -> Controller:
+    """Read and validate a controller file.
+
+    Raises
+    ------
+    ValueError
+        Naming the field, for a malformed, out-of-range or tampered file (a content
+        hash that does not match the other fields).
+    OSError
+        If the file cannot be read.
+    """
+    with Path(path).open("rb") as fh:
+        try:
+            data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    return controller_from_dict(data)
+
+
+def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -> Controller:
+    """Build a controller from file data, validating every field (see :func:`load_controller`)."""
+    for key in data:
+        if key not in _TOP_FIELDS:
+            raise ValueError(f"{key} is not a known field of a controller file")
+    for key in ("schema_version", "modes", "schedule", "layout", "sample_time", "goal_radius",
+                "rmin_mm", "content_hash"):
+        if key not in data:
+            raise ValueError(f"{key} is missing")
+    version = data["schema_version"]
+    if isinstance(version, bool) or version != SCHEMA_VERSION:
+        raise ValueError(f"schema_version must be {SCHEMA_VERSION}, got {version!r}")
+    ctrl = Controller(
+        modes=_modes_from_dict(data["modes"]),
+        layout=layout_from_dict(data["layout"]),
+        schedule=schedule_from_dict(_table("schedule", data["schedule"])),
+        goal_radius=data["goal_radius"],
+        sample_time=data["sample_time"],
+        rmin_mm=data["rmin_mm"],
+        hysteresis=data.get("hysteresis", 0.0),
+        name=data.get("name", "controller"),
+        description=data.get("description", ""),
+        evidence=tuple(_list("evidence", data.get("evidence", []))),
+    )
+    stored = data["content_hash"]
+    if verify_hash and stored != ctrl.content_hash:
+        raise ValueError(f"content_hash {stored!r} does not match the file's contents "
+                         f"({ctrl.content_hash}): the file was edited or damaged")
+    return ctrl
+
+
+def _table(name: str, value: Any) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{name} must be a table, got {value!r}")
+    return value
+
+
+def _list(name: str, value: Any) -> Sequence[Any]:
+    if not isinstance(value, list):
+        raise ValueError(f"{name} must be an array of tables, got {value!r}")
+    return value
+
+
+def _modes_from_dict(data: Any) -> dict[str, ModeSpec]:
+    table = _table("modes", data)
+    if not table:
+        raise ValueError("modes must not be empty")
+    modes = {}
+    for name, spec in table.items():
+        where = f"modes.{name}"
+        spec = _table(where, spec)
+        for key in spec:
+            if key not in ("u1", "u2", "frequency_hz"):
+                raise ValueError(f"{where}.{key} is not a known field")
+        for key in ("u1", "u2", "frequency_hz"):
+            if key not in spec:
+                raise ValueError(f"{where}.{key} is missing")
+        modes[name] = ModeSpec(name, spec["u1"], spec["u2"], spec["frequency_hz"])
+    return modes

@@ -1,0 +1,620 @@
+"""Deviation angle, threshold schedules v_t(s/s0) and guard layouts (paper §IV-B).
+
+**Observation.**  The feedback law sees two numbers: the normalised remaining
+distance ``r = s / s0`` (s the distance to the goal, s0 its value when the current
+goal was set) and the *deviation angle*
+
+    v = wrap(θ - γ_goal) ∈ (-π, π],      γ_goal = atan2(y_g - y, x_g - x),
+
+in the world frame (y up, θ counter-clockwise).  v > 0 means the goal lies to the
+robot's right, so the right turn R (clockwise, θ decreasing) reduces v.
+
+**The Fig. 7(a) ambiguity.**  The paper defines v only as "the angle between the
+orientation p1 and the direction to the target p2" and draws it in an image frame
+whose y axis points down.  Three things are left open:
+
+1. *Sign.*  In the image frame a right turn increases θ (u2 = +0.37).  With
+   v = θ - γ measured there, R would *increase* v and the law "R if v > v_t" would
+   diverge.  The only sign under which Table III converges is ours: v > 0 ⇔ goal on
+   the right.
+2. *Range.*  With v in [0, 2π) the branch "v < -v_t" never fires and the law is
+   "turn right until aligned" (RS+ only).  We use (-π, π].
+3. *What backward motion is for.*  Read literally (layout ``"paper"``), S- is chosen
+   when the goal lies to the *left* by more than v_t.  Backing up straight does not
+   turn the robot, but it moves it away so that the goal's bearing slides toward the
+   heading; the robot reverses until the goal is within v_t ahead and then drives
+   forward — an S-S+ manoeuvre that is short when the goal is slightly to the left
+   and a long detour (about lateral offset / v_t) when it is far to the left or
+   behind.  The literal law never produces the RS- paths of Fig. 10, because R is
+   only chosen while v > v_t and ends at v = v_t with the front toward the goal.
+   Layout ``"rsminus"`` uses backward motion the way the RS- word does: S+ when the
+   front points at the goal within v_t, S- when the back does (|v| ≥ π - v_t), R
+   otherwise.  Turning right from v ∈ (v_t, π - v_t) aligns the front (RS+), from
+   v ∈ (-π + v_t, -v_t) it aligns the back (RS-): exactly the paper's free-heading
+   rule (RS+ for 0 ≤ α < π, RS- otherwise).  Layout ``"forward"`` never reverses.
+
+**Guards as data.**  A layout maps each mode to a guard: a union of *cells*, each a
+box in (r, v).  A cell's v-bounds are affine in the threshold,
+``bound = a·π + b·v_t(r)`` with an open/closed flag, and its r-range is [r_lo, r_hi).
+The layouts must partition the observation domain ``r ∈ [0, ∞), v ∈ (-π, π]``;
+:func:`check_partition` verifies that on a dense grid and at every boundary.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Final, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hybrid.geometry import check_finite, wrap_pi
+
+__all__ = [
+    "LAYOUTS",
+    "PAPER_EXPONENT",
+    "PAPER_SCHEDULE",
+    "Bound",
+    "Cell",
+    "Guard",
+    "KnotSchedule",
+    "Layout",
+    "PartitionError",
+    "PowerSchedule",
+    "Schedule",
+    "check_partition",
+    "deviation_angle",
+    "layout_from_dict",
+    "layout_names",
+    "schedule_from_dict",
+]
+
+#: Exponent n of eq. (19): 0.2·(1 - 0.9)^n = 0.1, i.e. n = ln 2 / ln 10.
+PAPER_EXPONENT: Final = math.log(2.0) / math.log(10.0)
+
+
+def deviation_angle(pose: ArrayLike, goal_xy: ArrayLike) -> NDArray[np.float64]:
+    """Deviation angle v = wrap(θ - bearing to goal) in (-π, π] (v > 0: goal to the right).
+
+    Parameters
+    ----------
+    pose : array_like, shape (..., 3)
+        ``[x, y, theta]``, world frame, normalised lengths, radians.
+    goal_xy : array_like, shape (..., 2)
+        Goal position, world frame, same units; broadcast against ``pose``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (...)
+        v in radians.  When the robot sits exactly on the goal the bearing is taken
+        as the heading (v = 0).  NaN inputs give NaN.
+    """
+    p = np.asarray(pose, dtype=float)
+    g = np.asarray(goal_xy, dtype=float)
+    dx = g[..., 0] - p[..., 0]
+    dy = g[..., 1] - p[..., 1]
+    bearing = np.where((dx == 0.0) & (dy == 0.0), p[..., 2], np.arctan2(dy, dx))
+    return wrap_pi(p[..., 2] - bearing)
+
+
+# --------------------------------------------------------------------- schedules
+
+
+class Schedule(Protocol):
+    """A threshold schedule v_t(r): radians as a function of r = s/s0 ≥ 0."""
+
+    @property
+    def kind(self) -> str: ...
+
+    def __call__(self, s_ratio: ArrayLike) -> NDArray[np.float64]: ...
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+    def breakpoints(self) -> tuple[float, ...]: ...
+
+
+def _ratio(s_ratio: ArrayLike) -> NDArray[np.float64]:
+    r = np.asarray(s_ratio, dtype=float)
+    return np.where(r < 0.0, 0.0, r)
+
+
+@dataclass(frozen=True)
+class PowerSchedule:
+    """Knee-and-power threshold family; eq. (19) with the default parameters.
+
+    ``v_t(r) = far`` for r > knee (including r > 1, where noise has pushed the robot
+    beyond its start distance), and ``v_t(r) = near · (1 - r)^exponent`` for
+    0 ≤ r ≤ knee.  The paper's values are far = 0.1, near = 0.2, knee = 0.9 and
+    exponent = ln 2 / ln 10, which makes the curve continuous at the knee.
+
+    Parameters
+    ----------
+    far : float
+        Threshold far from the goal (r > knee), rad, in [0, π/2).
+    near : float
+        Threshold at the goal (r = 0), rad, in [0, π/2).
+    knee : float
+        Switch point in r, in (0, 1).
+    exponent : float
+        Power n ≥ 0 of the near branch.
+    """
+
+    far: float = 0.1
+    near: float = 0.2
+    knee: float = 0.9
+    exponent: float = PAPER_EXPONENT
+    kind: str = field(default="power", init=False)
+
+    def __post_init__(self) -> None:
+        for name in ("far", "near", "knee", "exponent"):
+            object.__setattr__(self, name, float(check_finite(name, getattr(self, name))))
+        for name in ("far", "near"):
+            if not 0.0 <= getattr(self, name) < math.pi / 2:
+                raise ValueError(f"{name} must be in [0, pi/2) rad, got {getattr(self, name)!r}")
+        if not 0.0 < self.knee < 1.0:
+            raise ValueError(f"knee must be in (0, 1), got {self.knee!r}")
+        if not 0.0 <= self.exponent <= 100.0:
+            raise ValueError(f"exponent must be in [0, 100], got {self.exponent!r}")
+
+    @classmethod
+    def continuous(cls, far: float, near: float, knee: float) -> PowerSchedule:
+        """The member of the family that is continuous at the knee (needs 0 < far ≤ near)."""
+        if not 0.0 < far <= near:
+            raise ValueError(f"continuity needs 0 < far <= near, got far={far!r}, near={near!r}")
+        return cls(far, near, knee, math.log(far / near) / math.log(1.0 - knee))
+
+    def __call__(self, s_ratio: ArrayLike) -> NDArray[np.float64]:
+        """Threshold v_t in rad at the normalised distances ``s_ratio`` (negatives read as 0)."""
+        r = _ratio(s_ratio)
+        base = np.clip(1.0 - r, 0.0, 1.0)
+        return np.where(r > self.knee, self.far, self.near * base**self.exponent)
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """The r values where the schedule's formula changes."""
+        return (0.0, self.knee, 1.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"kind", "far", "near", "knee", "exponent"}``."""
+        return {"kind": self.kind, "far": self.far, "near": self.near, "knee": self.knee,
+                "exponent": self.exponent}
+
+
+@dataclass(frozen=True)
+class KnotSchedule:
+    """Piecewise-linear threshold through knots; constant beyond the last knot.
+
+    Parameters
+    ----------
+    ratios : sequence of float
+        Strictly increasing knot positions in r = s/s0, the first equal to 0.
+    values : sequence of float
+        v_t at each knot, rad, in [0, π/2).
+    """
+
+    ratios: tuple[float, ...]
+    values: tuple[float, ...]
+    kind: str = field(default="knots", init=False)
+
+    def __post_init__(self) -> None:
+        ratios = tuple(float(x) for x in check_finite("ratios", self.ratios).ravel())
+        values = tuple(float(x) for x in check_finite("values", self.values).ravel())
+        if len(ratios) < 1 or len(ratios) != len(values):
+            raise ValueError(f"ratios and values must be non-empty and of equal length, got "
+                             f"{len(ratios)} and {len(values)}")
+        if ratios[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(ratios)):
+            raise ValueError(f"ratios must start at 0 and increase strictly, got {ratios!r}")
+        if any(not 0.0 <= x < math.pi / 2 for x in values):
+            raise ValueError(f"values must be in [0, pi/2) rad, got {values!r}")
+        object.__setattr__(self, "ratios", ratios)
+        object.__setattr__(self, "values", values)
+
+    def __call__(self, s_ratio: ArrayLike) -> NDArray[np.float64]:
+        """Threshold v_t in rad at the normalised distances ``s_ratio``."""
+        return np.asarray(np.interp(_ratio(s_ratio), self.ratios, self.values))
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """The knot positions."""
+        return self.ratios
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"kind", "ratios", "values"}``."""
+        return {"kind": self.kind, "ratios": list(self.ratios), "values": list(self.values)}
+
+
+#: The paper's schedule, eq. (19).
+PAPER_SCHEDULE: Final = PowerSchedule()
+
+
+def schedule_from_dict(data: Mapping[str, Any]) -> Schedule:
+    """Build a schedule from :meth:`to_dict` output; raises naming the bad field."""
+    kind = data.get("kind")
+    fields = {"power": ("far", "near", "knee", "exponent"), "knots": ("ratios", "values")}
+    if kind not in fields:
+        raise ValueError(f"schedule.kind must be one of {sorted(fields)}, got {kind!r}")
+    extra = set(data) - set(fields[kind]) - {"kind"}
+    if extra:
+        raise ValueError(f"schedule.{sorted(extra)[0]} is not a field of a {kind} schedule")
+    missing = [k for k in fields[kind] if k not in data]
+    if missing:
+        raise ValueError(f"schedule.{missing[0]} is missing")
+    for name in fields[kind]:
+        _check_numbers(f"schedule.{name}", data[name], sequence=kind == "knots")
+    try:
+        if kind == "power":
+            return PowerSchedule(**{k: data[k] for k in fields[kind]})
+        return KnotSchedule(tuple(data["ratios"]), tuple(data["values"]))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"schedule: {exc}") from None
+
+
+def _check_numbers(name: str, value: Any, *, sequence: bool) -> None:
+    items = value if sequence and isinstance(value, list | tuple) else [value]
+    if sequence and not isinstance(value, list | tuple):
+        raise ValueError(f"{name} must be a list of numbers, got {value!r}")
+    for item in items:
+        if isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(item):
+            raise ValueError(f"{name} must hold finite numbers, got {value!r}")
+
+
+# ----------------------------------------------------------------------- guards
+
+
+@dataclass(frozen=True)
+class Bound:
+    """One end of a cell in v: ``a·π + b·v_t(r)`` rad, open or closed.
+
+    Parameters
+    ----------
+    pi : float
+        Coefficient a of π.
+    vt : float
+        Coefficient b of the threshold v_t(r).
+    closed : bool
+        Whether the bound itself belongs to the cell.
+    """
+
+    pi: float = 0.0
+    vt: float = 0.0
+    closed: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("pi", "vt"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) \
+                    or not math.isfinite(value):
+                raise ValueError(f"bound.{name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if not isinstance(self.closed, bool):
+            raise ValueError(f"bound.closed must be true or false, got {self.closed!r}")
+
+    def value(self, vt: ArrayLike) -> NDArray[np.float64]:
+        """The bound in rad for thresholds ``vt`` (rad)."""
+        return np.asarray(self.pi * math.pi + self.vt * np.asarray(vt, dtype=float))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"pi", "vt", "closed"}``."""
+        return {"pi": self.pi, "vt": self.vt, "closed": self.closed}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A box of the observation space: ``lo ≤/< v ≤/< hi`` and ``r_lo ≤ r < r_hi``.
+
+    Parameters
+    ----------
+    lo, hi : Bound
+        Lower and upper v bounds (rad, affine in v_t).
+    r_lo, r_hi : float
+        Range of r = s/s0, dimensionless; ``r_hi`` may be ``inf``.
+    """
+
+    lo: Bound
+    hi: Bound
+    r_lo: float = 0.0
+    r_hi: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name in ("r_lo", "r_hi"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
+                raise ValueError(f"cell.{name} must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if not 0.0 <= self.r_lo < self.r_hi:
+            raise ValueError(f"cell needs 0 <= r_lo < r_hi, got r_lo={self.r_lo!r}, "
+                             f"r_hi={self.r_hi!r}")
+
+    def contains(self, s_ratio: NDArray[np.float64], v: NDArray[np.float64],
+                 vt: NDArray[np.float64], margin: float = 0.0) -> NDArray[np.bool_]:
+        """Membership of observations (r, v) given their thresholds vt; ``margin`` (rad)
+        widens the v-range on both sides (hysteresis)."""
+        lo = self.lo.value(vt) - margin
+        hi = self.hi.value(vt) + margin
+        above = v >= lo if self.lo.closed else v > lo
+        below = v <= hi if self.hi.closed else v < hi
+        return above & below & (s_ratio >= self.r_lo) & (s_ratio < self.r_hi)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"lo", "hi", "r_lo", "r_hi"}`` (``r_hi`` omitted when infinite)."""
+        out: dict[str, Any] = {"lo": self.lo.to_dict(), "hi": self.hi.to_dict(),
+                               "r_lo": self.r_lo}
+        if math.isfinite(self.r_hi):
+            out["r_hi"] = self.r_hi
+        return out
+
+
+@dataclass(frozen=True)
+class Guard:
+    """The guard of one mode: the union of its cells.
+
+    Parameters
+    ----------
+    mode : str
+        Name of the mode the guard selects.
+    cells : tuple of Cell
+        The cells; the guard is their union.
+    """
+
+    mode: str
+    cells: tuple[Cell, ...]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mode, str) or not self.mode:
+            raise ValueError(f"guard.mode must be a non-empty string, got {self.mode!r}")
+        object.__setattr__(self, "cells", tuple(self.cells))
+        if not self.cells:
+            raise ValueError(f"guard of mode {self.mode!r} has no cells")
+
+    def contains(self, s_ratio: NDArray[np.float64], v: NDArray[np.float64],
+                 vt: NDArray[np.float64], margin: float = 0.0) -> NDArray[np.bool_]:
+        """Membership of observations in the union of the cells (see :meth:`Cell.contains`)."""
+        inside = np.zeros(np.broadcast_shapes(np.shape(s_ratio), np.shape(v)), dtype=bool)
+        for cell in self.cells:
+            inside |= cell.contains(s_ratio, v, vt, margin)
+        return inside
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"mode", "cells"}``."""
+        return {"mode": self.mode, "cells": [c.to_dict() for c in self.cells]}
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A guard layout: one guard per mode, listed in priority order.
+
+    Parameters
+    ----------
+    name : str
+        Identifier, e.g. ``"paper"``.
+    guards : tuple of Guard
+        The guards, highest priority first.  A valid layout partitions the domain, so
+        the order only matters for a layout that fails :func:`check_partition`.
+    description : str, optional
+        What the layout means physically.
+    """
+
+    name: str
+    guards: tuple[Guard, ...]
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"layout.name must be a non-empty string, got {self.name!r}")
+        object.__setattr__(self, "guards", tuple(self.guards))
+        names = [g.mode for g in self.guards]
+        if not names:
+            raise ValueError("layout.guards must not be empty")
+        if len(set(names)) != len(names):
+            raise ValueError(f"layout.guards name a mode twice: {names!r}")
+
+    @property
+    def mode_names(self) -> tuple[str, ...]:
+        """Mode names in priority order."""
+        return tuple(g.mode for g in self.guards)
+
+    def membership(self, s_ratio: ArrayLike, v: ArrayLike, vt: ArrayLike,
+                   margin: float = 0.0) -> NDArray[np.bool_]:
+        """Boolean array (n_guards, ...): which guard holds each observation.
+
+        Parameters
+        ----------
+        s_ratio : array_like
+            r = s/s0, dimensionless.
+        v : array_like
+            Deviation angle, rad in (-π, π].
+        vt : array_like
+            Threshold v_t(r), rad.
+        margin : float, optional
+            Widening of every guard in v, rad.
+        """
+        r = np.asarray(s_ratio, dtype=float)
+        vv = np.asarray(v, dtype=float)
+        t = np.asarray(vt, dtype=float)
+        return np.stack([g.contains(r, vv, t, margin) for g in self.guards])
+
+    def classify(self, s_ratio: ArrayLike, v: ArrayLike, vt: ArrayLike) -> NDArray[np.intp]:
+        """Index (into :attr:`guards`) of the first guard holding each observation; -1 if none."""
+        member = self.membership(s_ratio, v, vt)
+        first = np.argmax(member, axis=0)
+        return np.where(member.any(axis=0), first, -1)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"name", "description", "guards"}``."""
+        return {"name": self.name, "description": self.description,
+                "guards": [g.to_dict() for g in self.guards]}
+
+
+def _cell(lo: tuple[float, float, bool], hi: tuple[float, float, bool]) -> Cell:
+    return Cell(Bound(*lo), Bound(*hi))
+
+
+def _paper_layout() -> Layout:
+    return Layout("paper", (
+        Guard("R", (_cell((0, 1, False), (1, 0, True)),)),
+        Guard("S-", (_cell((-1, 0, False), (0, -1, False)),)),
+        Guard("S+", (_cell((0, -1, True), (0, 1, True)),)),
+    ), "Table III read literally: R if v > v_t, S- if v < -v_t, else S+. Backing up "
+       "with the goal on the left slides its bearing toward the heading (S-S+).")
+
+
+def _rsminus_layout() -> Layout:
+    return Layout("rsminus", (
+        Guard("S+", (_cell((0, -1, True), (0, 1, True)),)),
+        Guard("S-", (_cell((1, -1, True), (1, 0, True)),
+                     _cell((-1, 0, False), (-1, 1, True)))),
+        Guard("R", (_cell((0, 1, False), (1, -1, False)),
+                    _cell((-1, 1, False), (0, -1, False)))),
+    ), "Backward motion as in the RS- word: S+ when the front points at the goal within "
+       "v_t, S- when the back does (|v| >= pi - v_t), otherwise turn right.")
+
+
+def _forward_layout() -> Layout:
+    return Layout("forward", (
+        Guard("S+", (_cell((0, -1, True), (0, 1, True)),)),
+        Guard("R", (_cell((0, 1, False), (1, 0, True)),
+                    _cell((-1, 0, False), (0, -1, False)))),
+    ), "Never reverse: S+ when the front points at the goal within v_t, else turn right "
+       "(RS+ paths only).")
+
+
+#: The built-in layouts, by name.
+LAYOUTS: Final[Mapping[str, Layout]] = {
+    layout.name: layout for layout in (_paper_layout(), _rsminus_layout(), _forward_layout())
+}
+
+
+def layout_from_dict(data: Mapping[str, Any]) -> Layout:
+    """Build a layout from :meth:`Layout.to_dict` output; raises naming the bad field."""
+    _expect_keys("layout", data, required=("name", "guards"), optional=("description",))
+    guards_data = data["guards"]
+    if not isinstance(guards_data, list) or not guards_data:
+        raise ValueError(f"layout.guards must be a non-empty list, got {guards_data!r}")
+    guards = [_guard_from_dict(f"layout.guards[{i}]", g) for i, g in enumerate(guards_data)]
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ValueError(f"layout.description must be a string, got {description!r}")
+    try:
+        return Layout(data["name"], tuple(guards), description)
+    except ValueError as exc:
+        raise ValueError(f"layout: {exc}") from None
+
+
+def _guard_from_dict(where: str, data: Any) -> Guard:
+    _expect_keys(where, data, required=("mode", "cells"), optional=())
+    cells = data["cells"]
+    if not isinstance(cells, list) or not cells:
+        raise ValueError(f"{where}.cells must be a non-empty list, got {cells!r}")
+    built = []
+    for i, cell in enumerate(cells):
+        at = f"{where}.cells[{i}]"
+        _expect_keys(at, cell, required=("lo", "hi"), optional=("r_lo", "r_hi"))
+        try:
+            bounds = []
+            for end in ("lo", "hi"):
+                _expect_keys(f"{at}.{end}", cell[end], required=("pi", "vt", "closed"),
+                             optional=())
+                bounds.append(Bound(cell[end]["pi"], cell[end]["vt"], cell[end]["closed"]))
+            built.append(Cell(bounds[0], bounds[1], cell.get("r_lo", 0.0),
+                              cell.get("r_hi", math.inf)))
+        except ValueError as exc:
+            raise ValueError(f"{at}: {exc}") from None
+    try:
+        return Guard(data["mode"], tuple(built))
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def _expect_keys(where: str, data: Any, *, required: Iterable[str],
+                 optional: Iterable[str]) -> None:
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where} must be a table, got {data!r}")
+    required = tuple(required)
+    allowed = set(required) | set(optional)
+    for key in data:
+        if key not in allowed:
+            raise ValueError(f"{where}.{key} is not a known field")
+    for key in required:
+        if key not in data:
+            raise ValueError(f"{where}.{key} is missing")
+
+
+# -------------------------------------------------------------- partition check
+
+
+class PartitionError(ValueError):
+    """A layout whose guards overlap or leave a gap; ``point`` is (r, v) in (-, rad)."""
+
+    def __init__(self, message: str, point: tuple[float, float], modes: tuple[str, ...]):
+        super().__init__(message)
+        self.point = point
+        self.modes = modes
+
+
+def _probe_ratios(layout: Layout, schedule: Schedule, n: int, r_max: float) -> NDArray[np.float64]:
+    edges = [*schedule.breakpoints(), r_max]
+    for guard in layout.guards:
+        for cell in guard.cells:
+            edges += [e for e in (cell.r_lo, cell.r_hi) if math.isfinite(e)]
+    edges_arr = np.asarray([e for e in edges if 0.0 <= e <= r_max])
+    near = np.concatenate([edges_arr, np.nextafter(edges_arr, -np.inf),
+                           np.nextafter(edges_arr, np.inf), edges_arr * (1 - 1e-9),
+                           edges_arr * (1 + 1e-9) + 1e-12])
+    grid = np.linspace(0.0, r_max, n)
+    return np.unique(np.clip(np.concatenate([grid, near]), 0.0, None))
+
+
+def _probe_angles(layout: Layout, vt: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """Angles to test at each probe ratio: shape (n_ratios, n_angles)."""
+    grid = np.broadcast_to(np.linspace(-math.pi, math.pi, n)[1:], (vt.size, n - 1))
+    cols = [grid]
+    for guard in layout.guards:
+        for cell in guard.cells:
+            for bound in (cell.lo, cell.hi):
+                b = bound.value(vt)[:, None]
+                cols += [b, np.nextafter(b, -np.inf), np.nextafter(b, np.inf),
+                         b - 1e-9, b + 1e-9]
+    angles = np.concatenate(cols, axis=1)
+    return np.asarray(angles)
+
+
+def check_partition(layout: Layout, schedule: Schedule, *, n_ratio: int = 401,
+                    n_angle: int = 2001, r_max: float = 3.0) -> None:
+    """Check that a layout's guards are mutually exclusive and cover the domain.
+
+    The domain is r = s/s0 ∈ [0, ∞), v ∈ (-π, π].  Probes: an ``n_ratio`` × ``n_angle``
+    grid over [0, r_max] × (-π, π], plus, at every probe ratio, every cell bound
+    evaluated with that ratio's threshold and its floating-point neighbours, and
+    ratios at and beside every schedule breakpoint and cell r-limit.  Points outside
+    (-π, π] are dropped.
+
+    Raises
+    ------
+    PartitionError
+        With the first offending point (r, v) and the modes holding it (none for a gap).
+    """
+    ratios = _probe_ratios(layout, schedule, n_ratio, r_max)
+    vt = np.asarray(schedule(ratios), dtype=float)
+    angles = _probe_angles(layout, vt, n_angle)
+    r = np.broadcast_to(ratios[:, None], angles.shape)
+    t = np.broadcast_to(vt[:, None], angles.shape)
+    keep = (angles > -math.pi) & (angles <= math.pi)
+    r, t, v = r[keep], t[keep], angles[keep]
+    member = layout.membership(r, v, t)
+    count = member.sum(axis=0)
+    bad = np.flatnonzero(count != 1)
+    if bad.size:
+        i = int(bad[0])
+        modes = tuple(m for m, hit in zip(layout.mode_names, member[:, i], strict=True) if hit)
+        kind = "overlap" if count[i] > 1 else "gap"
+        point = (float(r[i]), float(v[i]))
+        raise PartitionError(
+            f"layout {layout.name!r} is not a partition: {kind} at s/s0={point[0]:.12g}, "
+            f"v={point[1]:.12g} rad (v_t={float(t[i]):.6g}); guards holding it: "
+            f"{list(modes) or 'none'}", point, modes)
+
+
+def layout_names() -> Sequence[str]:
+    """Names of the built-in layouts."""
+    return tuple(LAYOUTS)
