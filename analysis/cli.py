@@ -16,7 +16,7 @@ from hybrid.cli import UsageError, add_json_flag, emit, parse_floats
 __all__ = ["register"]
 
 
-def _add(subparsers: argparse._SubParsersAction, name: str, help_text: str,  # type: ignore[type-arg]
+def _add(subparsers: argparse._SubParsersAction, name: str, help_text: str,
          examples: str) -> argparse.ArgumentParser:
     return subparsers.add_parser(
         name,
@@ -27,7 +27,7 @@ def _add(subparsers: argparse._SubParsersAction, name: str, help_text: str,  # t
     )
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Register the analysis commands."""
     plan = _add(
         subparsers,

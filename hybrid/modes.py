@@ -11,6 +11,7 @@ frame whose y axis points down; in the world frame a right (clockwise) turn has
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Final
 
@@ -117,7 +118,7 @@ class ModeSet:
                 return mode
         raise KeyError(f"no mode named {name!r}; expected one of {MODE_LETTERS}")
 
-    def __iter__(self):  # type: ignore[no-untyped-def]
+    def __iter__(self) -> Iterator[Mode]:
         return iter((self.forward, self.backward, self.right))
 
 
@@ -156,7 +157,7 @@ def propagate(
     half = 0.5 * dtheta
     chord = u1 * dt * np.sinc(half / math.pi)
     mean_heading = theta + half
-    out = np.empty(np.broadcast_shapes(x.shape, chord.shape) + (3,))
+    out = np.empty((*np.broadcast_shapes(x.shape, chord.shape), 3))
     out[..., 0] = x + chord * np.cos(mean_heading)
     out[..., 1] = y + chord * np.sin(mean_heading)
     out[..., 2] = theta + dtheta

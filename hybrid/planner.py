@@ -83,6 +83,10 @@ TIE_TOLERANCE: Final = 1e-9
 #: tangent direction is undefined; the first arc then does all the turning.
 _COINCIDENT: Final = 1e-12
 
+#: Tolerance on the squared-distance tests of the two-segment words: a goal this close
+#: to the turning circle (|w|² - 1 or the S±R discriminant) counts as on it.
+_ON_CIRCLE: Final = 1e-13
+
 Rule = Literal["best", "paper"]
 
 
@@ -146,7 +150,9 @@ def _checked_queries(**arrays: ArrayLike) -> tuple[NDArray[np.float64], ...]:
     return tuple(np.broadcast_arrays(*checked))
 
 
-def prescribed_word_lengths(alpha: ArrayLike, beta: ArrayLike, d: ArrayLike) -> dict[str, WordBatch]:
+def prescribed_word_lengths(
+    alpha: ArrayLike, beta: ArrayLike, d: ArrayLike
+) -> dict[str, WordBatch]:
     """Segment lengths of RS+R and RS-R for arrays of queries (paper eq. 6–14).
 
     Parameters
@@ -199,7 +205,7 @@ def free_word_lengths(alpha: ArrayLike, d: ArrayLike) -> dict[str, WordBatch]:
     wx, wy = d - sa, ca
     excess = wx * wx + wy * wy - 1.0
     with np.errstate(invalid="ignore"):
-        p = np.sqrt(np.where(excess > -WRAP_SNAP, np.maximum(excess, 0.0), np.nan))
+        p = np.sqrt(np.where(excess > -_ON_CIRCLE, np.maximum(excess, 0.0), np.nan))
     bearing = np.arctan2(wy, wx)
     for word, sign in (("RS+", 1.0), ("RS-", -1.0)):
         heading = bearing - np.arctan2(1.0, sign * p)
@@ -210,13 +216,13 @@ def free_word_lengths(alpha: ArrayLike, d: ArrayLike) -> dict[str, WordBatch]:
     dsa = d * sa
     disc = dsa * (2.0 - dsa)
     with np.errstate(invalid="ignore"):
-        root = np.sqrt(np.where(disc > -WRAP_SNAP, np.maximum(disc, 0.0), np.nan))
+        root = np.sqrt(np.where(disc > -_ON_CIRCLE, np.maximum(disc, 0.0), np.nan))
     for word, sign in (("S+R", 1.0), ("S-R", -1.0)):
         best_p = np.full(alpha.shape, np.nan)
         best_q = np.full(alpha.shape, np.nan)
         for branch in (-1.0, 1.0):
             straight = sign * d * ca + branch * root
-            straight = np.where(straight > -WRAP_SNAP, np.maximum(straight, 0.0), np.nan)
+            straight = np.where(straight > -_ON_CIRCLE, np.maximum(straight, 0.0), np.nan)
             cx, cy = sign * straight * ca + sa, sign * straight * sa - ca
             heading = np.arctan2(-(d - cx), -cy)
             q = mod2pi(alpha - heading)
@@ -392,8 +398,10 @@ class Path:
             pose = propagate(pose, direction, curvature * direction, seg.length)
         return Pose.from_array(pose)
 
-    def sample(self, step: float, *, by: Literal["length", "time"] = "length") -> NDArray[np.float64]:
-        """Poses along the path at a fixed step, the start and the end point included.
+    def sample(
+        self, step: float, *, by: Literal["length", "time"] = "length"
+    ) -> NDArray[np.float64]:
+        """Poses along the path at a fixed step, plus every mode switch and the end point.
 
         Parameters
         ----------
@@ -405,17 +413,20 @@ class Path:
         Returns
         -------
         numpy.ndarray, shape (n, 3)
-            ``[x, y, theta]`` in the world frame; the last row is :meth:`end_pose`.
+            ``[x, y, theta]`` in the world frame, in driving order; the first row is the
+            start and the last row is :meth:`end_pose`.
         """
         step = check_positive("step", step)
         if by == "length":
-            total = self.length
-            s = np.append(np.arange(0.0, total, step), total)
+            s = np.arange(0.0, self.length, step)
         elif by == "time":
-            times = np.append(np.arange(0.0, self.duration, step), self.duration)
-            s = self._length_at_time(times)
+            s = self._length_at_time(np.arange(0.0, self.duration, step))
         else:
             raise ValueError(f"by must be 'length' or 'time', got {by!r}")
+        # Switch points are included so that a cusp (S+ <-> S-, R -> S-) is a vertex of
+        # the sampled polyline instead of being cut off by a chord.
+        switches = np.cumsum([seg.length for seg in self.segments])
+        s = np.unique(np.concatenate([s, switches, [0.0]]))
         poses = self._poses_at(s)
         poses[-1] = self.end_pose().as_array()
         return poses
