@@ -72,6 +72,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_json_flag(critical)
     critical.set_defaults(func=_critical)
 
+    increase = _add(
+        subparsers,
+        "increase",
+        "extra length of two-segment paths over the free-heading optimum L* (paper Fig. 5)",
+        """
+        softdubins increase
+        softdubins increase --d 1,2,5,10,20 --rule best --json
+        """,
+    )
+    increase.add_argument("--d", default="1,2,5,10,20", metavar="D1,D2,...",
+                          help="normalised distances d = distance / R_min")
+    increase.add_argument("--rule", choices=["paper", "best"], default="paper",
+                          help="the paper's RS+/RS- rule, or the best of the four words")
+    increase.add_argument("--n-alpha", type=int, default=360, help="alpha grid points")
+    add_json_flag(increase)
+    increase.set_defaults(func=_increase)
+
 
 def _plan(args: argparse.Namespace) -> int:
     from hybrid.geometry import Pose
@@ -123,4 +140,22 @@ def _critical(args: argparse.Namespace) -> int:
     shown = [math.degrees(b) if args.deg else b for b in angles]
     text = "beta_c " + ", ".join(f"{b:.6f}" for b in shown) + (" deg" if args.deg else " rad")
     emit(result, args.json, text)
+    return 0
+
+
+def _increase(args: argparse.Namespace) -> int:
+    from analysis.landscape import increase_summary
+
+    ds = parse_floats(args.d, name="--d", counts=range(1, 100), angle_index=None)
+    if any(d <= 0 for d in ds) or args.n_alpha < 8:
+        raise UsageError(f"--d must be > 0 and --n-alpha >= 8, got {args.d!r}, {args.n_alpha}")
+    rows = increase_summary(ds, n_alpha=args.n_alpha, rule=args.rule)
+    names = ("d", "max increase", "at alpha", "max rel", "mean", "no path")
+    header = " ".join(f"{n:>{w}}" for n, w in zip(names, (6, 13, 9, 8, 8, 8), strict=True))
+    lines = [f"rule: {args.rule}; lengths in R_min; 'no path': share of alpha where the "
+             "rule's word cannot reach the goal", header]
+    lines += [f"{r['d']:6g} {r['max_increase']:13.4f} {r['argmax_alpha']:9.4f} "
+              f"{r['relative_max']:8.2%} {r['mean_increase']:8.4f} {r['infeasible_fraction']:8.1%}"
+              for r in rows]
+    emit({"rule": args.rule, "rows": rows}, args.json, "\n".join(lines))
     return 0
