@@ -20,7 +20,13 @@ if TYPE_CHECKING:
 
     from hybrid.planner import Path
 
-__all__ = ["plot_critical", "plot_path", "save"]
+__all__ = [
+    "plot_critical",
+    "plot_free_heading_optimum",
+    "plot_path",
+    "plot_two_segment_increase",
+    "save",
+]
 
 #: Colour of each mode letter, used by every figure.
 MODE_COLOURS = {"R": "tab:red", "S+": "tab:blue", "S-": "tab:green"}
@@ -118,4 +124,48 @@ def plot_critical(alpha: float, d: float, *, resolution: int = 1000) -> Figure:
     ax.set_ylabel("normalised length L / R_min")
     ax.set_title(f"α = {alpha:.4f} rad, d = {d:g}")
     ax.legend()
+    return fig
+
+
+def plot_free_heading_optimum(d_values: Sequence[float], *, n_alpha: int = 180) -> Figure:
+    """Paper Fig. 3(k)/(l): L*(α, d) and β*(α, d) against α for several d."""
+    from analysis.landscape import free_heading_optimum
+
+    plt = _pyplot()
+    alpha = np.linspace(0.0, 2.0 * math.pi, n_alpha, endpoint=False)
+    fig, (ax_len, ax_beta) = plt.subplots(1, 2, figsize=(10, 4))
+    for d in d_values:
+        opt = free_heading_optimum(alpha, d)
+        ax_len.plot(alpha, opt.length, label=f"d = {d:g}")
+        ax_beta.plot(alpha, opt.beta, ".", ms=3, label=f"d = {d:g}")
+    ax_len.set_ylabel("L* / R_min")
+    ax_beta.set_ylabel("β* (rad, planning frame)")
+    for ax in (ax_len, ax_beta):
+        ax.set_xlabel("start heading α (rad, planning frame)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle("Free-heading optimum over β of min(RS+R, RS-R)")
+    return fig
+
+
+def plot_two_segment_increase(d_values: Sequence[float], *, n_alpha: int = 360) -> Figure:
+    """Paper Fig. 5: extra length of the paper's two-segment rule and of the best word."""
+    from analysis.landscape import free_heading_optimum, two_segment_increase
+
+    plt = _pyplot()
+    alpha = np.linspace(0.0, 2.0 * math.pi, n_alpha, endpoint=False)
+    fig, (ax_paper, ax_best) = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for d in d_values:
+        opt = free_heading_optimum(alpha, d)
+        for ax, rule in ((ax_paper, "paper"), (ax_best, "best")):
+            inc = two_segment_increase(alpha, d, rule, optimum=opt)  # type: ignore[arg-type]
+            ax.plot(alpha, np.where(np.isfinite(inc), inc, np.nan), label=f"d = {d:g}")
+    ax_paper.set_title("paper's rule: RS+ if α < π else RS-")
+    ax_best.set_title("best of RS+, RS-, S+R, S-R")
+    ax_paper.set_ylabel("L_two-segment - L*  (R_min)")
+    for ax in (ax_paper, ax_best):
+        ax.set_xlabel("start heading α (rad, planning frame)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle("Two-segment path length minus L* (gaps: the word cannot reach the goal)")
     return fig
