@@ -97,9 +97,12 @@ def observe(pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike) -> Observation:
         ratio = np.where(s0a > 0.0, s / np.where(s0a > 0.0, s0a, 1.0),
                          np.where(s == 0.0, 0.0, np.inf))
         v = deviation_angle(p, g)
+    valid = np.asarray(valid)
+    if valid.all():
+        return Observation(np.asarray(s), np.asarray(ratio), np.asarray(v), valid)
     nan = np.nan
     return Observation(np.where(valid, s, nan), np.where(valid, ratio, nan),
-                       np.where(valid, v, nan), np.asarray(valid))
+                       np.where(valid, v, nan), valid)
 
 
 @dataclass(frozen=True)
@@ -180,19 +183,23 @@ class Automaton:
         """
         shape = np.shape(obs.s)
         valid = np.asarray(obs.valid, dtype=bool)
-        r = np.where(valid, obs.s_ratio, 0.0)
-        v = np.where(valid, obs.v, 0.0)
+        all_valid = bool(valid.all())
+        r = np.asarray(obs.s_ratio) if all_valid else np.where(valid, obs.s_ratio, 0.0)
+        v = np.asarray(obs.v) if all_valid else np.where(valid, obs.v, 0.0)
         vt = self.schedule(r)
-        member = self.layout.membership(r, v, vt)
-        gcodes = self._guard_codes()
-        chosen = np.where(member.any(axis=0), gcodes[np.argmax(member, axis=0)], self.safe_code)
+        chosen = np.full(shape, self.safe_code, dtype=np.intp)
+        # Lowest priority first, so that a higher-priority guard overwrites it.
+        for guard, code in zip(self.layout.guards[::-1], self._guard_codes()[::-1], strict=True):
+            chosen[guard.contains(r, v, vt)] = code
         if previous is not None and self.hysteresis > 0.0:
             chosen = self._hold(previous, r, v, vt, chosen)
-        chosen = np.where(np.asarray(obs.s) <= self.goal_radius, self.done_code, chosen)
+        chosen[np.asarray(obs.s) <= self.goal_radius] = self.done_code
         if previous is not None:
             prev = np.broadcast_to(np.asarray(previous), shape)
-            chosen = np.where(prev == self.done_code, self.done_code, chosen)
-        return np.asarray(np.where(valid, chosen, self.safe_code), dtype=np.intp)
+            chosen[prev == self.done_code] = self.done_code
+        if not all_valid:
+            chosen[~valid] = self.safe_code
+        return chosen
 
     def _hold(self, previous: ArrayLike, r: NDArray[np.float64], v: NDArray[np.float64],
               vt: NDArray[np.float64], chosen: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -243,7 +250,10 @@ class Mission:
         return int(self.goals.shape[0])
 
     def goal_of(self, index: ArrayLike) -> NDArray[np.float64]:
-        """Goal positions (..., 2) for waypoint indices (clipped to the last goal)."""
+        """Goal positions for waypoint indices (clipped to the last goal), shape (..., 2);
+        a single-goal mission returns its goal, shape (2,), which broadcasts."""
+        if self.size == 1:
+            return self.goals[0]
         return self.goals[np.clip(np.asarray(index, dtype=np.intp), 0, self.size - 1)]
 
     def is_final(self, index: ArrayLike) -> NDArray[np.bool_]:
