@@ -29,6 +29,9 @@ def _add(subparsers: argparse._SubParsersAction, name: str, help_text: str,
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Register the analysis commands."""
+    from analysis import simulate_cli
+
+    simulate_cli.register(subparsers, _add)
     plan = _add(
         subparsers,
         "plan",

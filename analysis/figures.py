@@ -19,8 +19,10 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from hybrid.planner import Path
+    from hybrid.simulate import SimulationResult
 
 __all__ = [
+    "plot_closed_loop",
     "plot_critical",
     "plot_free_heading_optimum",
     "plot_path",
@@ -168,4 +170,73 @@ def plot_two_segment_increase(d_values: Sequence[float], *, n_alpha: int = 360) 
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
     fig.suptitle("Two-segment path length minus L* (gaps: the word cannot reach the goal)")
+    return fig
+
+
+def _typical_run(result: SimulationResult) -> int | None:
+    """Index of the recorded reaching run whose time is closest to the median time."""
+    if result.trajectory is None:
+        return None
+    n = result.trajectory.shape[0]
+    reached = np.flatnonzero(result.reached[:n])
+    if reached.size == 0:
+        return None
+    times = result.time_to_reach[reached]
+    return int(reached[np.argmin(np.abs(times - np.median(times)))])
+
+
+def plot_closed_loop(nominal: SimulationResult, campaign: SimulationResult, *,
+                     goal: Sequence[float], waypoints: Sequence[Sequence[float]] | None = None,
+                     title: str | None = None) -> Figure:
+    """Paper Fig. 8: nominal trajectory (red), a typical noisy one (blue) and, in grey,
+    the region swept by the recorded runs that reach the goal.
+
+    Parameters
+    ----------
+    nominal : hybrid.simulate.SimulationResult
+        A noise-free run with a recorded trajectory.
+    campaign : hybrid.simulate.SimulationResult
+        The Monte Carlo campaign, with recorded trajectories of its first runs.
+    goal : sequence of float
+        Goal position, world frame, R_min units.
+    waypoints : sequence of (x, y), optional
+        Intermediate goals to mark.
+    title : str, optional
+        Axes title; defaults to the noise, the reach rate and the layout.
+    """
+    from matplotlib.collections import LineCollection
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 5))
+    if campaign.trajectory is not None:
+        n = campaign.trajectory.shape[0]
+        swept = [t[np.isfinite(t[:, 0]), :2] for t, ok in
+                 zip(campaign.trajectory, campaign.reached[:n], strict=True) if ok]
+        ax.add_collection(LineCollection(swept, colors="0.75", linewidths=6, alpha=0.5,
+                                         capstyle="round", label="runs that reach"))
+    typical = _typical_run(campaign)
+    if typical is not None and campaign.trajectory is not None:
+        t = campaign.trajectory[typical]
+        ax.plot(t[:, 0], t[:, 1], color="tab:blue", lw=1.2, label="typical noisy run")
+    if nominal.trajectory is not None:
+        t = nominal.trajectory[0]
+        ax.plot(t[:, 0], t[:, 1], color="tab:red", lw=2.0, label="noise-free")
+        start = t[0]
+        _draw_pose(ax, float(start[0]), float(start[1]), float(start[2]), "black", 0.8)
+    for wp in waypoints or ():
+        ax.plot(wp[0], wp[1], "o", color="gold", mec="black", ms=8, zorder=5)
+    radius = campaign.config["goal_radius"]
+    ax.add_patch(plt.Circle((goal[0], goal[1]), radius, fill=False, color="black", lw=1))
+    ax.plot(goal[0], goal[1], marker="*", color="gold", ms=14, mec="black", zorder=5)
+    ax.autoscale_view()
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel("x / R_min")
+    ax.set_ylabel("y / R_min")
+    lo, hi = campaign.reach_rate_ci
+    cfg = campaign.config
+    ax.set_title(title or f"{cfg['noise']} noise a={cfg['amplitude']:g}, layout {cfg['layout']}: "
+                          f"reach {campaign.reach_rate:.3f} [{lo:.3f}, {hi:.3f}], "
+                          f"N={campaign.runs}", fontsize=9)
+    ax.legend(loc="best", fontsize="small")
     return fig

@@ -17,9 +17,11 @@ Runs are vectorised: the state is an (N, 3) array and the only Python loop is ov
 time; finished runs are dropped from the arrays.  The noise is counter-based
 (:func:`state_noise`): the value for run i at step k is a pure function of
 (seed, i, k), so the same seed gives the same noise to run i of every controller
-and of every campaign size (common random numbers), and only live runs cost.  A run *reaches* when the controller selects
-DONE for the final goal (distance ≤ goal radius at a sample) before the time
-limit; the simulation stops when every run has reached or time is up.
+and of every campaign size (common random numbers), and only live runs cost.
+
+A run *reaches* when the controller selects DONE for the final goal (distance ≤
+goal radius at a sample) before the time limit; the simulation stops when every
+run has reached or time is up.
 """
 
 from __future__ import annotations
@@ -260,7 +262,7 @@ class _Outcome:
 def _initial_state(start: NDArray[np.float64], runs: int, mission: Mission) -> _State:
     pose = np.broadcast_to(start, (runs, 3)).copy()
     goal = mission.goal_of(np.zeros(runs, dtype=np.intp))
-    s0 = np.hypot(goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1])
+    s0 = np.hypot(goal[..., 0] - pose[:, 0], goal[..., 1] - pose[:, 1])
     return _State(ids=np.arange(runs), pose=pose, index=np.zeros(runs, dtype=np.intp), s0=s0,
                   previous=np.full(runs, -1, dtype=np.intp),
                   last_actuated=np.full(runs, -1, dtype=np.intp),

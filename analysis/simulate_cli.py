@@ -1,0 +1,143 @@
+"""The ``simulate`` command: Monte Carlo of the closed loop (paper §IV-C, Fig. 8–9).
+
+Kept apart from :mod:`analysis.cli` so that the command's options and text live
+with one concept; :func:`register` is called from there.  Heavy modules are
+imported inside the handler.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import Any
+
+from hybrid.cli import UsageError, add_json_flag, emit, parse_floats
+
+__all__ = ["JSON_KEYS", "register"]
+
+#: Keys of ``simulate --json``.
+JSON_KEYS = ("runs", "reach_rate", "reach_rate_ci", "mean_time", "mean_switches", "layout",
+             "goal_radius", "time_limit")
+
+#: Runs whose trajectories are kept for ``--plot`` (the swept region).
+PLOT_RUNS = 400
+
+EXAMPLES = """
+softdubins simulate --start 0,0,0.5236 --goal 10,0
+softdubins simulate --start 0,0,0.5236 --goal 10,0 --runs 5000 --amplitude 0.02 --json
+softdubins simulate --start 0,0,-45 --deg --goal 10,0 --layout rsminus --plot fig8.png
+softdubins simulate --start 0,0,0 --goal 10,0 --waypoints "3,3;6,-3" --noise uniform
+softdubins simulate --start 0,0,0.5236 --goal 10,0 --controller ctrl.toml --seed 7
+"""
+
+
+def register(subparsers: argparse._SubParsersAction,
+             add: Callable[..., argparse.ArgumentParser]) -> None:
+    """Add the ``simulate`` sub-command (``add`` is analysis.cli's parser factory)."""
+    p = add(subparsers, "simulate",
+            "Monte Carlo of the sampled-data closed loop under state noise", EXAMPLES)
+    p.add_argument("--start", required=True, metavar="X,Y,THETA",
+                   help="start pose, R_min units, heading CCW from +x (rad, or deg with --deg)")
+    p.add_argument("--goal", required=True, metavar="X,Y", help="goal position, R_min units")
+    p.add_argument("--waypoints", metavar="X,Y;X,Y...",
+                   help="intermediate goals visited first, in order (s0 reset at each)")
+    p.add_argument("--layout", help="guard layout: paper (Table III literally), rsminus "
+                                    "(back toward goal -> S-), forward (no reversing); "
+                                    "default: the controller's, or paper")
+    p.add_argument("--controller", metavar="FILE", help="controller TOML file to use")
+    p.add_argument("--noise", choices=["gauss", "uniform"], default="gauss",
+                   help="state noise per step: a*N(0,1) or a*U[-1,1] (default gauss)")
+    p.add_argument("--amplitude", type=float, default=0.01,
+                   help="noise amplitude a, R_min units and rad (default 0.01; 0: noise-free)")
+    p.add_argument("--runs", type=int, default=1000, help="number of runs (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--goal-radius", type=float,
+                   help="reach radius, R_min units (default: the controller's, 0.25)")
+    p.add_argument("--time-limit", type=float,
+                   help="seconds (default 4 x (mission length / slowest speed + one full turn))")
+    p.add_argument("--integrator", choices=["euler", "exact"], default="euler",
+                   help="eq. (20) Euler step or exact arcs (default euler)")
+    p.add_argument("--deg", action="store_true", help="start heading in degrees")
+    p.add_argument("--plot", metavar="FILE",
+                   help="draw nominal, typical noisy and swept region (paper Fig. 8)")
+    add_json_flag(p)
+    p.set_defaults(func=_simulate)
+
+
+def _waypoints(text: str | None) -> list[list[float]] | None:
+    if not text:
+        return None
+    return [parse_floats(part, name="--waypoints", counts=(2,))
+            for part in text.split(";") if part.strip()]
+
+
+def _controller(args: argparse.Namespace) -> Any:
+    from hybrid.controller import load_controller, paper_controller
+
+    changes: dict[str, Any] = {}
+    if args.layout:
+        changes["layout"] = args.layout
+    if args.goal_radius is not None:
+        if not (math.isfinite(args.goal_radius) and args.goal_radius > 0):
+            raise UsageError(f"--goal-radius must be a finite number > 0, got {args.goal_radius}")
+        changes["goal_radius"] = args.goal_radius
+    if args.controller:
+        base = load_controller(args.controller)
+        return base.replace(**changes) if changes else base
+    return paper_controller(**changes)
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.runs < 1:
+        raise UsageError(f"--runs must be >= 1, got {args.runs}")
+    if not (math.isfinite(args.amplitude) and args.amplitude >= 0):
+        raise UsageError(f"--amplitude must be a finite number >= 0, got {args.amplitude}")
+    if args.time_limit is not None and not (math.isfinite(args.time_limit)
+                                            and args.time_limit > 0):
+        raise UsageError(f"--time-limit must be a finite number > 0, got {args.time_limit}")
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from hybrid.simulate import simulate
+
+    _check(args)
+    start = parse_floats(args.start, name="--start", counts=(3,), degrees=args.deg)
+    goal = parse_floats(args.goal, name="--goal", counts=(2,))
+    waypoints = _waypoints(args.waypoints)
+    ctrl = _controller(args)
+    common: dict[str, Any] = {"waypoints": waypoints, "integrator": args.integrator,
+                              "time_limit": args.time_limit}
+    record: dict[str, Any] = {"record_every": 3, "record_runs": PLOT_RUNS} if args.plot else {}
+    result = simulate(ctrl, start, goal, runs=args.runs, noise=args.noise,
+                      amplitude=args.amplitude, seed=args.seed, **common, **record)
+    summary = result.to_dict()
+    out = {key: summary[key] for key in JSON_KEYS}
+    lines = _text(out, result)
+    if args.plot:
+        from analysis.figures import plot_closed_loop, save
+
+        nominal = simulate(ctrl, start, goal, record_every=1, record_runs=1, **common)
+        path = save(plot_closed_loop(nominal, result, goal=goal, waypoints=waypoints), args.plot)
+        lines.append(f"plot          {path}")
+    emit(out, args.json, "\n".join(lines))
+    return 0
+
+
+def _text(out: dict[str, Any], result: Any) -> list[str]:
+    lo, hi = out["reach_rate_ci"]
+    cfg = result.config
+
+    def num(x: float | None, unit: str = "") -> str:
+        return "n/a" if x is None else f"{x:.4g}{unit}"
+
+    return [
+        f"runs          {out['runs']}  ({cfg['noise']} noise, amplitude {cfg['amplitude']:g}, "
+        f"{cfg['integrator']} step, dt {cfg['dt']:.4g} s, seed {cfg['seed']})",
+        f"reach rate    {out['reach_rate']:.4f}  (95% CI {lo:.4f}-{hi:.4f})",
+        f"mean time     {num(out['mean_time'], ' s')}  (runs that reach)",
+        f"mean switches {num(out['mean_switches'])}",
+        f"layout        {out['layout']}",
+        f"goal radius   {out['goal_radius']:g} R_min",
+        f"time limit    {out['time_limit']:.4g} s",
+    ]
