@@ -20,6 +20,7 @@ mode order, then ``M`` = DONE and ``M + 1`` = SAFE.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Final
@@ -105,6 +106,12 @@ def observe(pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike) -> Observation:
                        np.where(valid, v, nan), valid)
 
 
+@functools.lru_cache(maxsize=256)
+def _check_once(layout: Layout, schedule: Schedule) -> None:
+    """Partition check on construction (every boundary, a 101 x 721 grid), cached."""
+    check_partition(layout, schedule, n_ratio=101, n_angle=721)
+
+
 @dataclass(frozen=True)
 class Automaton:
     """Guard-based mode selection with terminal and safety modes.
@@ -122,7 +129,8 @@ class Automaton:
     hysteresis : float, optional
         Margin h ≥ 0, rad, by which the previous mode's guard is widened.
     check : bool, optional
-        Run :func:`hybrid.guards.check_partition` on construction.
+        Run :func:`hybrid.guards.check_partition` on construction (at every cell
+        boundary and on a 101 × 721 grid; cached per layout and schedule).
     """
 
     mode_names: tuple[str, ...]
@@ -149,7 +157,7 @@ class Automaton:
         object.__setattr__(self, "goal_radius", radius)
         object.__setattr__(self, "hysteresis", h)
         if self.check:
-            check_partition(self.layout, self.schedule)
+            _check_once(self.layout, self.schedule)
 
     @property
     def done_code(self) -> int:
