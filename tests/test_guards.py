@@ -82,7 +82,7 @@ def test_paper_schedule_boundary_conditions_of_eq19() -> None:
     assert PAPER_SCHEDULE(0.0) == pytest.approx(0.2)
     assert PAPER_SCHEDULE(0.9) == pytest.approx(0.1)
     assert np.allclose(PAPER_SCHEDULE([0.9001, 0.95, 1.0, 1.7]), 0.1)
-    assert PAPER_EXPONENT == pytest.approx(math.log10(2.0))
+    assert math.isclose(PAPER_EXPONENT, math.log10(2.0), rel_tol=1e-12)
 
 
 @settings(max_examples=200, deadline=None)
