@@ -1,0 +1,235 @@
+"""Tests of hybrid.controller: the law's interface, the TOML file and its validation."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import tomli_w
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hybrid.controller import (
+    DEFAULT_FREQUENCIES_HZ,
+    Controller,
+    ModeSpec,
+    load_controller,
+    paper_controller,
+    save_controller,
+)
+from hybrid.guards import LAYOUTS, PAPER_SCHEDULE, KnotSchedule, PowerSchedule
+from hybrid.modes import PAPER_MODES
+
+
+def test_paper_controller_defaults() -> None:
+    ctrl = paper_controller()
+    assert ctrl.mode_names == ("S+", "S-", "R")
+    for mode in PAPER_MODES:
+        spec = ctrl.modes[mode.name]
+        assert (spec.u1, spec.u2) == (mode.u1, mode.u2)
+        assert ctrl.frequency_of(mode.name) == DEFAULT_FREQUENCIES_HZ[mode.name]
+    assert ctrl.sample_time == pytest.approx(1 / 15)
+    assert ctrl.layout.name == "paper"
+    assert ctrl.schedule == PAPER_SCHEDULE
+    assert ctrl.content_hash.startswith("sha256:")
+
+
+def test_paper_controller_overrides() -> None:
+    ctrl = paper_controller(layout="forward", goal_radius=0.5, frequencies={"R": 77.0},
+                            hysteresis=0.02)
+    assert ctrl.mode_names == ("S+", "R")
+    assert ctrl.goal_radius == 0.5 and ctrl.hysteresis == 0.02
+    assert ctrl.frequency_of("R") == 77.0
+    with pytest.raises(ValueError, match="layout"):
+        paper_controller(layout="sideways")
+
+
+def test_frequency_lookup_is_a_bijection() -> None:
+    ctrl = paper_controller()
+    for name in ctrl.mode_names:
+        assert ctrl.mode_of_frequency(ctrl.frequency_of(name)) == name
+    for name in ("DONE", "SAFE", "L"):
+        with pytest.raises(ValueError):
+            ctrl.frequency_of(name)
+    with pytest.raises(ValueError, match="Hz"):
+        ctrl.mode_of_frequency(1234.5)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-30, 30), st.floats(-30, 30), st.floats(-10, 10), st.floats(0.1, 40),
+       st.sampled_from(sorted(LAYOUTS)))
+def test_select_returns_known_names_matching_codes(x, y, th, s0, layout) -> None:
+    ctrl = paper_controller(layout=layout)
+    obs = ctrl.observe([x, y, th], [10.0, 0.0], s0)
+    name = ctrl.select(obs)
+    assert name.shape == ()
+    assert str(name) in (*ctrl.mode_names, "DONE", "SAFE")
+    assert str(name) == ctrl.automaton.names[int(ctrl.select_codes(obs))]
+
+
+def test_select_is_vectorised_and_uses_previous() -> None:
+    ctrl = paper_controller(hysteresis=0.05)
+    poses = np.zeros((2, 4, 3))
+    poses[..., 2] = 0.13        # v = 0.13 > v_t = 0.1, inside v_t + h
+    obs = ctrl.observe(poses, [10.0, 0.0], 10.0)
+    assert ctrl.select(obs).shape == (2, 4)
+    assert set(ctrl.select(obs).ravel()) == {"R"}
+    assert set(ctrl.select(obs, previous=np.full((2, 4), "S+")).ravel()) == {"S+"}
+
+
+def test_threshold_is_the_schedule() -> None:
+    ctrl = paper_controller()
+    r = np.linspace(0, 1.2, 50)
+    assert np.array_equal(ctrl.threshold(r), PAPER_SCHEDULE(r))
+
+
+# ----------------------------------------------------------------- round trip
+
+
+def _evidence() -> tuple[dict[str, Any], ...]:
+    return ({"metric": "reach_rate", "value": 0.9, "ci": [0.85, 0.95], "runs": 100,
+             "source": "test", "conditions": {"noise": "gauss", "amplitude": 0.01,
+                                              "start": [0.0, 0.0, 0.5]}},)
+
+
+def test_round_trip_preserves_everything(tmp_path: Path) -> None:
+    ctrl = paper_controller(layout="rsminus", evidence=_evidence(), rmin_mm=42.5)
+    path = save_controller(ctrl, tmp_path / "sub" / "ctrl.toml")
+    back = load_controller(path)
+    assert back.to_dict() == ctrl.to_dict()
+    assert back.content_hash == ctrl.content_hash
+    assert back.layout == ctrl.layout and back.schedule == ctrl.schedule
+    assert tomllib.loads(path.read_text())["content_hash"] == ctrl.content_hash
+
+
+schedules = st.one_of(
+    st.builds(PowerSchedule, st.floats(0, 1.5), st.floats(0, 1.5), st.floats(0.01, 0.99),
+              st.floats(0, 10)),
+    st.lists(st.floats(0, 1.5), min_size=1, max_size=5).map(
+        lambda vs: KnotSchedule(tuple(i / len(vs) for i in range(len(vs))), tuple(vs))),
+)
+
+
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(sorted(LAYOUTS)), schedules, st.floats(0.01, 5), st.floats(0.001, 2),
+       st.floats(0.1, 1000), st.floats(0, 1.5), st.floats(1, 900))
+def test_round_trip_property(tmp_path: Path, layout, schedule, radius, dt, rmin, h, f) -> None:
+    ctrl = paper_controller(layout=layout, schedule=schedule, goal_radius=radius,
+                            sample_time=dt, rmin_mm=rmin, hysteresis=h,
+                            frequencies={"S+": f, "S-": f + 1.0, "R": f + 2.5})
+    path = save_controller(ctrl, tmp_path / "c.toml")
+    back = load_controller(path)
+    assert back.to_dict() == ctrl.to_dict()
+
+
+def test_hash_depends_on_content() -> None:
+    a = paper_controller()
+    assert paper_controller().content_hash == a.content_hash
+    assert paper_controller(goal_radius=0.3).content_hash != a.content_hash
+    assert paper_controller(layout="rsminus").content_hash != a.content_hash
+
+
+# ------------------------------------------------------------------ bad files
+
+
+def _write(tmp_path: Path, data: dict[str, Any], rehash: bool = True) -> Path:
+    """Write file data; with ``rehash`` the hash is recomputed so only the mutation is wrong."""
+    if rehash:
+        from hybrid.controller import _hash
+
+        content = {k: v for k, v in data.items() if k != "content_hash"}
+        with contextlib.suppress(ValueError):   # NaN/inf cannot be hashed; fields come first
+            data = {**data, "content_hash": _hash(content)}
+    path = tmp_path / "bad.toml"
+    path.write_bytes(tomli_w.dumps(data).encode())
+    return path
+
+
+def _paper_data() -> dict[str, Any]:
+    return paper_controller(evidence=_evidence()).to_dict()
+
+
+MUTATIONS = [
+    ("missing sample_time", lambda d: d.pop("sample_time"), "sample_time"),
+    ("missing modes", lambda d: d.pop("modes"), "modes"),
+    ("unknown top field", lambda d: d.update(speed=3), "speed"),
+    ("schema version", lambda d: d.update(schema_version=2), "schema_version"),
+    ("string radius", lambda d: d.update(goal_radius="big"), "goal_radius"),
+    ("negative radius", lambda d: d.update(goal_radius=-0.1), "goal_radius"),
+    ("nan radius", lambda d: d.update(goal_radius=math.nan), "goal_radius"),
+    ("zero dt", lambda d: d.update(sample_time=0.0), "sample_time"),
+    ("huge rmin", lambda d: d.update(rmin_mm=1e9), "rmin_mm"),
+    ("bool rmin", lambda d: d.update(rmin_mm=True), "rmin_mm"),
+    ("hysteresis", lambda d: d.update(hysteresis=3.0), "hysteresis"),
+    ("empty name", lambda d: d.update(name=""), "name"),
+    ("mode table", lambda d: d["modes"].update(R=5), "modes.R"),
+    ("mode u1 missing", lambda d: d["modes"]["S+"].pop("u1"), r"modes.S\+.u1"),
+    ("mode u2 inf", lambda d: d["modes"]["R"].update(u2=math.inf), "modes.R.u2"),
+    ("mode u1 range", lambda d: d["modes"]["R"].update(u1=100.0), "modes.R.u1"),
+    ("frequency sign", lambda d: d["modes"]["S-"].update(frequency_hz=-10.0),
+     "modes.S-.frequency_hz"),
+    ("frequency clash", lambda d: d["modes"]["S-"].update(frequency_hz=30.0), "frequency_hz"),
+    ("mode extra key", lambda d: d["modes"]["R"].update(voltage=3000), "modes.R.voltage"),
+    ("reserved mode", lambda d: d["modes"].update(DONE={"u1": 0.0, "u2": 0.0,
+                                                        "frequency_hz": 1.0}), "reserved"),
+    ("schedule kind", lambda d: d["schedule"].update(kind="spline"), "schedule.kind"),
+    ("schedule range", lambda d: d["schedule"].update(knee=1.5), "knee"),
+    ("layout unknown mode", lambda d: d["layout"]["guards"][0].update(mode="L"), "layout"),
+    ("layout not a partition", lambda d: d["layout"]["guards"].pop(), "layout"),
+    ("layout bound type", lambda d: d["layout"]["guards"][0]["cells"][0]["lo"].update(pi="x"),
+     r"layout.guards\[0\].cells\[0\]"),
+    ("evidence metric", lambda d: d["evidence"][0].pop("metric"), r"evidence\[0\].metric"),
+    ("evidence ci", lambda d: d["evidence"][0].update(ci=[0.95, 0.99]), r"evidence\[0\].ci"),
+    ("evidence runs", lambda d: d["evidence"][0].update(runs=0), r"evidence\[0\].runs"),
+    ("evidence field", lambda d: d["evidence"][0].update(colour="red"),
+     r"evidence\[0\].colour"),
+    ("evidence condition", lambda d: d["evidence"][0]["conditions"].update(x={"a": 1}),
+     r"evidence\[0\].conditions.x"),
+    ("evidence table", lambda d: d.update(evidence={"a": 1}), "evidence"),
+]
+
+
+@pytest.mark.parametrize("label, mutate, field", MUTATIONS, ids=[m[0] for m in MUTATIONS])
+def test_bad_file_is_rejected_naming_the_field(tmp_path: Path, label, mutate, field) -> None:
+    data = _paper_data()
+    mutate(data)
+    with pytest.raises(ValueError, match=field):
+        load_controller(_write(tmp_path, data))
+
+
+def test_tampered_file_is_rejected(tmp_path: Path) -> None:
+    path = save_controller(paper_controller(), tmp_path / "c.toml")
+    text = path.read_text()
+    edited = re.sub(r"goal_radius = [0-9.]+", "goal_radius = 0.3", text)
+    assert edited != text
+    path.write_text(edited)
+    with pytest.raises(ValueError, match="content_hash"):
+        load_controller(path)
+
+
+def test_missing_hash_and_bad_toml(tmp_path: Path) -> None:
+    data = _paper_data()
+    data.pop("content_hash")
+    with pytest.raises(ValueError, match="content_hash"):
+        load_controller(_write(tmp_path, data, rehash=False))
+    bad = tmp_path / "broken.toml"
+    bad.write_text("schema_version = 1\nname = [unclosed\n")
+    with pytest.raises(ValueError, match="TOML"):
+        load_controller(bad)
+    with pytest.raises(OSError):
+        load_controller(tmp_path / "absent.toml")
+
+
+def test_controller_constructor_validates() -> None:
+    modes = {"S+": ModeSpec("S+", 0.37, 0.0, 30.0)}
+    with pytest.raises(ValueError, match="layout"):
+        Controller(modes, LAYOUTS["paper"], PAPER_SCHEDULE)   # S- and R missing
+    with pytest.raises(ValueError, match="modes"):
+        Controller({"R": ModeSpec("S+", 0.37, 0.0, 30.0)}, LAYOUTS["forward"], PAPER_SCHEDULE)
