@@ -334,7 +334,8 @@ class Cell:
         hi = self.hi.value(vt) + margin
         above = v >= lo if self.lo.closed else v > lo
         below = v <= hi if self.hi.closed else v < hi
-        return above & below & (s_ratio >= self.r_lo) & (s_ratio < self.r_hi)
+        in_range = (s_ratio >= self.r_lo) & ((s_ratio < self.r_hi) | (self.r_hi == math.inf))
+        return above & below & in_range
 
     def to_dict(self) -> dict[str, Any]:
         """Return ``{"lo", "hi", "r_lo", "r_hi"}`` (``r_hi`` omitted when infinite)."""
@@ -584,7 +585,8 @@ def check_partition(layout: Layout, schedule: Schedule, *, n_ratio: int = 401,
     """Check that a layout's guards are mutually exclusive and cover the domain.
 
     The domain is r = s/s0 ∈ [0, ∞), v ∈ (-π, π].  Probes: an ``n_ratio`` × ``n_angle``
-    grid over [0, r_max] × (-π, π], plus, at every probe ratio, every cell bound
+    grid over [0, r_max] × (-π, π] (r_max raised to 1.5 × the largest finite cell
+    limit), the ratio r = ∞, and, at every probe ratio, every cell bound
     evaluated with that ratio's threshold and its floating-point neighbours, and
     ratios at and beside every schedule breakpoint and cell r-limit.  Points outside
     (-π, π] are dropped.
@@ -594,7 +596,9 @@ def check_partition(layout: Layout, schedule: Schedule, *, n_ratio: int = 401,
     PartitionError
         With the first offending point (r, v) and the modes holding it (none for a gap).
     """
-    ratios = _probe_ratios(layout, schedule, n_ratio, r_max)
+    limits = [c.r_hi for g in layout.guards for c in g.cells if math.isfinite(c.r_hi)]
+    r_max = max([r_max, *(1.5 * x for x in limits)])
+    ratios = np.append(_probe_ratios(layout, schedule, n_ratio, r_max), np.inf)
     vt = np.asarray(schedule(ratios), dtype=float)
     angles = _probe_angles(layout, vt, n_angle)
     r = np.broadcast_to(ratios[:, None], angles.shape)

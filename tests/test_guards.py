@@ -271,3 +271,15 @@ def test_layout_from_dict_names_the_field(mutate, field) -> None:
     mutate(data)
     with pytest.raises(ValueError, match=field):
         layout_from_dict(data)
+
+
+def test_partition_check_looks_beyond_large_ratio_limits() -> None:
+    # Every guard ends at r = 5: the default grid stops at 3, the check must still
+    # find the gap for r >= 5 (including r = inf, s0 = 0 with the robot off the goal).
+    guards = tuple(Guard(g.mode, tuple(Cell(c.lo, c.hi, c.r_lo, 5.0) for c in g.cells))
+                   for g in LAYOUTS["paper"].guards)
+    with pytest.raises(PartitionError, match="gap") as info:
+        check_partition(Layout("short", guards), PAPER_SCHEDULE)
+    assert info.value.point[0] >= 5.0
+    infinite = Layout("inf", LAYOUTS["paper"].guards)
+    assert infinite.classify(math.inf, 0.0, 0.1) == 2     # S+ holds r = inf
