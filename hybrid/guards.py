@@ -115,6 +115,8 @@ class Schedule(Protocol):
 
     def breakpoints(self) -> tuple[float, ...]: ...
 
+    def __hash__(self) -> int: ...
+
 
 def _ratio(s_ratio: ArrayLike) -> NDArray[np.float64]:
     r = np.asarray(s_ratio, dtype=float)
