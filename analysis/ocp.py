@@ -101,7 +101,7 @@ _IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "print_time": False,
-    "ipopt.tol": 1e-12,
+    "ipopt.tol": 1e-10,
     "ipopt.constr_viol_tol": 1e-11,
     "ipopt.acceptable_tol": 1e-9,
     "ipopt.acceptable_constr_viol_tol": 1e-9,
@@ -817,24 +817,31 @@ def solve_relaxed(
     for g in range(starts):
         w = np.full((intervals, 3), 1.0 / 3.0) if g == 0 else rng.dirichlet(np.ones(3), intervals)
         starts_w.append(((problem.d + math.pi) * (1.0 + g), w))
-    for sol in warm:
-        starts_w.append(_sample_onto_grid(problem, sol, intervals))
     targets = [0.0] if problem.free_heading else [
         problem.alpha - problem.required_turn() - TWO_PI * k for k in range(2)]
+    jobs = [(target, total, w) for target in targets for total, w in starts_w]
+    for sol in warm:
+        total, w = _sample_onto_grid(problem, sol, intervals)
+        jobs.append((_winding_of(problem, sol, targets), total, w))
     best: RelaxedSolution | None = None
-    for target in targets:
-        for total, w in starts_w:
-            x = _run(nlp, _initial_guess(nlp, problem, transcription, np.array([total]), w),
-                     problem, target)
-            if x is None:
-                continue
-            weights = np.clip(x[1:1 + 3 * intervals].reshape(intervals, 3), 0.0, 1.0)
-            value = float(x[0])
-            if best is None or value < best.value:
-                share = np.minimum(weights[:, 1], weights[:, 2])
-                best = RelaxedSolution(value, weights, value / intervals, float(share.max()),
-                                       transcription.name)
+    for target, total, w in jobs:
+        x = _run(nlp, _initial_guess(nlp, problem, transcription, np.array([total]), w),
+                 problem, target)
+        if x is None:
+            continue
+        weights = np.clip(x[1:1 + 3 * intervals].reshape(intervals, 3), 0.0, 1.0)
+        value = float(x[0])
+        if best is None or value < best.value:
+            share = np.minimum(weights[:, 1], weights[:, 2])
+            best = RelaxedSolution(value, weights, value / intervals, float(share.max()),
+                                   transcription.name)
     return best
+
+
+def _winding_of(problem: OcpProblem, sol: Solution, targets: list[float]) -> float:
+    """The goal-heading target (of ``targets``) closest to where ``sol`` ends."""
+    end = integrate_word(problem, sol.word, sol.durations)[2]
+    return min(targets, key=lambda t: abs(t - end))
 
 
 def _sample_onto_grid(problem: OcpProblem, sol: Solution,
@@ -1046,11 +1053,11 @@ def enumerate_words(
 def solve_unrestricted(
     problem: OcpProblem,
     *,
-    intervals: int = 24,
+    intervals: int = 20,
     max_segments: int = 4,
     relaxed_starts: int = 1,
     word_starts: int = 4,
-    min_dwell: int = 1,
+    min_dwell: int = 2,
     max_switches: int = 4,
     seed: int = 0,
 ) -> UnrestrictedResult:

@@ -136,11 +136,11 @@ class Settings:
     """
 
     objective: Objective = "length"
-    intervals: int = 24
+    intervals: int = 20
     max_segments: int = 4
     word_starts: int = 4
     relaxed_starts: int = 1
-    restricted_starts: int = 4
+    restricted_starts: int = 3
     other_max_segments: int = 3
     seed: int = 0
 
