@@ -1,4 +1,4 @@
-"""Command-line commands of the analysis layer: ``plan``, ``critical``.
+"""Command-line commands of the analysis layer: ``plan``, ``critical``, ``verify`` and more.
 
 Handlers import their numerical modules when they run, so that ``softdubins``
 starts fast; :func:`register` itself imports nothing heavy.
@@ -7,7 +7,9 @@ starts fast; :func:`register` itself imports nothing heavy.
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import sys
 import textwrap
 from typing import Any
 
@@ -92,6 +94,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_json_flag(increase)
     increase.set_defaults(func=_increase)
 
+    verify = _add(
+        subparsers,
+        "verify",
+        "check RS+R/RS-R and the two-segment words against numerical optimal control",
+        """
+        softdubins verify --grid small
+        softdubins verify --grid default --objective length --out verify/ --json
+        softdubins verify --grid small --objective time
+        """,
+    )
+    verify.add_argument("--grid", choices=["small", "default", "fine"], default="default",
+                        help="small: 4x4 angles, d in {1,5}; default: 12x12, d in "
+                             "{1,2,5,10,20}; fine: 24x24, d in {0.5,1,2,5,10,20}")
+    verify.add_argument("--objective", choices=["length", "time"], default="length",
+                        help="what 'optimal' means: path length or driving time")
+    verify.add_argument("--out", metavar="DIR",
+                        help="write report.json, report.md and gap_map.png into DIR")
+    verify.add_argument("--processes", type=int, default=2, help="worker processes (default 2)")
+    add_json_flag(verify)
+    verify.set_defaults(func=_verify)
+
 
 def _plan(args: argparse.Namespace) -> int:
     from hybrid.geometry import Pose
@@ -162,3 +185,62 @@ def _increase(args: argparse.Namespace) -> int:
               for r in rows]
     emit({"rule": args.rule, "rows": rows}, args.json, "\n".join(lines))
     return 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    import os
+
+    # One thread per worker: the solvers' linear algebra gains nothing from threads
+    # on these small problems, and the workers already use every core.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from analysis.verify import Settings, format_claims, run_verification
+
+    if args.processes < 1:
+        raise UsageError(f"--processes must be >= 1, got {args.processes}")
+    report = run_verification(args.grid, Settings(objective=args.objective),
+                              processes=args.processes, progress=_progress_line())
+    print(file=sys.stderr)
+    summary = _finite(report.summary())
+    if args.out:
+        from pathlib import Path
+
+        from analysis.figures import plot_verification_gap, save
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "report.json").write_text(json.dumps(_finite(report.to_dict()), indent=2))
+        (out / "report.md").write_text(report.to_markdown())
+        save(plot_verification_gap(report), out / "gap_map.png")
+    text = "\n".join([report.to_markdown().split("\n## ")[0].strip(), *format_claims(report)])
+    emit(summary, args.json, text)
+    if report.recheck_failures:
+        print(f"softdubins verify: error: {len(report.recheck_failures)} claimed sequences do "
+              "not reach their goal when integrated", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _progress_line() -> Any:
+    """A progress callback writing ``verify: done/total`` to stderr."""
+    tty = sys.stderr.isatty()
+    step = {"next": 0.0}
+
+    def progress(done: int, total: int) -> None:
+        if tty:
+            print(f"\rverify: {done}/{total} cases", end="", file=sys.stderr, flush=True)
+        elif done / total >= step["next"] or done == total:
+            print(f"verify: {done}/{total} cases", file=sys.stderr, flush=True)
+            step["next"] += 0.1
+
+    return progress
+
+
+def _finite(value: Any) -> Any:
+    """Replace non-finite floats by None, recursively, so the JSON stays standard."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value

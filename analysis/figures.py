@@ -18,6 +18,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from analysis.verify import VerificationReport
     from hybrid.planner import Path
     from hybrid.simulate import SimulationResult
 
@@ -27,6 +28,7 @@ __all__ = [
     "plot_free_heading_optimum",
     "plot_path",
     "plot_two_segment_increase",
+    "plot_verification_gap",
     "save",
 ]
 
@@ -239,4 +241,36 @@ def plot_closed_loop(nominal: SimulationResult, campaign: SimulationResult, *,
                           f"reach {campaign.reach_rate:.3f} [{lo:.3f}, {hi:.3f}], "
                           f"N={campaign.runs}", fontsize=9)
     ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def plot_verification_gap(report: VerificationReport) -> Figure:
+    """Map of the gain of the best sequence over RS+R/RS-R, over (α, β), one panel per d.
+
+    Parameters
+    ----------
+    report : analysis.verify.VerificationReport
+        A verification run; the colour is ``closed - best`` in the report's
+        objective (normalised length or s), 0 where the closed form is optimal.
+    """
+    plt = _pyplot()
+    ds = sorted({c.d for c in report.prescribed})
+    fig, axes = plt.subplots(1, len(ds), figsize=(3.2 * len(ds) + 1.0, 3.4), squeeze=False)
+    angles = sorted({c.alpha for c in report.prescribed})
+    step = math.degrees(angles[1] - angles[0]) if len(angles) > 1 else 360.0
+    extent = (-step / 2, math.degrees(angles[-1]) + step / 2,
+              -step / 2, math.degrees(angles[-1]) + step / 2)
+    maps = [report.gap_map(d) for d in ds]
+    top = max((float(np.nanmax(m)) for m in maps if np.isfinite(m).any()), default=1.0) or 1.0
+    image = None
+    for ax, d, gap in zip(axes[0], ds, maps, strict=True):
+        image = ax.imshow(gap, origin="lower", extent=extent, vmin=0.0, vmax=top,
+                          cmap="magma_r", aspect="equal")
+        ax.set_title(f"d = {d:g}")
+        ax.set_xlabel("β (deg)")
+    axes[0][0].set_ylabel("α (deg)")
+    unit = "R_min" if report.settings.objective == "length" else "s"
+    fig.colorbar(image, ax=axes[0].tolist(), label=f"closed form − best ({unit})", shrink=0.8)
+    fig.suptitle(f"Gain of the best mode sequence over min(RS+R, RS−R), "
+                 f"objective {report.settings.objective}")
     return fig
