@@ -1,0 +1,640 @@
+"""Frame sources: cameras, files, folders and a synthetic renderer of the robot.
+
+Every source yields :class:`Frame` objects (a BGR ``uint8`` image, a timestamp in
+seconds and a frame id) through one interface, :class:`FrameSource`:
+
+- :class:`VideoCaptureSource` — an OpenCV ``VideoCapture`` (device index, file, URL);
+- :class:`VideoReplaySource` — a recorded video, timestamps taken from the file;
+- :class:`ImageFolderSource` — a folder of images at a nominal frame rate;
+- :class:`GenICamSource` — a GenICam camera (the paper's Daheng MER2-503) through
+  ``harvesters``, imported only when the source is opened;
+- :class:`SyntheticSource` — frames drawn by :class:`RobotRenderer` from world poses.
+
+Sources are context managers; devices and files are opened in :meth:`FrameSource.open`
+(or ``__enter__``), never in constructors.  :meth:`FrameSource.read` returns ``None``
+when the stream has ended and raises ``OSError`` when the device fails.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hardware.calibration import Calibration
+from hybrid.geometry import check_finite, check_positive
+
+__all__ = [
+    "Frame",
+    "FrameSource",
+    "GenICamSource",
+    "ImageFolderSource",
+    "RenderNoise",
+    "RobotAppearance",
+    "RobotRenderer",
+    "SyntheticSource",
+    "VideoCaptureSource",
+    "VideoReplaySource",
+    "foot_positions",
+    "open_source",
+]
+
+log = logging.getLogger(__name__)
+
+#: A BGR uint8 image (typed loosely: OpenCV returns generic arrays).
+Image = NDArray[Any]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera frame.
+
+    Attributes
+    ----------
+    image : numpy.ndarray, shape (height, width, 3), uint8
+        BGR image; row 0 is the top of the picture (image v axis points down).
+    timestamp : float
+        Acquisition time, s (monotonic clock, or the file's time base).
+    frame_id : int
+        Sequence number, starting at 0 for each opened source.
+    """
+
+    image: Image
+    timestamp: float
+    frame_id: int
+
+
+class FrameSource(ABC):
+    """Common interface of all frame sources (a context manager)."""
+
+    _opened: bool = False
+    _next_id: int = 0
+
+    def __enter__(self) -> FrameSource:
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def __iter__(self) -> Iterator[Frame]:
+        while (frame := self.read()) is not None:
+            yield frame
+
+    @property
+    def is_open(self) -> bool:
+        """Whether :meth:`open` has been called and :meth:`close` has not."""
+        return self._opened
+
+    def open(self) -> None:
+        """Acquire the device or file."""
+        self._open()
+        self._opened = True
+        self._next_id = 0
+
+    def close(self) -> None:
+        """Release the device or file (idempotent)."""
+        if self._opened:
+            self._opened = False
+            self._close()
+
+    def read(self) -> Frame | None:
+        """Return the next frame, or ``None`` at the end of the stream.
+
+        Raises
+        ------
+        RuntimeError
+            If the source is not open.
+        OSError
+            If the device fails.
+        """
+        if not self._opened:
+            raise RuntimeError(f"{type(self).__name__} is not open: use open() or 'with'")
+        got = self._read()
+        if got is None:
+            return None
+        image, stamp = got
+        frame = Frame(image, float(stamp), self._next_id)
+        self._next_id += 1
+        return frame
+
+    @abstractmethod
+    def _open(self) -> None: ...
+
+    @abstractmethod
+    def _close(self) -> None: ...
+
+    @abstractmethod
+    def _read(self) -> tuple[Image, float] | None: ...
+
+
+class VideoCaptureSource(FrameSource):
+    """An OpenCV ``VideoCapture``: a device index, a video file or a stream URL.
+
+    Parameters
+    ----------
+    source : int or str
+        Device index, file path or URL.
+    clock : callable, optional
+        Timestamp source, s (``time.monotonic`` by default).
+    size : tuple of int, optional
+        Requested ``(width, height)`` for devices, px.
+    """
+
+    def __init__(self, source: int | str, *, clock: Callable[[], float] = time.monotonic,
+                 size: tuple[int, int] | None = None) -> None:
+        if not isinstance(source, int | str) or isinstance(source, bool):
+            raise TypeError(f"source must be an int or a str, got {source!r}")
+        self.source = source
+        self.clock = clock
+        self.size = size
+        self._cap: Any = None
+
+    def _open(self) -> None:
+        import cv2
+
+        cap = cv2.VideoCapture(self.source)
+        if not cap.isOpened():
+            cap.release()
+            raise OSError(f"cannot open video source {self.source!r}")
+        if self.size is not None:
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.size[0])
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.size[1])
+        self._cap = cap
+
+    def _close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+    def _stamp(self) -> float:
+        return self.clock()
+
+    def _read(self) -> tuple[Image, float] | None:
+        ok, image = self._cap.read()
+        if not ok or image is None:
+            return None
+        return _as_bgr(image), self._stamp()
+
+
+class VideoReplaySource(VideoCaptureSource):
+    """Replay of a recorded video with the file's own time base.
+
+    Parameters
+    ----------
+    path : str or Path
+        Video file.
+    fps : float, optional
+        Frame rate to assume when the file does not carry timestamps, frames/s.
+    realtime : bool, optional
+        Pace the frames at their recorded rate (sleeping between them).
+    """
+
+    def __init__(self, path: str | Path, *, fps: float | None = None,
+                 realtime: bool = False) -> None:
+        super().__init__(str(path))
+        self.fps = None if fps is None else check_positive("fps", fps)
+        self.realtime = realtime
+        self._t0: float | None = None
+
+    def _open(self) -> None:
+        if not Path(str(self.source)).is_file():
+            raise OSError(f"video file {self.source!r} does not exist")
+        super()._open()
+        self._t0 = None
+
+    def _stamp(self) -> float:
+        import cv2
+
+        if self.fps is not None:
+            stamp = self._next_id / self.fps
+        else:
+            stamp = float(self._cap.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0
+            if not math.isfinite(stamp) or (stamp <= 0.0 and self._next_id > 0):
+                native = float(self._cap.get(cv2.CAP_PROP_FPS)) or 15.0
+                stamp = self._next_id / native
+        if self.realtime:
+            now = time.monotonic()
+            if self._t0 is None:
+                self._t0 = now - stamp
+            delay = self._t0 + stamp - now
+            if delay > 0:
+                time.sleep(delay)
+        return stamp
+
+
+class ImageFolderSource(FrameSource):
+    """The images of a folder, in name order, at a nominal frame rate.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Directory of images.
+    pattern : str, optional
+        Glob of the files to use.
+    fps : float, optional
+        Nominal frame rate for the timestamps (frame_id / fps), frames/s.
+    """
+
+    def __init__(self, folder: str | Path, *, pattern: str = "*.png", fps: float = 15.0) -> None:
+        self.folder = Path(folder)
+        self.pattern = pattern
+        self.fps = check_positive("fps", fps)
+        self._files: list[Path] = []
+
+    def _open(self) -> None:
+        if not self.folder.is_dir():
+            raise OSError(f"image folder {str(self.folder)!r} does not exist")
+        self._files = sorted(self.folder.glob(self.pattern))
+        if not self._files:
+            raise OSError(f"no {self.pattern!r} images in {str(self.folder)!r}")
+
+    def _close(self) -> None:
+        self._files = []
+
+    def _read(self) -> tuple[Image, float] | None:
+        import cv2
+
+        if self._next_id >= len(self._files):
+            return None
+        path = self._files[self._next_id]
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise OSError(f"cannot read image {str(path)!r}")
+        return image, self._next_id / self.fps
+
+
+class GenICamSource(FrameSource):
+    """A GenICam camera through ``harvesters`` (optional dependency).
+
+    Parameters
+    ----------
+    cti_file : str or Path
+        The GenTL producer (``.cti``) of the camera vendor.
+    serial : str, optional
+        Serial number of the camera; the first camera found when omitted.
+    timeout_s : float, optional
+        Time to wait for one frame, s.
+    clock : callable, optional
+        Timestamp source, s.
+    """
+
+    def __init__(self, cti_file: str | Path, *, serial: str | None = None,
+                 timeout_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
+        self.cti_file = Path(cti_file)
+        self.serial = serial
+        self.timeout_s = check_positive("timeout_s", timeout_s)
+        self.clock = clock
+        self._harvester: Any = None
+        self._acquirer: Any = None
+
+    def _open(self) -> None:
+        try:
+            from harvesters.core import Harvester
+        except ImportError:
+            raise RuntimeError("GenICam cameras need the optional package 'harvesters' "
+                               "(pip install harvesters)") from None
+        harvester = Harvester()
+        harvester.add_file(str(self.cti_file))
+        harvester.update()
+        selector = {"serial_number": self.serial} if self.serial else 0
+        try:
+            self._acquirer = harvester.create(selector)
+            self._acquirer.start()
+        except Exception as exc:
+            harvester.reset()
+            raise OSError(f"cannot open GenICam camera: {exc}") from exc
+        self._harvester = harvester
+
+    def _close(self) -> None:
+        if self._acquirer is not None:
+            self._acquirer.stop()
+            self._acquirer.destroy()
+            self._acquirer = None
+        if self._harvester is not None:
+            self._harvester.reset()
+            self._harvester = None
+
+    def _read(self) -> tuple[Image, float] | None:
+        import cv2
+
+        with self._acquirer.fetch(timeout=self.timeout_s) as buffer:
+            comp = buffer.payload.components[0]
+            data = np.asarray(comp.data).reshape(comp.height, comp.width, -1).copy()
+            fmt = str(comp.data_format)
+        stamp = self.clock()
+        if data.shape[2] == 1 and fmt.startswith("Bayer"):
+            code = {"BayerRG8": cv2.COLOR_BayerRG2BGR, "BayerGR8": cv2.COLOR_BayerGR2BGR,
+                    "BayerBG8": cv2.COLOR_BayerBG2BGR, "BayerGB8": cv2.COLOR_BayerGB2BGR}[fmt]
+            return cv2.cvtColor(data[:, :, 0], code), stamp
+        if fmt.startswith("RGB"):
+            return cv2.cvtColor(data, cv2.COLOR_RGB2BGR), stamp
+        return _as_bgr(data), stamp
+
+
+def _as_bgr(image: NDArray[Any]) -> Image:
+    import cv2
+
+    if image.ndim == 2 or image.shape[2] == 1:
+        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    return np.ascontiguousarray(image[:, :, :3], dtype=np.uint8)
+
+
+# --------------------------------------------------------------------- synthetic renderer
+
+
+@dataclass(frozen=True)
+class RobotAppearance:
+    """What the robot looks like from above.
+
+    Parameters
+    ----------
+    foot_spacing_mm : float
+        Distance between the centres of the back and front feet, mm.
+    foot_radius_mm : float
+        Radius of each (disc-shaped) foot marker, mm.
+    front_bgr, back_bgr : tuple of int
+        Marker colours (BGR); the defaults are red (front) and blue (back).
+    floor_bgr : tuple of int
+        Floor colour (BGR), of low saturation.
+    body_bgr : tuple of int
+        Colour of the actuator body between the feet (BGR).
+    """
+
+    foot_spacing_mm: float = 24.0
+    foot_radius_mm: float = 5.0
+    front_bgr: tuple[int, int, int] = (40, 40, 210)
+    back_bgr: tuple[int, int, int] = (200, 110, 30)
+    floor_bgr: tuple[int, int, int] = (165, 170, 172)
+    body_bgr: tuple[int, int, int] = (70, 70, 70)
+
+    def __post_init__(self) -> None:
+        check_positive("foot_spacing_mm", self.foot_spacing_mm)
+        check_positive("foot_radius_mm", self.foot_radius_mm)
+        if 2 * self.foot_radius_mm >= self.foot_spacing_mm:
+            raise ValueError("the feet overlap: need 2 * foot_radius_mm < foot_spacing_mm")
+
+
+@dataclass(frozen=True)
+class RenderNoise:
+    """Imaging defects of the synthetic camera.
+
+    Parameters
+    ----------
+    pixel_sigma : float
+        Standard deviation of additive per-pixel Gaussian noise, grey levels.
+    gain_jitter : float
+        Frame-to-frame brightness gain drawn uniformly in ``1 ± gain_jitter``.
+    gradient : float
+        Relative strength of a fixed illumination gradient across the image.
+    blur_sigma_px : float
+        Gaussian blur (motion/defocus) standard deviation, px (0: none).
+    occlusion : str or None
+        ``None``, ``"front"``, ``"back"`` or ``"both"``: cover these feet.
+    """
+
+    pixel_sigma: float = 4.0
+    gain_jitter: float = 0.08
+    gradient: float = 0.15
+    blur_sigma_px: float = 0.0
+    occlusion: str | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("pixel_sigma", "gain_jitter", "gradient", "blur_sigma_px"):
+            value = float(check_finite(name, getattr(self, name)))
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if self.gain_jitter >= 1 or self.gradient >= 1:
+            raise ValueError("gain_jitter and gradient must be < 1")
+        if self.occlusion not in (None, "front", "back", "both"):
+            raise ValueError(f"occlusion must be None, 'front', 'back' or 'both', "
+                             f"got {self.occlusion!r}")
+
+
+def foot_positions(pose_mm: ArrayLike, spacing_mm: float) -> tuple[NDArray[np.float64],
+                                                                   NDArray[np.float64]]:
+    """Front and back foot centres of a pose (the pose is their midpoint).
+
+    Parameters
+    ----------
+    pose_mm : array_like, shape (..., 3)
+        ``[x, y, theta]``: mm, mm, rad, world frame.
+    spacing_mm : float
+        Distance between the feet, mm.
+
+    Returns
+    -------
+    front, back : numpy.ndarray, shape (..., 2)
+        World positions, mm.
+    """
+    pose = check_finite("pose_mm", pose_mm)
+    half = 0.5 * check_positive("spacing_mm", spacing_mm)
+    offset = half * np.stack([np.cos(pose[..., 2]), np.sin(pose[..., 2])], axis=-1)
+    return pose[..., :2] + offset, pose[..., :2] - offset
+
+
+@dataclass
+class RobotRenderer:
+    """Draws the robot seen from above through a calibration.
+
+    Parameters
+    ----------
+    calibration : Calibration
+        Pixel ↔ world map; the image size is taken from it.  Lens distortion is
+        not simulated (the picture is the undistorted pinhole image).
+    appearance : RobotAppearance, optional
+    noise : RenderNoise, optional
+    noise_seed : int, optional
+        Seed of the pixel-noise pool; each frame reads it at an offset drawn from the
+        ``rng`` passed to :meth:`render`.
+    """
+
+    calibration: Calibration
+    appearance: RobotAppearance = field(default_factory=RobotAppearance)
+    noise: RenderNoise = field(default_factory=RenderNoise)
+    noise_seed: int = 0
+    _floor: Image | None = field(default=None, init=False, repr=False)
+    _pool: tuple[Image, Image] | None = field(default=None, init=False, repr=False)
+
+    def _background(self) -> Image:
+        if self._floor is None:
+            w, h = self.calibration.image_size
+            yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+            shade = 1.0 - self.noise.gradient * (0.6 * xx / w + 0.4 * yy / h)
+            floor = np.asarray(self.appearance.floor_bgr, np.float32)
+            self._floor = np.clip(shade[..., None] * floor, 0, 255).astype(np.uint8)
+        return self._floor
+
+    def _noise_pool(self) -> tuple[Image, Image]:
+        # Gaussian pixel noise drawn once (from noise_seed) and read at a random offset
+        # per frame: fast enough for full-resolution frames, and split into the
+        # positive and negative parts so that saturating uint8 adds apply it.
+        if self._pool is None:
+            w, h = self.calibration.image_size
+            gen = np.random.default_rng(self.noise_seed)
+            size = w * h * 3 + _POOL_SLACK
+            values = np.rint(gen.standard_normal(size, dtype=np.float32) * self.noise.pixel_sigma)
+            values = np.clip(values, -255, 255)
+            self._pool = (np.maximum(values, 0).astype(np.uint8),
+                          np.maximum(-values, 0).astype(np.uint8))
+        return self._pool
+
+    def render(self, pose_mm: ArrayLike, rng: np.random.Generator | int | None = None,
+               occlusion: str | None = None) -> Image:
+        """Render one frame of the robot at a world pose.
+
+        Parameters
+        ----------
+        pose_mm : array_like, shape (3,)
+            ``[x, y, theta]`` in the world frame: mm, mm, rad (CCW).
+        rng : numpy.random.Generator or int, optional
+            Source of the imaging noise (a seed or a Generator).
+        occlusion : str, optional
+            Overrides ``noise.occlusion`` for this frame.
+
+        Returns
+        -------
+        numpy.ndarray, shape (height, width, 3), uint8
+            BGR image.
+        """
+        import cv2
+
+        pose = check_finite("pose_mm", pose_mm)
+        if pose.shape != (3,):
+            raise ValueError(f"pose_mm must have 3 elements, got shape {pose.shape}")
+        gen = np.random.default_rng(rng)
+        app = self.appearance
+        front, back = foot_positions(pose, app.foot_spacing_mm)
+        cal = self.calibration
+        fp, bp = cal.world_to_pixel(front), cal.world_to_pixel(back)
+        radius_px = app.foot_radius_mm / cal.mm_per_pixel(0.5 * (fp + bp))
+        canvas = self._background().copy()
+        shift = 4
+        scale = 1 << shift
+
+        def fixed(p: NDArray[np.float64]) -> tuple[int, int]:
+            return round(p[0] * scale), round(p[1] * scale)
+
+        cv2.line(canvas, fixed(bp), fixed(fp), app.body_bgr, max(1, int(radius_px)),
+                 cv2.LINE_AA, shift)
+        r = round(radius_px * scale)
+        cv2.circle(canvas, fixed(bp), r, app.back_bgr, -1, cv2.LINE_AA, shift)
+        cv2.circle(canvas, fixed(fp), r, app.front_bgr, -1, cv2.LINE_AA, shift)
+        hidden = self.noise.occlusion if occlusion is None else occlusion
+        if hidden not in (None, "front", "back", "both"):
+            raise ValueError(f"occlusion must be None, 'front', 'back' or 'both', got {hidden!r}")
+        for name, centre in (("front", fp), ("back", bp)):
+            if hidden in (name, "both"):
+                cover = round(1.6 * radius_px * scale)
+                cv2.circle(canvas, fixed(centre), cover, (60, 60, 60), -1, cv2.LINE_AA, shift)
+        return self._degrade(canvas, gen)
+
+    def _degrade(self, canvas: Image, gen: np.random.Generator) -> Image:
+        import cv2
+
+        noise = self.noise
+        if noise.blur_sigma_px > 0:
+            canvas = cv2.GaussianBlur(canvas, (0, 0), noise.blur_sigma_px)
+        if noise.gain_jitter > 0:
+            gain = 1.0 + gen.uniform(-noise.gain_jitter, noise.gain_jitter)
+            canvas = cv2.convertScaleAbs(canvas, alpha=gain)
+        if noise.pixel_sigma > 0:
+            plus, minus = self._noise_pool()
+            start = int(gen.integers(0, _POOL_SLACK))
+            n = canvas.size
+            canvas = cv2.add(canvas, plus[start:start + n].reshape(canvas.shape))
+            canvas = cv2.subtract(canvas, minus[start:start + n].reshape(canvas.shape))
+        return np.asarray(canvas, dtype=np.uint8)
+
+
+#: Number of distinct per-frame offsets into the pixel-noise pool.
+_POOL_SLACK = 1 << 16
+
+
+class SyntheticSource(FrameSource):
+    """Frames rendered from a pose that a callable provides at each frame time.
+
+    Parameters
+    ----------
+    renderer : RobotRenderer
+    pose_at : callable or sequence
+        ``pose_at(t, frame_id) -> [x, y, theta]`` (mm, mm, rad, world frame), or a
+        sequence of such poses (the stream ends after the last).
+    dt : float, optional
+        Frame period, s (timestamps are ``frame_id * dt``).
+    seed : int or numpy.random.Generator, optional
+        Imaging noise source.
+    occlusion_at : callable, optional
+        ``occlusion_at(t, frame_id) -> None | "front" | "back" | "both"``.
+    max_frames : int, optional
+        End the stream after this many frames.
+    """
+
+    def __init__(self, renderer: RobotRenderer,
+                 pose_at: Callable[[float, int], ArrayLike] | Sequence[ArrayLike], *,
+                 dt: float = 1.0 / 15.0, seed: np.random.Generator | int | None = 0,
+                 occlusion_at: Callable[[float, int], str | None] | None = None,
+                 max_frames: int | None = None) -> None:
+        self.renderer = renderer
+        self.pose_at = pose_at
+        self.dt = check_positive("dt", dt)
+        self.seed = seed
+        self.occlusion_at = occlusion_at
+        self.max_frames = max_frames
+        self.truth: NDArray[np.float64] | None = None
+        self._rng: np.random.Generator | None = None
+
+    def _open(self) -> None:
+        self._rng = np.random.default_rng(self.seed)
+
+    def _close(self) -> None:
+        self._rng = None
+
+    def _read(self) -> tuple[Image, float] | None:
+        k = self._next_id
+        if self.max_frames is not None and k >= self.max_frames:
+            return None
+        t = k * self.dt
+        if callable(self.pose_at):
+            pose = self.pose_at(t, k)
+        else:
+            if k >= len(self.pose_at):
+                return None
+            pose = self.pose_at[k]
+        if pose is None:
+            return None
+        self.truth = check_finite("pose", pose).copy()
+        occ = self.occlusion_at(t, k) if self.occlusion_at is not None else None
+        return self.renderer.render(self.truth, self._rng, occlusion=occ), t
+
+
+def open_source(spec: str) -> FrameSource:
+    """Build (without opening) a frame source from a command-line string.
+
+    ``"0"`` (a device index), ``"genicam:/path/producer.cti"``, a directory of
+    images, a video file, or a stream URL.
+    """
+    if not isinstance(spec, str) or not spec:
+        raise ValueError(f"camera source must be a non-empty string, got {spec!r}")
+    if spec.isdigit():
+        return VideoCaptureSource(int(spec))
+    if spec.startswith("genicam:"):
+        return GenICamSource(spec.removeprefix("genicam:"))
+    path = Path(spec)
+    if path.is_dir():
+        return ImageFolderSource(path)
+    if path.is_file():
+        return VideoReplaySource(path)
+    if "://" in spec:
+        return VideoCaptureSource(spec)
+    raise ValueError(f"camera source {spec!r} is not a device index, folder, file or URL")

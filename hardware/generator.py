@@ -1,0 +1,431 @@
+"""Driver of the RIGOL DG822 function generator that drives the HV amplifier.
+
+The generator's channel 1 feeds a kilovolt amplifier whose input is high impedance.
+The driver makes the instrument safe before anything else and keeps it so:
+
+1. ``*IDN?`` must name a DG822 (or a listed compatible model), else nothing is sent;
+2. ``*RST`` and ``*CLS``; the output is switched OFF and read back;
+3. the output load is set to high impedance (``:OUTP1:LOAD INF``) and **read back**
+   (at the 50 Ω default the real output voltage is double the programmed one);
+4. the voltage limits are set and enabled, the waveform set to a sine of the
+   configured amplitude and offset;
+5. frequencies are accepted only from the configured set of mode frequencies.
+
+Every setting is followed by a read-back and a check of the SCPI error queue
+(``:SYST:ERR?``).  Any failure raises :class:`GeneratorError` (or its subclass
+:class:`GeneratorTimeout`).  :meth:`DG822.shutdown` switches the output off, is
+idempotent and never raises.  The port is opened in :meth:`DG822.connect` (or
+``__enter__``), never in the constructor.
+
+Commands are those of the RIGOL DG800 programming guide (``:SOURce1:FREQuency``,
+``:SOURce1:VOLTage``, ``:SOURce1:VOLTage:OFFSet``, ``:OUTPut1:LOAD``,
+``:OUTPut1:VOLLimit``, ``:OUTPut1[:STATe]``, ``:SYSTem:ERRor?``), in short form.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import resources
+from types import TracebackType
+from typing import Any, Protocol
+
+from hybrid.geometry import check_finite, check_positive
+
+__all__ = [
+    "DG822",
+    "SIM_RESOURCE",
+    "GeneratorConfig",
+    "GeneratorError",
+    "GeneratorTimeout",
+    "sim_backend",
+]
+
+log = logging.getLogger(__name__)
+
+#: Resource name of the simulated instrument in ``dg822.yaml``.
+SIM_RESOURCE = "USB0::0x1AB1::0x0643::DG8A000000001::INSTR"
+
+#: Models accepted by the ``*IDN?`` check.
+ACCEPTED_MODELS = ("DG822",)
+
+#: Relative tolerance of frequency and voltage read-backs.
+READBACK_RTOL = 1e-6
+
+#: A load read-back at or above this value means high impedance (the DG800 answers
+#: 9.900000E+37 for INFinity), ohms.
+HIGH_Z_OHMS = 9.0e37
+
+_MAX_ERRORS = 32
+
+
+class GeneratorError(RuntimeError):
+    """The instrument refused a setting, reported an error or read back wrongly."""
+
+
+class GeneratorTimeout(GeneratorError):  # noqa: N818 - reads better than TimeoutError
+    """The instrument did not answer in time."""
+
+
+class Resource(Protocol):
+    """The part of a pyvisa message-based resource the driver uses."""
+
+    timeout: Any
+    read_termination: Any
+    write_termination: Any
+
+    def write(self, message: str) -> Any: ...
+
+    def query(self, message: str) -> str: ...
+
+    def close(self) -> None: ...
+
+
+class ResourceManagerLike(Protocol):
+    """The part of ``pyvisa.ResourceManager`` the driver uses."""
+
+    def open_resource(self, resource_name: str, **kwargs: Any) -> Any: ...
+
+
+def sim_backend() -> str:
+    """The pyvisa backend string of the simulated DG822 shipped with the package."""
+    path = resources.files("hardware").joinpath("dg822.yaml")
+    return f"{path}@sim"
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Fixed electrical settings of the drive signal.
+
+    Parameters
+    ----------
+    frequencies_hz : sequence of float
+        The only frequencies the generator may be set to (one per mode), Hz.
+    amplitude_vpp : float
+        Sine amplitude, volts peak-to-peak at the generator output (high-Z load).
+    offset_v : float
+        DC offset, V.
+    limit_v : float
+        Voltage limit: the output is clamped to ``[-limit_v, +limit_v]`` by the
+        instrument, V.  The sine's extremes must lie inside it.
+    timeout_s : float
+        I/O timeout, s.
+    """
+
+    frequencies_hz: tuple[float, ...]
+    amplitude_vpp: float = 2.0
+    offset_v: float = 0.0
+    limit_v: float = 5.0
+    timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        freqs = tuple(float(f) for f in check_finite("frequencies_hz", self.frequencies_hz).ravel())
+        if not freqs:
+            raise ValueError("frequencies_hz must list at least one frequency")
+        for f in freqs:
+            if not 0.0 < f <= 25e6:
+                raise ValueError(f"frequencies_hz must be in (0, 25e6] Hz, got {f!r}")
+            if round(f, 6) != f:
+                raise ValueError(f"frequencies_hz must have µHz resolution (6 decimals), got {f!r}")
+        object.__setattr__(self, "frequencies_hz", freqs)
+        amp = check_positive("amplitude_vpp", self.amplitude_vpp)
+        offset = float(check_finite("offset_v", self.offset_v))
+        limit = check_positive("limit_v", self.limit_v)
+        if limit > 10.0:
+            raise ValueError(f"limit_v must be <= 10 V (DG822 high-Z range), got {limit!r}")
+        if abs(offset) + amp / 2.0 > limit:
+            raise ValueError(f"the sine (amplitude_vpp={amp}, offset_v={offset}) exceeds "
+                             f"limit_v={limit}")
+        check_positive("timeout_s", self.timeout_s)
+
+    def allows(self, hz: float) -> bool:
+        """Whether ``hz`` is one of the configured frequencies."""
+        return any(math.isclose(hz, f, rel_tol=1e-12, abs_tol=0.0) for f in self.frequencies_hz)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the settings as a dictionary."""
+        return {
+            "frequencies_hz": list(self.frequencies_hz),
+            "amplitude_vpp": self.amplitude_vpp,
+            "offset_v": self.offset_v,
+            "limit_v": self.limit_v,
+            "timeout_s": self.timeout_s,
+        }
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        return float(text.strip())
+    except ValueError:
+        raise GeneratorError(f"{what}: cannot parse instrument reply {text!r}") from None
+
+
+class DG822:
+    """A RIGOL DG822 channel 1 as the robot's drive.
+
+    Parameters
+    ----------
+    resource_name : str
+        VISA resource, e.g. ``"USB0::0x1AB1::0x0643::DG8A...::INSTR"`` (the
+        simulated one by default).
+    config : GeneratorConfig
+        Fixed amplitude, offset, limits and the allowed frequencies.
+    resource_manager : object, optional
+        Anything with ``open_resource(name, **kwargs)``; when omitted, a
+        ``pyvisa.ResourceManager(backend)`` is made in :meth:`connect`.
+    backend : str, optional
+        pyvisa backend when ``resource_manager`` is omitted (the simulated DG822 by
+        default; ``"@py"`` or ``""`` for real hardware).
+    """
+
+    def __init__(self, config: GeneratorConfig, resource_name: str = SIM_RESOURCE, *,
+                 resource_manager: ResourceManagerLike | None = None,
+                 backend: str | None = None) -> None:
+        if not isinstance(config, GeneratorConfig):
+            raise TypeError(f"config must be a GeneratorConfig, got {type(config).__name__}")
+        if not isinstance(resource_name, str) or not resource_name:
+            raise ValueError(f"resource_name must be a non-empty string, got {resource_name!r}")
+        self.config = config
+        self.resource_name = resource_name
+        self._rm = resource_manager
+        self._backend = backend
+        self._res: Resource | None = None
+        self._safe_to_drive = False
+        self._frequency: float | None = None
+        self.idn: str | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def __enter__(self) -> DG822:
+        self.connect()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.shutdown()
+
+    @property
+    def connected(self) -> bool:
+        """Whether the port is open and the instrument passed its set-up."""
+        return self._res is not None and self._safe_to_drive
+
+    @property
+    def frequency_hz(self) -> float | None:
+        """The last frequency set and read back, Hz."""
+        return self._frequency
+
+    def connect(self) -> None:
+        """Open the port, identify the instrument and put it in a safe, known state.
+
+        Raises
+        ------
+        GeneratorError
+            On a wrong model, a refused setting, a wrong read-back or a timeout; the
+            port is closed again (after switching the output off if the instrument
+            was identified).
+        """
+        if self._res is not None:
+            raise GeneratorError("already connected")
+        rm = self._rm
+        if rm is None:
+            import pyvisa
+
+            rm = pyvisa.ResourceManager(sim_backend() if self._backend is None else self._backend)
+        try:
+            res: Any = rm.open_resource(self.resource_name)
+        except Exception as exc:
+            raise GeneratorError(f"cannot open {self.resource_name!r}: {exc}") from exc
+        res.read_termination = "\n"
+        res.write_termination = "\n"
+        res.timeout = int(self.config.timeout_s * 1000)
+        self._res = res
+        try:
+            self._identify()
+        except BaseException:
+            self._close()
+            raise
+        try:
+            self._setup()
+        except BaseException:
+            self.shutdown()
+            raise
+        self._safe_to_drive = True
+        log.info("DG822 ready: %s", self.idn)
+
+    def _identify(self) -> None:
+        idn = self._query("*IDN?")
+        fields = [f.strip() for f in idn.split(",")]
+        if len(fields) < 2 or fields[0].upper() != "RIGOL TECHNOLOGIES" \
+                or fields[1].upper() not in ACCEPTED_MODELS:
+            raise GeneratorError(f"instrument is not a RIGOL {'/'.join(ACCEPTED_MODELS)}: "
+                                 f"*IDN? answered {idn!r}")
+        self.idn = idn
+
+    def _setup(self) -> None:
+        cfg = self.config
+        self._write("*RST")
+        self._write("*CLS")
+        self._check_errors("*RST/*CLS")
+        self.disable_output()
+        self._write(":OUTP1:LOAD INF")
+        self._check_errors(":OUTP1:LOAD INF")
+        if not self.load_is_high_z():
+            raise GeneratorError("output load did not read back as high impedance")
+        self._set_number(":OUTP1:VOLL:HIGH", cfg.limit_v, "V")
+        self._set_number(":OUTP1:VOLL:LOW", -cfg.limit_v, "V")
+        self._set_text(":OUTP1:VOLL", "ON")
+        self._set_text(":SOUR1:FUNC", "SIN")
+        self._set_number(":SOUR1:VOLT", cfg.amplitude_vpp, "Vpp")
+        self._set_number(":SOUR1:VOLT:OFFS", cfg.offset_v, "V")
+        self._frequency = None
+        self.set_frequency(cfg.frequencies_hz[0])
+
+    def shutdown(self) -> None:
+        """Switch the output OFF and close the port.  Idempotent; never raises."""
+        self._safe_to_drive = False
+        if self._res is None:
+            return
+        try:
+            self._write(":OUTP1 OFF")
+            state = self._query(":OUTP1?").strip().upper()
+            if state not in ("OFF", "0"):
+                log.error("DG822 output reads %r after OFF", state)
+        except Exception as exc:  # shutdown must never raise
+            log.error("DG822 shutdown: could not confirm output OFF: %s", exc)
+        finally:
+            self._close()
+
+    def _close(self) -> None:
+        res, self._res = self._res, None
+        if res is not None:
+            try:
+                res.close()
+            except Exception as exc:
+                log.warning("DG822: closing the port failed: %s", exc)
+
+    # ------------------------------------------------------------------ commands
+
+    def set_frequency(self, hz: float) -> None:
+        """Set the sine frequency to one of the configured mode frequencies.
+
+        Parameters
+        ----------
+        hz : float
+            Frequency, Hz; must be in ``config.frequencies_hz``.
+
+        Raises
+        ------
+        ValueError
+            If ``hz`` is not an allowed frequency (nothing is sent).
+        GeneratorError
+            If the instrument refuses it or reads back another value.
+        """
+        hz = float(check_finite("hz", hz))
+        if not self.config.allows(hz):
+            raise ValueError(f"hz={hz!r} is not one of the mode frequencies "
+                             f"{self.config.frequencies_hz}")
+        self._set_number(":SOUR1:FREQ", hz, "Hz")
+        self._frequency = hz
+
+    def enable_output(self) -> None:
+        """Switch the output ON (only after a complete, successful :meth:`connect`)."""
+        if not self.connected:
+            raise GeneratorError("refusing to enable the output: the instrument is not set up")
+        if not self.load_is_high_z():
+            raise GeneratorError("refusing to enable the output: load is not high impedance")
+        self._set_text(":OUTP1", "ON")
+
+    def disable_output(self) -> None:
+        """Switch the output OFF and confirm it (raises if it cannot be confirmed)."""
+        self._set_text(":OUTP1", "OFF")
+
+    def output_enabled(self) -> bool:
+        """Query the output state."""
+        state = self._query(":OUTP1?").strip().upper()
+        if state in ("ON", "1"):
+            return True
+        if state in ("OFF", "0"):
+            return False
+        raise GeneratorError(f":OUTP1? answered {state!r}")
+
+    def load_is_high_z(self) -> bool:
+        """Query the output load setting: is it high impedance?"""
+        text = self._query(":OUTP1:LOAD?").strip().upper()
+        if text in ("INF", "INFINITY", "HIGHZ"):
+            return True
+        return _number(text, ":OUTP1:LOAD?") >= HIGH_Z_OHMS
+
+    def errors(self) -> list[str]:
+        """Drain the error queue; returns the non-zero entries."""
+        found: list[str] = []
+        for _ in range(_MAX_ERRORS):
+            reply = self._query(":SYST:ERR?").strip()
+            code = reply.split(",", 1)[0].strip().lstrip("+")
+            try:
+                if int(code) == 0:
+                    return found
+            except ValueError:
+                raise GeneratorError(f":SYST:ERR? answered {reply!r}") from None
+            found.append(reply)
+        raise GeneratorError(f"error queue does not empty: {found[:3]}")
+
+    # ------------------------------------------------------------------ helpers
+
+    def _check_errors(self, after: str) -> None:
+        errs = self.errors()
+        if errs:
+            raise GeneratorError(f"instrument reported after {after}: {'; '.join(errs)}")
+
+    def _set_number(self, header: str, value: float, unit: str) -> None:
+        self._write(f"{header} {value:.6f}")
+        self._check_errors(f"{header} {value}")
+        back = _number(self._query(f"{header}?"), f"{header}?")
+        if not math.isclose(back, value, rel_tol=READBACK_RTOL, abs_tol=1e-9):
+            raise GeneratorError(f"{header} read back {back} {unit}, expected {value} {unit}")
+
+    def _set_text(self, header: str, value: str) -> None:
+        self._write(f"{header} {value}")
+        self._check_errors(f"{header} {value}")
+        back = self._query(f"{header}?").strip().upper()
+        aliases = {"ON": ("ON", "1"), "OFF": ("OFF", "0")}.get(value, (value,))
+        if back not in aliases:
+            raise GeneratorError(f"{header} read back {back!r}, expected {value!r}")
+
+    def _io(self, action: str, message: str) -> Any:
+        if self._res is None:
+            raise GeneratorError("not connected")
+        try:
+            return getattr(self._res, action)(message)
+        except Exception as exc:
+            if _is_timeout(exc):
+                raise GeneratorTimeout(f"timeout on {message!r}") from exc
+            raise GeneratorError(f"I/O error on {message!r}: {exc}") from exc
+
+    def _write(self, message: str) -> None:
+        log.debug("DG822 <- %s", message)
+        self._io("write", message)
+
+    def _query(self, message: str) -> str:
+        reply = str(self._io("query", message))
+        log.debug("DG822 %s -> %s", message, reply)
+        return reply
+
+
+def _is_timeout(exc: BaseException) -> bool:
+    try:
+        from pyvisa import constants, errors
+    except ImportError:  # pragma: no cover
+        return isinstance(exc, TimeoutError)
+    if isinstance(exc, errors.VisaIOError):
+        return bool(exc.error_code == constants.StatusCode.error_timeout)
+    return isinstance(exc, TimeoutError)
+
+
+def frequencies_from(values: Sequence[float]) -> tuple[float, ...]:
+    """Validate a list of mode frequencies, Hz (finite, > 0, distinct)."""
+    freqs = tuple(float(v) for v in check_finite("frequencies", values).ravel())
+    if len(set(freqs)) != len(freqs):
+        raise ValueError(f"mode frequencies must be distinct, got {freqs}")
+    return freqs

@@ -1,0 +1,227 @@
+"""Tests of hardware.generator: exact protocol replay, the pyvisa-sim DG822, safety."""
+
+from __future__ import annotations
+
+import pytest
+from pyvisa import constants, errors
+
+from hardware.generator import (
+    DG822,
+    SIM_RESOURCE,
+    GeneratorConfig,
+    GeneratorError,
+    GeneratorTimeout,
+    sim_backend,
+)
+
+IDN = "Rigol Technologies,DG822,DG8A000000001,00.02.05.00.00"
+OK = '0,"No error"'
+CONFIG = GeneratorConfig(frequencies_hz=(12.0, 30.0, 58.5), amplitude_vpp=4.0,
+                         offset_v=0.5, limit_v=3.0)
+
+
+class ScriptedResource:
+    """Replays an exact transcript of bytes: [(bytes sent, bytes answered | None)]."""
+
+    def __init__(self, script):
+        self.script = list(script)
+        self.timeout = None
+        self.read_termination = None
+        self.write_termination = None
+        self.closed = False
+        self.sent: list[bytes] = []
+
+    def _take(self, message: str, is_query: bool):
+        data = (message + self.write_termination).encode("ascii")
+        self.sent.append(data)
+        assert self.script, f"unexpected extra message {data!r}"
+        expected, reply = self.script.pop(0)
+        assert data == expected, f"sent {data!r}, expected {expected!r}"
+        assert (reply is not None) == is_query, f"{data!r}: query/write mismatch"
+        return reply
+
+    def write(self, message: str) -> int:
+        self._take(message, False)
+        return len(message)
+
+    def query(self, message: str) -> str:
+        reply = self._take(message, True)
+        if isinstance(reply, Exception):
+            raise reply
+        assert reply.endswith(self.read_termination.encode())
+        return reply.decode("ascii")[: -len(self.read_termination)]
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class ScriptedManager:
+    def __init__(self, resource):
+        self.resource = resource
+        self.opened: list[str] = []
+
+    def open_resource(self, name, **kwargs):
+        self.opened.append(name)
+        return self.resource
+
+
+def w(cmd):
+    return (cmd.encode() + b"\n", None)
+
+
+def q(cmd, reply):
+    return (cmd.encode() + b"\n", reply if isinstance(reply, Exception) else reply.encode() + b"\n")
+
+
+def setting(cmd, value, readback):
+    return [w(f"{cmd} {value}"), q(":SYST:ERR?", OK), q(f"{cmd}?", readback)]
+
+
+CONNECT = [
+    q("*IDN?", IDN),
+    w("*RST"), w("*CLS"), q(":SYST:ERR?", OK),
+    *setting(":OUTP1", "OFF", "OFF"),
+    w(":OUTP1:LOAD INF"), q(":SYST:ERR?", OK), q(":OUTP1:LOAD?", "9.900000E+37"),
+    *setting(":OUTP1:VOLL:HIGH", "3.000000", "3.000000E+00"),
+    *setting(":OUTP1:VOLL:LOW", "-3.000000", "-3.000000E+00"),
+    *setting(":OUTP1:VOLL", "ON", "ON"),
+    *setting(":SOUR1:FUNC", "SIN", "SIN"),
+    *setting(":SOUR1:VOLT", "4.000000", "4.000000E+00"),
+    *setting(":SOUR1:VOLT:OFFS", "0.500000", "5.000000E-01"),
+    *setting(":SOUR1:FREQ", "12.000000", "1.200000E+01"),
+]
+SHUTDOWN = [w(":OUTP1 OFF"), q(":OUTP1?", "OFF")]
+
+
+def _driver(script):
+    res = ScriptedResource(script)
+    return DG822(CONFIG, "USB0::FAKE::INSTR", resource_manager=ScriptedManager(res)), res
+
+
+def test_exact_protocol_of_a_full_session():
+    script = [
+        *CONNECT,
+        q(":OUTP1:LOAD?", "9.900000E+37"), *setting(":OUTP1", "ON", "ON"),
+        *setting(":SOUR1:FREQ", "58.500000", "5.850000E+01"),
+        *SHUTDOWN,
+    ]
+    gen, res = _driver(script)
+    assert res.sent == []  # the constructor sends nothing
+    with gen:
+        assert res.timeout == 2000 and res.write_termination == "\n"
+        gen.enable_output()
+        gen.set_frequency(58.5)
+        assert gen.frequency_hz == 58.5
+    assert res.script == [] and res.closed
+    gen.shutdown()  # idempotent: nothing more is sent
+    assert res.script == []
+
+
+def test_wrong_model_is_refused_before_anything_is_sent():
+    gen, res = _driver([q("*IDN?", "Rigol Technologies,DG1062Z,DG1ZA0000,00.01")])
+    with pytest.raises(GeneratorError, match="not a RIGOL DG822"):
+        gen.connect()
+    assert res.closed and res.script == []
+
+
+def test_load_not_high_z_aborts_setup_and_turns_off():
+    script = [*CONNECT[:9], q(":OUTP1:LOAD?", "5.000000E+01"), *SHUTDOWN]
+    gen, res = _driver(script)
+    with pytest.raises(GeneratorError, match="high impedance"):
+        gen.connect()
+    assert res.script == [] and res.closed and not gen.connected
+
+
+def test_error_queue_after_a_setting_raises_and_shutdown_still_turns_off():
+    script = [*CONNECT, w(":SOUR1:FREQ 30.000000"), q(":SYST:ERR?", '-222,"Data out of range"'),
+              q(":SYST:ERR?", OK), *SHUTDOWN]
+    gen, res = _driver(script)
+    gen.connect()
+    with pytest.raises(GeneratorError, match="-222"):
+        gen.set_frequency(30.0)
+    gen.shutdown()
+    assert res.script == []
+
+
+def test_readback_mismatch_raises():
+    script = [*CONNECT, *setting(":SOUR1:FREQ", "30.000000", "3.100000E+01"), *SHUTDOWN]
+    gen, res = _driver(script)
+    gen.connect()
+    with pytest.raises(GeneratorError, match="read back"):
+        gen.set_frequency(30.0)
+    gen.shutdown()
+    assert res.script == []
+
+
+def test_timeout_is_reported_and_shutdown_never_raises():
+    tmo = errors.VisaIOError(constants.StatusCode.error_timeout)
+    script = [*CONNECT, w(":SOUR1:FREQ 30.000000"), q(":SYST:ERR?", tmo),
+              w(":OUTP1 OFF"), q(":OUTP1?", tmo)]
+    gen, res = _driver(script)
+    gen.connect()
+    with pytest.raises(GeneratorTimeout):
+        gen.set_frequency(30.0)
+    gen.shutdown()  # cannot confirm OFF: logs, closes, does not raise
+    assert res.closed and res.script == []
+
+
+def test_disallowed_frequency_sends_nothing():
+    gen, res = _driver(list(CONNECT))
+    gen.connect()
+    for bad in (13.0, 0.0, float("nan"), 1e9):
+        with pytest.raises(ValueError):
+            gen.set_frequency(bad)
+    assert res.script == []
+
+
+def test_enable_refused_unless_set_up():
+    gen, _ = _driver([])
+    with pytest.raises(GeneratorError, match="not set up"):
+        gen.enable_output()
+
+
+def test_config_validators():
+    with pytest.raises(ValueError, match="exceeds"):
+        GeneratorConfig((10.0,), amplitude_vpp=8.0, limit_v=3.0)
+    with pytest.raises(ValueError):
+        GeneratorConfig(())
+    with pytest.raises(ValueError):
+        GeneratorConfig((float("inf"),))
+    with pytest.raises(ValueError, match="µHz"):
+        GeneratorConfig((10.0000001,))
+    with pytest.raises(ValueError):
+        GeneratorConfig((10.0,), limit_v=20.0)
+    with pytest.raises(TypeError):
+        DG822({"frequencies_hz": [1.0]})  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- pyvisa-sim instrument
+
+
+def test_sim_instrument_keeps_state_and_reports_errors():
+    import pyvisa
+
+    with DG822(CONFIG) as gen:
+        probe = pyvisa.ResourceManager(sim_backend()).open_resource(
+            SIM_RESOURCE, read_termination="\n", write_termination="\n")
+        assert probe.query(":OUTP1:LOAD?") == "INF"
+        assert probe.query(":OUTP1?") == "OFF"
+        gen.enable_output()
+        assert gen.output_enabled() and probe.query(":OUTP1?") == "ON"
+        gen.set_frequency(30.0)
+        assert float(probe.query(":SOUR1:FREQ?")) == 30.0
+        assert float(probe.query(":SOUR1:VOLT?")) == 4.0
+        probe.write(":SOUR1:FREQ 99999999.000000")  # out of the instrument's range
+        assert gen.errors() != []
+        assert gen.errors() == []
+    assert probe.query(":OUTP1?") == "OFF"
+    probe.close()
+
+
+def test_sim_refuses_enable_after_failed_connect():
+    bad = DG822(CONFIG, "USB0::0x1AB1::0x0643::NOPE::INSTR")
+    with pytest.raises(GeneratorError, match="not a RIGOL"):
+        bad.connect()
+    with pytest.raises(GeneratorError):
+        bad.enable_output()
+    bad.shutdown()
