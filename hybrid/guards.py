@@ -21,17 +21,21 @@ whose y axis points down.  Three things are left open:
    "turn right until aligned" (RS+ only).  We use (-π, π].
 3. *What backward motion is for.*  Read literally (layout ``"paper"``), S- is chosen
    when the goal lies to the *left* by more than v_t.  Backing up straight does not
-   turn the robot, but it moves it away so that the goal's bearing slides toward the
-   heading; the robot reverses until the goal is within v_t ahead and then drives
-   forward — an S-S+ manoeuvre that is short when the goal is slightly to the left
-   and a long detour (about lateral offset / v_t) when it is far to the left or
-   behind.  The literal law never produces the RS- paths of Fig. 10, because R is
-   only chosen while v > v_t and ends at v = v_t with the front toward the goal.
+   turn the robot; it slides the goal's bearing toward the heading until v = -v_t,
+   where S+ takes over — but driving forward on the same line pushes v below -v_t
+   again.  Both modes move the robot along one line, so the law chatters S+/S- on
+   the boundary v = -v_t with no net progress and an unchanged heading: noise-free,
+   a goal that starts on the left (start heading in quadrant III or IV relative to
+   the bearing) is never reached (see the tests).  With noise, the heading
+   random-walks until R engages, so the literal law reaches only with luck and
+   delay.  It also never produces the RS- paths of Fig. 10, because R is only
+   chosen while v > v_t and ends at v = v_t with the front toward the goal.
    Layout ``"rsminus"`` uses backward motion the way the RS- word does: S+ when the
    front points at the goal within v_t, S- when the back does (|v| ≥ π - v_t), R
    otherwise.  Turning right from v ∈ (v_t, π - v_t) aligns the front (RS+), from
    v ∈ (-π + v_t, -v_t) it aligns the back (RS-): exactly the paper's free-heading
-   rule (RS+ for 0 ≤ α < π, RS- otherwise).  Layout ``"forward"`` never reverses.
+   rule (RS+ for 0 ≤ α < π, RS- otherwise), and the behaviour Fig. 10(a)–(d) shows
+   from all four quadrants.  Layout ``"forward"`` never reverses (RS+ only).
 
 **Guards as data.**  A layout maps each mode to a guard: a union of *cells*, each a
 box in (r, v).  A cell's v-bounds are affine in the threshold,
@@ -458,8 +462,8 @@ def _paper_layout() -> Layout:
         Guard("R", (_cell((0, 1, False), (1, 0, True)),)),
         Guard("S-", (_cell((-1, 0, False), (0, -1, False)),)),
         Guard("S+", (_cell((0, -1, True), (0, 1, True)),)),
-    ), "Table III read literally: R if v > v_t, S- if v < -v_t, else S+. Backing up "
-       "with the goal on the left slides its bearing toward the heading (S-S+).")
+    ), "Table III read literally: R if v > v_t, S- if v < -v_t, else S+. With the goal "
+       "on the left it backs up to v = -v_t and then chatters S+/S- without progress.")
 
 
 def _rsminus_layout() -> Layout:
