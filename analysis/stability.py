@@ -1,0 +1,499 @@
+"""Stability study of the closed loop under state noise (paper §IV-C, Figs. 8–9).
+
+The paper evaluates its feedback law numerically: eq. (20) adds noise ε to x, y
+and θ at every step, 5000 runs per noise type, and reports the rate of reaching
+the target for Gaussian noise of amplitude 0.01–0.05 and uniform noise of
+amplitude 0.01.  The paper does not state the start, the goal, the goal radius or
+the time limit; this module fixes them in :class:`Scenario` and writes every
+assumption into each result (:meth:`StabilityResult.assumptions`).
+
+**The paper-like scenario** (:data:`PAPER_SCENARIO`).  Fig. 8 draws one start and
+one goal; we take start (0, 0, π/6) and goal (10, 0) in R_min units (world frame,
+heading 30° counter-clockwise, so the first motion is a right turn as in Fig. 8),
+the controller's goal radius (0.25 R_min for the paper's controller), the
+controller's sample time (1/15 s, zero-order hold), the Euler update of eq. (20),
+and the time limit of :func:`hybrid.simulate.default_time_limit` for the paper's
+modes, 4·(10/0.37 + 2π/0.37) ≈ 176 s, about six nominal travel times.
+
+**Noise model.**  ``"gauss"``: ε = a·N(0, 1); ``"uniform"``: ε = a·U[-1, 1];
+independent per component (x, y in R_min units, θ in rad), run and step.
+
+**Confidence intervals** are 95 % Wilson score intervals of the binomial reach rate.
+
+**Seeds.**  Condition i of a study with seed S uses the integer seed
+:func:`condition_seed` (S, role, i); every controller studied with the same S sees
+the same noise (common random numbers, see :func:`hybrid.simulate.simulate`).
+
+**Trajectory domains** (the grey regions of Figs. 8–9): the union of the cells of a
+square grid visited by the recorded runs that reach the goal (the first
+``record_runs`` runs, poses every ``record_every`` steps), with the noise-free
+trajectory and a typical noisy one (the recorded reaching run whose time to reach
+is closest to the median).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from analysis.parallel import check_workers, mapper
+from hybrid.automaton import Mission
+from hybrid.controller import Controller, controller_from_dict, paper_controller
+from hybrid.geometry import check_finite
+from hybrid.simulate import SimulationResult, default_time_limit, simulate, wilson_interval
+
+__all__ = [
+    "PAPER_CONDITIONS",
+    "PAPER_SCENARIO",
+    "NoiseCondition",
+    "RateRow",
+    "Scenario",
+    "StabilityResult",
+    "TrajectoryDomain",
+    "condition_seed",
+    "rate_row",
+    "run_condition",
+    "run_stability",
+    "trajectory_domain",
+]
+
+_LOG = logging.getLogger(__name__)
+
+#: Seed roles: tuning candidates see ``TRAIN`` seeds, final figures ``HELD_OUT`` ones.
+TRAIN: Final = 0
+HELD_OUT: Final = 1
+STUDY: Final = 2
+
+
+def condition_seed(seed: int, role: int, index: int) -> int:
+    """Integer seed of condition ``index`` for a study seed and role (64-bit, deterministic).
+
+    Parameters
+    ----------
+    seed : int
+        Study seed, ≥ 0.
+    role : int
+        Seed set: 0 training, 1 held-out, 2 stability study, ≥ 3 free for other uses.
+    index : int
+        Condition index, ≥ 0.
+    """
+    for name, value in (("seed", seed), ("role", role), ("index", index)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+    state = np.random.SeedSequence([int(seed), int(role), int(index)]).generate_state(2, np.uint32)
+    return int(state[0]) << 32 | int(state[1])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Start, goal, integrator and time limit of a study (the goal radius is the controller's).
+
+    Parameters
+    ----------
+    start : tuple of float
+        ``(x, y, theta)``, world frame, R_min units, rad.
+    goal : tuple of float
+        ``(x, y)``, world frame, R_min units.
+    integrator : {"euler", "exact"}
+        Eq. (20) Euler step or exact arcs.
+    time_limit : float, optional
+        s; None: :func:`hybrid.simulate.default_time_limit` of the paper's controller.
+    """
+
+    start: tuple[float, float, float] = (0.0, 0.0, math.pi / 6)
+    goal: tuple[float, float] = (10.0, 0.0)
+    integrator: str = "euler"
+    time_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        start = tuple(float(v) for v in check_finite("start", self.start).ravel())
+        goal = tuple(float(v) for v in check_finite("goal", self.goal).ravel())
+        if len(start) != 3:
+            raise ValueError(f"start must be (x, y, theta), got {self.start!r}")
+        if len(goal) != 2:
+            raise ValueError(f"goal must be (x, y), got {self.goal!r}")
+        if self.integrator not in ("euler", "exact"):
+            raise ValueError(f"integrator must be 'euler' or 'exact', got {self.integrator!r}")
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "goal", goal)
+        if self.time_limit is None:
+            limit = default_time_limit(paper_controller(), start[:2], Mission(np.array([goal])))
+        else:
+            limit = float(check_finite("time_limit", self.time_limit))
+            if limit <= 0.0:
+                raise ValueError(f"time_limit must be > 0 s, got {self.time_limit!r}")
+        object.__setattr__(self, "time_limit", limit)
+
+    @property
+    def limit(self) -> float:
+        """The time limit, s (always set after construction)."""
+        assert self.time_limit is not None
+        return self.time_limit
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"start", "goal", "integrator", "time_limit"}``."""
+        return {"start": list(self.start), "goal": list(self.goal),
+                "integrator": self.integrator, "time_limit": self.limit}
+
+
+#: The paper-like scenario of Fig. 8 (see the module docstring).
+PAPER_SCENARIO: Final = Scenario()
+
+
+@dataclass(frozen=True)
+class NoiseCondition:
+    """A noise type and amplitude of eq. (20).
+
+    Parameters
+    ----------
+    noise : {"none", "gauss", "uniform"}
+        ε = a·N(0, 1) or a·U[-1, 1] per component, run and step.
+    amplitude : float
+        a ≥ 0 (R_min units on x, y; rad on θ).
+    """
+
+    noise: str
+    amplitude: float
+
+    def __post_init__(self) -> None:
+        if self.noise not in ("none", "gauss", "uniform"):
+            raise ValueError(f"noise must be 'none', 'gauss' or 'uniform', got {self.noise!r}")
+        a = float(check_finite("amplitude", self.amplitude))
+        if a < 0.0:
+            raise ValueError(f"amplitude must be >= 0, got {self.amplitude!r}")
+        object.__setattr__(self, "amplitude", a)
+
+    @property
+    def label(self) -> str:
+        """Short label, e.g. ``"gauss 0.03"``."""
+        return f"{self.noise} {self.amplitude:g}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"noise", "amplitude"}``."""
+        return {"noise": self.noise, "amplitude": self.amplitude}
+
+
+#: The paper's noise levels: Gaussian 0.01–0.05, uniform 0.01.
+PAPER_CONDITIONS: Final = (*(NoiseCondition("gauss", a) for a in (0.01, 0.02, 0.03, 0.04, 0.05)),
+                           NoiseCondition("uniform", 0.01))
+
+
+@dataclass(frozen=True)
+class RateRow:
+    """Reach statistics of one campaign.
+
+    Attributes
+    ----------
+    noise, amplitude : str, float
+        The noise condition.
+    runs, reached : int
+        Runs and runs that reached the goal.
+    reach_rate : float
+        reached / runs.
+    ci : tuple of float
+        95 % Wilson interval of the reach rate.
+    mean_time : float
+        Mean time to reach over the reaching runs, s (NaN if none).
+    mean_switches : float
+        Mean number of mode switches over the reaching runs (NaN if none).
+    seed : int
+        The campaign's seed.
+    case : str
+        Label of the case (e.g. a robustness case; the noise label by default).
+    """
+
+    noise: str
+    amplitude: float
+    runs: int
+    reached: int
+    reach_rate: float
+    ci: tuple[float, float]
+    mean_time: float
+    mean_switches: float
+    seed: int
+    case: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (NaN → None)."""
+        return {"case": self.case, "noise": self.noise, "amplitude": self.amplitude,
+                "reach_rate": self.reach_rate, "ci": list(self.ci), "runs": self.runs,
+                "reached": self.reached, "mean_time": _none_if_nan(self.mean_time),
+                "mean_switches": _none_if_nan(self.mean_switches), "seed": self.seed}
+
+
+def _none_if_nan(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def rate_row(result: SimulationResult, condition: NoiseCondition, seed: int,
+             case: str = "") -> RateRow:
+    """Summarise a :class:`hybrid.simulate.SimulationResult` as a :class:`RateRow`."""
+    k = int(result.reached.sum())
+    return RateRow(condition.noise, condition.amplitude, result.runs, k, k / result.runs,
+                   wilson_interval(k, result.runs), result.mean_time, result.mean_switches,
+                   seed, case or condition.label)
+
+
+@dataclass(frozen=True)
+class TrajectoryDomain:
+    """Region swept by the reaching runs, the nominal and a typical trajectory (Fig. 8).
+
+    Attributes
+    ----------
+    condition : NoiseCondition
+        Noise of the runs.
+    origin : tuple of float
+        World (x, y) of the lower-left corner of cell (0, 0), R_min units.
+    cell : float
+        Cell side, R_min units.
+    occupied : numpy.ndarray of bool, (nx, ny)
+        Cells visited by at least one recorded reaching run.
+    nominal : numpy.ndarray, (T, 3)
+        Noise-free trajectory, world frame.
+    typical : numpy.ndarray, (T', 3)
+        A typical noisy reaching trajectory (empty if no recorded run reached).
+    recorded, recorded_reached : int
+        Recorded runs and how many of them reached.
+    """
+
+    condition: NoiseCondition
+    origin: tuple[float, float]
+    cell: float
+    occupied: NDArray[np.bool_]
+    nominal: NDArray[np.float64]
+    typical: NDArray[np.float64]
+    recorded: int
+    recorded_reached: int
+
+    @property
+    def area(self) -> float:
+        """Area of the domain, R_min² units."""
+        return float(self.occupied.sum()) * self.cell**2
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every number of the figure panel: grid, occupied cells (i, j), both trajectories."""
+        cells = np.argwhere(self.occupied)
+        return {**self.condition.to_dict(), "origin": list(self.origin), "cell": self.cell,
+                "shape": list(self.occupied.shape), "area": self.area,
+                "occupied_cells": cells.tolist(), "recorded": self.recorded,
+                "recorded_reached": self.recorded_reached,
+                "nominal": np.round(self.nominal, 5).tolist(),
+                "typical": np.round(self.typical, 5).tolist()}
+
+
+def _finite_rows(traj: NDArray[np.float64]) -> NDArray[np.float64]:
+    return traj[np.isfinite(traj).all(axis=-1)]
+
+
+def trajectory_domain(result: SimulationResult, nominal: SimulationResult,
+                      condition: NoiseCondition, *, cell: float = 0.1) -> TrajectoryDomain:
+    """Build the trajectory domain of a recorded campaign (see the module docstring).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        Noisy campaign with recorded trajectories.
+    nominal : SimulationResult
+        Noise-free run with a recorded trajectory.
+    condition : NoiseCondition
+        The noise of ``result``.
+    cell : float, optional
+        Cell side of the grid, R_min units, > 0.
+    """
+    if not (math.isfinite(cell) and cell > 0.0):
+        raise ValueError(f"cell must be a finite number > 0, got {cell!r}")
+    if result.trajectory is None or nominal.trajectory is None:
+        raise ValueError("result and nominal must carry recorded trajectories (record_runs > 0)")
+    traj = result.trajectory
+    recorded = traj.shape[0]
+    hit = result.reached[:recorded]
+    points = traj[hit].reshape(-1, 3)
+    points = _finite_rows(points)
+    nom = _finite_rows(nominal.trajectory[0])
+    every = np.vstack([points[:, :2], nom[:, :2]])
+    lo = np.floor(every.min(axis=0) / cell) * cell - cell
+    hi = np.ceil(every.max(axis=0) / cell) * cell + cell
+    shape = tuple(int(n) for n in np.round((hi - lo) / cell).astype(int))
+    occupied = np.zeros(shape, dtype=bool)
+    if points.size:
+        idx = np.floor((points[:, :2] - lo) / cell).astype(int)
+        occupied[idx[:, 0], idx[:, 1]] = True
+    typical = np.zeros((0, 3))
+    times = result.time_to_reach[:recorded]
+    if hit.any():
+        median = float(np.median(times[hit]))
+        pick = int(np.flatnonzero(hit)[np.argmin(np.abs(times[hit] - median))])
+        typical = _finite_rows(traj[pick])
+    return TrajectoryDomain(condition, (float(lo[0]), float(lo[1])), float(cell), occupied,
+                            nom, typical, int(recorded), int(hit.sum()))
+
+
+def run_condition(controller: Controller, scenario: Scenario, condition: NoiseCondition,
+                  runs: int, seed: int, *, record_runs: int = 0,
+                  record_every: int = 2) -> SimulationResult:
+    """One Monte Carlo campaign of ``controller`` in ``scenario`` under ``condition``.
+
+    Parameters
+    ----------
+    controller : Controller
+        Law, plant modes, sample time and goal radius.
+    scenario : Scenario
+        Start, goal, integrator and time limit.
+    condition : NoiseCondition
+        Noise of eq. (20).
+    runs : int
+        Number of runs.
+    seed : int
+        Integer seed of the noise.
+    record_runs, record_every : int, optional
+        Record the first ``record_runs`` trajectories every ``record_every`` steps.
+    """
+    return simulate(controller, scenario.start, scenario.goal, runs=runs,
+                    noise=condition.noise, amplitude=condition.amplitude,  # type: ignore[arg-type]
+                    seed=seed, integrator=scenario.integrator,  # type: ignore[arg-type]
+                    time_limit=scenario.limit, record_every=record_every if record_runs else None,
+                    record_runs=record_runs)
+
+
+@dataclass(frozen=True)
+class StabilityResult:
+    """The reach rates of one controller over a list of noise conditions.
+
+    Attributes
+    ----------
+    controller : str
+        Controller name.
+    controller_hash : str
+        Its content hash.
+    layout : str
+        Its guard layout.
+    goal_radius, sample_time : float
+        R_min units, s.
+    scenario : Scenario
+        Start, goal, integrator and time limit.
+    seed : int
+        Study seed (condition seeds: :func:`condition_seed` (seed, role, i)).
+    role : int
+        Seed role (2 for the stability study, 1 for held-out evaluation).
+    rows : tuple of RateRow
+        One per condition, in order.
+    domains : tuple of TrajectoryDomain
+        Trajectory domains of the conditions that were recorded.
+    schedule : dict
+        The controller's threshold schedule (``to_dict``).
+    """
+
+    controller: str
+    controller_hash: str
+    layout: str
+    goal_radius: float
+    sample_time: float
+    scenario: Scenario
+    seed: int
+    role: int
+    rows: tuple[RateRow, ...]
+    domains: tuple[TrajectoryDomain, ...] = field(default=())
+    schedule: Mapping[str, Any] = field(default_factory=dict)
+
+    def rate(self, noise: str, amplitude: float) -> RateRow:
+        """The row of one condition; KeyError if absent."""
+        for row in self.rows:
+            if row.noise == noise and math.isclose(row.amplitude, amplitude):
+                return row
+        raise KeyError(f"no row for {noise} {amplitude}")
+
+    def assumptions(self) -> dict[str, Any]:
+        """Every assumption of the study, in words and numbers."""
+        return {
+            **self.scenario.to_dict(),
+            "goal_radius": self.goal_radius,
+            "sample_time": self.sample_time,
+            "noise_model": "additive per step on x, y (R_min units) and theta (rad), "
+                           "independent per component/run/step: gauss = a*N(0,1), "
+                           "uniform = a*U[-1,1] (paper eq. 20)",
+            "reach": "distance to goal <= goal_radius at a sample before time_limit",
+            "ci": "95% Wilson score interval",
+            "seeds": f"condition i uses condition_seed({self.seed}, {self.role}, i)",
+        }
+
+    def to_dict(self, *, domains: bool = True) -> dict[str, Any]:
+        """``{"layout", "rates", ...}`` with every number (domains optional)."""
+        out: dict[str, Any] = {
+            "layout": self.layout, "controller": self.controller,
+            "controller_hash": self.controller_hash, "schedule": dict(self.schedule),
+            "seed": self.seed, "assumptions": self.assumptions(),
+            "rates": [r.to_dict() for r in self.rows]}
+        if domains:
+            out["domains"] = [d.to_dict() for d in self.domains]
+        return out
+
+
+def _condition_job(job: tuple[dict[str, Any], Scenario, NoiseCondition, int, int, int, float]
+                   ) -> tuple[RateRow, TrajectoryDomain | None]:
+    """Pure worker: (controller data, scenario, condition, runs, seed, record, cell)."""
+    data, scenario, condition, runs, seed, record, cell = job
+    ctrl = controller_from_dict(data)
+    result = run_condition(ctrl, scenario, condition, runs, seed, record_runs=record)
+    row = rate_row(result, condition, seed)
+    domain = None
+    if record:
+        nominal = run_condition(ctrl, scenario, NoiseCondition("none", 0.0), 1, seed,
+                                record_runs=1, record_every=1)
+        domain = trajectory_domain(result, nominal, condition, cell=cell)
+    _LOG.info("%s %s: reach %.4f (%d runs)", ctrl.name, condition.label, row.reach_rate, runs)
+    return row, domain
+
+
+def run_stability(controller: Controller, *, scenario: Scenario = PAPER_SCENARIO,
+                  conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS, runs: int = 5000,
+                  seed: int = 0, role: int = STUDY, record_runs: int = 0, cell: float = 0.1,
+                  workers: int = 1) -> StabilityResult:
+    """Reach rate of a controller against noise type and amplitude (paper §IV-C).
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller (its modes are the plant, its goal radius the reach radius).
+    scenario : Scenario, optional
+        Start, goal, integrator, time limit (default :data:`PAPER_SCENARIO`).
+    conditions : sequence of NoiseCondition, optional
+        Default :data:`PAPER_CONDITIONS`.
+    runs : int, optional
+        Runs per condition (paper: 5000).
+    seed : int, optional
+        Study seed (see :func:`condition_seed`).
+    role : int, optional
+        Seed role (2: stability study; the tuner uses 1 for held-out evaluation).
+    record_runs : int, optional
+        Record this many trajectories per condition and build trajectory domains.
+    cell : float, optional
+        Domain grid cell, R_min units.
+    workers : int, optional
+        Processes (conditions are mapped over them).
+
+    Returns
+    -------
+    StabilityResult
+    """
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    if isinstance(record_runs, bool) or not isinstance(record_runs, int) or record_runs < 0:
+        raise ValueError(f"record_runs must be an integer >= 0, got {record_runs!r}")
+    check_workers(workers)
+    if not conditions:
+        raise ValueError("conditions must not be empty")
+    data = controller.to_dict()
+    jobs = [(data, scenario, c, runs, condition_seed(seed, role, i), min(record_runs, runs), cell)
+            for i, c in enumerate(conditions)]
+    with mapper(min(workers, len(jobs))) as pmap:
+        out = pmap(_condition_job, jobs)
+    return StabilityResult(
+        controller.name, controller.content_hash, controller.layout.name, controller.goal_radius,
+        controller.sample_time, scenario, seed, role, tuple(r for r, _ in out),
+        tuple(d for _, d in out if d is not None), controller.schedule.to_dict())
