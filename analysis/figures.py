@@ -18,15 +18,20 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from analysis.stability import StabilityResult, TrajectoryDomain
+    from analysis.tuning import Comparison
     from analysis.verify import VerificationReport
     from hybrid.planner import Path
     from hybrid.simulate import SimulationResult
 
 __all__ = [
+    "plot_before_after",
     "plot_closed_loop",
     "plot_critical",
     "plot_free_heading_optimum",
     "plot_path",
+    "plot_reach_rates",
+    "plot_trajectory_domains",
     "plot_two_segment_increase",
     "plot_verification_gap",
     "save",
@@ -273,4 +278,114 @@ def plot_verification_gap(report: VerificationReport) -> Figure:
     fig.colorbar(image, ax=axes[0].tolist(), label=f"closed form − best ({unit})", shrink=0.8)
     fig.suptitle(f"Gain of the best mode sequence over min(RS+R, RS−R), "
                  f"objective {report.settings.objective}")
+    return fig
+
+
+def plot_trajectory_domains(domains: Sequence[TrajectoryDomain], *, goal: Sequence[float],
+                            goal_radius: float, suptitle: str = "") -> Figure:
+    """Paper Figs. 8 and 9(a–b): per noise condition, the domain swept by the reaching
+    runs (grey cells), the noise-free trajectory (red) and a typical noisy one (blue).
+
+    Parameters
+    ----------
+    domains : sequence of analysis.stability.TrajectoryDomain
+        One panel each.
+    goal : sequence of float
+        Goal (x, y), world frame, R_min units.
+    goal_radius : float
+        Reach radius, R_min units.
+    suptitle : str, optional
+        Figure title.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(domains), figsize=(5.5 * len(domains), 4.5), squeeze=False)
+    for ax, dom in zip(axes[0], domains, strict=True):
+        nx, ny = dom.occupied.shape
+        extent = (dom.origin[0], dom.origin[0] + nx * dom.cell,
+                  dom.origin[1], dom.origin[1] + ny * dom.cell)
+        ax.imshow(np.where(dom.occupied.T, 0.75, 1.0), origin="lower", extent=extent,
+                  cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest")
+        if dom.typical.size:
+            ax.plot(dom.typical[:, 0], dom.typical[:, 1], color="tab:blue", lw=1.0,
+                    label="typical noisy run")
+        ax.plot(dom.nominal[:, 0], dom.nominal[:, 1], color="tab:red", lw=2.0,
+                label="noise-free")
+        start = dom.nominal[0]
+        _draw_pose(ax, float(start[0]), float(start[1]), float(start[2]), "black", 0.8)
+        ax.add_patch(plt.Circle((goal[0], goal[1]), goal_radius, fill=False, color="black"))
+        ax.plot(goal[0], goal[1], marker="*", color="gold", ms=14, mec="black", zorder=5)
+        ax.set_title(f"{dom.condition.noise} a={dom.condition.amplitude:g}: domain "
+                     f"{dom.area:.1f} R_min² ({dom.recorded_reached}/{dom.recorded} reach)",
+                     fontsize=9)
+        ax.set_xlabel("x / R_min")
+        ax.set_ylabel("y / R_min")
+        ax.set_aspect("equal")
+        ax.legend(loc="best", fontsize="small")
+    if suptitle:
+        fig.suptitle(suptitle)
+    return fig
+
+
+def plot_reach_rates(studies: Sequence[StabilityResult], *,
+                     labels: Sequence[str] | None = None) -> Figure:
+    """Paper Fig. 9(c): reach rate against Gaussian amplitude with 95 % CIs, one line per
+    study; uniform-noise rates as separate markers.
+
+    Parameters
+    ----------
+    studies : sequence of analysis.stability.StabilityResult
+        The studies (e.g. one per layout).
+    labels : sequence of str, optional
+        Legend labels; default the layouts.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    names = labels or [s.layout for s in studies]
+    for i, (study, name) in enumerate(zip(studies, names, strict=True)):
+        colour = f"C{i}"
+        for noise, style in (("gauss", "-o"), ("uniform", "s")):
+            rows = sorted((r for r in study.rows if r.noise == noise), key=lambda r: r.amplitude)
+            if not rows:
+                continue
+            amp = np.array([r.amplitude for r in rows])
+            rate = np.array([r.reach_rate for r in rows])
+            err = np.array([[r.reach_rate - r.ci[0] for r in rows],
+                            [r.ci[1] - r.reach_rate for r in rows]])
+            ax.errorbar(amp, rate, yerr=err, fmt=style, color=colour, capsize=3,
+                        mfc="white" if noise == "uniform" else colour,
+                        label=f"{name} ({noise})")
+    ax.set_xlabel("noise amplitude a (R_min, rad)")
+    ax.set_ylabel("reach rate (95% Wilson CI)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    scen = studies[0].assumptions()
+    ax.set_title(f"start {tuple(round(v, 3) for v in scen['start'])}, goal {tuple(scen['goal'])}, "
+                 f"radius {scen['goal_radius']:g}, limit {scen['time_limit']:.0f} s, "
+                 f"{studies[0].rows[0].runs} runs", fontsize=8)
+    return fig
+
+
+def plot_before_after(comparison: Comparison) -> Figure:
+    """Reach rate of each controller for every noise condition and robustness case
+    (held-out seeds), with 95 % CIs."""
+    plt = _pyplot()
+    table = comparison.table()
+    fig, ax = plt.subplots(figsize=(max(7.0, 0.7 * len(table)), 4.5))
+    x = np.arange(len(table))
+    width = 0.8 / len(comparison.names)
+    for i, name in enumerate(comparison.names):
+        rate = np.array([row[name]["reach_rate"] for row in table])
+        lo = np.array([row[name]["ci"][0] for row in table])
+        hi = np.array([row[name]["ci"][1] for row in table])
+        ax.bar(x + (i - (len(comparison.names) - 1) / 2) * width, rate, width,
+               yerr=[rate - lo, hi - rate], capsize=2, label=name, color=f"C{i}")
+    ax.set_xticks(x, [row["case"] for row in table], rotation=45, ha="right", fontsize=8)
+    ax.set_ylabel("reach rate (95% CI)")
+    ax.set_ylim(0.0, 1.05)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize="small")
+    noise = comparison.robustness_noise
+    ax.set_title(f"held-out seeds; robustness cases under {noise.noise} {noise.amplitude:g}",
+                 fontsize=9)
     return fig
