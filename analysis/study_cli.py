@@ -1,0 +1,246 @@
+"""The ``stability`` and ``tune`` commands (paper §IV-C; schedule tuning).
+
+Kept apart from :mod:`analysis.cli` (which calls :func:`register`); heavy modules
+are imported inside the handlers so that ``softdubins`` starts fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hybrid.cli import UsageError, add_json_flag, emit
+
+__all__ = ["register"]
+
+STABILITY_EXAMPLES = """
+softdubins stability
+softdubins stability --layout all --runs 5000 --out results/stability --json
+softdubins stability --controller tuned.toml --runs 2000
+"""
+
+TUNE_EXAMPLES = """
+softdubins tune
+softdubins tune --budget 32 --runs 64 --seed 3 --out tuned.toml --json
+softdubins tune --workers 2 --held-out-runs 5000 --report results/tune
+"""
+
+#: Runs whose trajectories are recorded per condition for the domain figures.
+DOMAIN_RUNS = 1000
+
+
+def register(subparsers: argparse._SubParsersAction,
+             add: Callable[..., argparse.ArgumentParser]) -> None:
+    """Add the ``stability`` and ``tune`` sub-commands (``add``: analysis.cli's factory)."""
+    p = add(subparsers, "stability",
+            "reach rate against noise type and amplitude, with 95% CIs (paper IV-C, "
+            "Figs. 8-9)", STABILITY_EXAMPLES)
+    p.add_argument("--layout", help="guard layout with the paper's schedule: paper, rsminus, "
+                                    "forward, or all (default: paper, or the controller's)")
+    p.add_argument("--controller", metavar="FILE", help="controller TOML file to study")
+    p.add_argument("--runs", type=int, default=5000, help="runs per condition (default 5000)")
+    p.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--out", metavar="DIR",
+                   help="write fig8/fig9 PNGs and stability.json (every number) here")
+    add_json_flag(p)
+    p.set_defaults(func=_stability)
+
+    t = add(subparsers, "tune",
+            "tune the v_t schedule, hysteresis and guard layout by differential evolution",
+            TUNE_EXAMPLES)
+    t.add_argument("--budget", type=int, help="candidate evaluations (default 160)")
+    t.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
+    t.add_argument("--runs", type=int, default=128,
+                   help="training runs per noise condition per candidate (default 128)")
+    t.add_argument("--population", type=int, default=16, help="population size (default 16)")
+    t.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    t.add_argument("--held-out-runs", type=int, default=2000,
+                   help="runs per noise condition on the held-out seeds (default 2000)")
+    t.add_argument("--robustness-runs", type=int, default=1000,
+                   help="runs per robustness case (default 1000)")
+    t.add_argument("--verify", metavar="GRID",
+                   help="run the planner verification on this grid (small, default, fine) "
+                        "and store its summary in the controller's evidence")
+    t.add_argument("--out", metavar="FILE", default="tuned.toml",
+                   help="controller file to write (default tuned.toml)")
+    t.add_argument("--report", metavar="DIR",
+                   help="also write tune.json, the before/after table and figures here")
+    t.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    add_json_flag(t)
+    t.set_defaults(func=_tune)
+
+
+def _positive(name: str, value: int | None, low: int = 1) -> None:
+    if value is not None and value < low:
+        raise UsageError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+def _stability(args: argparse.Namespace) -> int:
+    from analysis.stability import PAPER_SCENARIO, run_stability
+    from hybrid.controller import load_controller, paper_controller
+    from hybrid.guards import LAYOUTS
+
+    _positive("--runs", args.runs)
+    _positive("--workers", args.workers)
+    _positive("--seed", args.seed, 0)
+    names = list(LAYOUTS) if args.layout == "all" else [args.layout]
+    if args.layout not in (None, "all") and args.layout not in LAYOUTS:
+        raise UsageError(f"--layout must be one of {', '.join(LAYOUTS)} or all, "
+                         f"got {args.layout!r}")
+    if args.controller:
+        base = load_controller(args.controller)
+        ctrls = [base if n is None else base.replace(layout=n) for n in names]
+    else:
+        ctrls = [paper_controller(layout=n or "paper") for n in names]
+    record = min(DOMAIN_RUNS, args.runs) if args.out else 0
+    studies = [run_stability(c, runs=args.runs, seed=args.seed, record_runs=record,
+                             workers=args.workers) for c in ctrls]
+    results = [_study_summary(s) for s in studies]
+    result: dict[str, Any] = results[0] if len(results) == 1 else {"studies": results}
+    if args.out:
+        result["files"] = _write_study(Path(args.out), studies, PAPER_SCENARIO.goal)
+    emit(result, args.json, _stability_text(studies))
+    return 0
+
+
+def _study_summary(study: Any) -> dict[str, Any]:
+    return {"layout": study.layout, "controller": study.controller,
+            "controller_hash": study.controller_hash, "assumptions": study.assumptions(),
+            "rates": [{"noise": r.noise, "amplitude": r.amplitude, "reach_rate": r.reach_rate,
+                       "ci": list(r.ci), "runs": r.runs, "mean_time": _num(r.mean_time),
+                       "mean_switches": _num(r.mean_switches)} for r in study.rows]}
+
+
+def _num(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _write_study(out: Path, studies: list[Any], goal: tuple[float, float]) -> list[str]:
+    from analysis.figures import plot_reach_rates, plot_trajectory_domains, save
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for study in studies:
+        tag = study.layout if len(studies) > 1 else study.controller
+        doms = {(d.condition.noise, d.condition.amplitude): d for d in study.domains}
+        for fig_name, keys in (("fig8", (("gauss", 0.01), ("uniform", 0.01))),
+                               ("fig9ab", (("gauss", 0.02), ("gauss", 0.03)))):
+            panels = [doms[k] for k in keys if k in doms]
+            if panels:
+                fig = plot_trajectory_domains(panels, goal=goal, goal_radius=study.goal_radius,
+                                              suptitle=f"{study.controller} (layout "
+                                                       f"{study.layout})")
+                files.append(str(save(fig, out / f"{fig_name}_{tag}.png")))
+    files.append(str(save(plot_reach_rates(studies, labels=[
+        s.layout if len(studies) > 1 else s.controller for s in studies]), out / "fig9c.png")))
+    path = out / "stability.json"
+    path.write_text(json.dumps({"studies": [s.to_dict() for s in studies]}, allow_nan=False))
+    files.append(str(path))
+    return files
+
+
+def _stability_text(studies: list[Any]) -> str:
+    a = studies[0].assumptions()
+    lines = [f"start {a['start']}, goal {a['goal']}, goal radius {a['goal_radius']}, time limit "
+             f"{a['time_limit']:.1f} s, dt {a['sample_time']:.5f} s, {a['integrator']} step",
+             f"noise: {a['noise_model']}; CI: {a['ci']}"]
+    for s in studies:
+        lines.append(f"{s.controller} (layout {s.layout}):")
+        lines += [f"  {r.noise:<8} a={r.amplitude:<5g} reach {r.reach_rate:.4f} "
+                  f"[{r.ci[0]:.4f}, {r.ci[1]:.4f}]  runs {r.runs}  mean time "
+                  f"{r.mean_time:.1f} s  switches {r.mean_switches:.1f}" for r in s.rows]
+    return "\n".join(lines)
+
+
+def _progress_line(quiet: bool) -> Callable[[Any], None] | None:
+    if quiet:
+        return None
+
+    def show(p: Any) -> None:
+        print(f"\rtune: generation {p.generation}, {p.evaluations}/{p.budget} evaluations, "
+              f"best J {p.best_objective:.6f} (train reach {p.best_reach_rate:.4f}, "
+              f"{p.best.layout}), {p.elapsed:.0f} s", end="", file=sys.stderr, flush=True)
+
+    return show
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from analysis.tuning import (
+        DEFAULT_BUDGET,
+        compare,
+        export_controller,
+        tune,
+        tuned_controller,
+        verification_evidence,
+    )
+    from hybrid.controller import load_controller, paper_controller
+
+    budget = DEFAULT_BUDGET if args.budget is None else args.budget
+    for name, value, low in (("--budget", budget, args.population), ("--runs", args.runs, 1),
+                             ("--population", args.population, 5),
+                             ("--workers", args.workers, 1), ("--seed", args.seed, 0),
+                             ("--held-out-runs", args.held_out_runs, 1),
+                             ("--robustness-runs", args.robustness_runs, 1)):
+        _positive(name, value, low)
+    start = time.perf_counter()
+    result = tune(budget=budget, seed=args.seed, runs=args.runs, population=args.population,
+                  workers=args.workers, progress=_progress_line(args.quiet))
+    if not args.quiet:
+        print(file=sys.stderr)
+    draft = result.best.candidate.controller(name="tuned")
+    comparison = compare([("paper", paper_controller()), ("tuned", draft)],
+                         runs=args.held_out_runs, robustness_runs=args.robustness_runs,
+                         seed=args.seed, workers=args.workers)
+    verification = verification_evidence(args.verify, args.workers) if args.verify else None
+    source = (f"softdubins tune --budget {budget} --seed {args.seed} --runs {args.runs} "
+              f"--held-out-runs {args.held_out_runs}")
+    ctrl = tuned_controller(result, comparison, source=source, verification=verification)
+    path, digest = export_controller(ctrl, args.out)
+    loaded = load_controller(path)
+    if loaded.content_hash != digest:
+        raise RuntimeError(f"{path}: reloaded controller differs from the exported one")
+    seconds = time.perf_counter() - start
+    out = {"parameters": result.best.candidate.to_dict(), "controller": str(path),
+           "content_hash": digest, "table": comparison.table(),
+           "held_out_objective": dict(zip(comparison.names, comparison.objectives,
+                                          strict=True)),
+           "train": {"tuned": result.best.to_dict(), "paper": result.paper.to_dict()},
+           "evaluations": result.evaluations, "tuning_seconds": result.seconds,
+           "total_seconds": seconds, "workers": args.workers,
+           "verification": ctrl.evidence[-1]}
+    if args.report:
+        out["files"] = _write_tune_report(Path(args.report), result, comparison)
+    emit(out, args.json, _tune_text(out, comparison))
+    return 0
+
+
+def _write_tune_report(out: Path, result: Any, comparison: Any) -> list[str]:
+    from analysis.figures import plot_before_after, plot_reach_rates, save
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = [str(save(plot_before_after(comparison), out / "before_after.png")),
+             str(save(plot_reach_rates(list(comparison.stability), labels=list(comparison.names)),
+                      out / "rates_held_out.png"))]
+    path = out / "tune.json"
+    path.write_text(json.dumps({"tuning": result.to_dict(), "comparison": comparison.to_dict()},
+                               allow_nan=False))
+    (out / "before_after.md").write_text(comparison.to_markdown() + "\n")
+    return [*files, str(path), str(out / "before_after.md")]
+
+
+def _tune_text(out: dict[str, Any], comparison: Any) -> str:
+    p = out["parameters"]
+    lines = [f"tuned: layout {p['layout']}, far {p['far']:.4f}, near {p['near']:.4f}, knee "
+             f"{p['knee']:.4f}, exponent {p['exponent']:.4f}, hysteresis {p['hysteresis']:.4f} rad",
+             f"{out['evaluations']} evaluations, tuning {out['tuning_seconds']:.0f} s, total "
+             f"{out['total_seconds']:.0f} s on {out['workers']} worker(s)",
+             f"controller {out['controller']} ({out['content_hash']})",
+             "held-out reach rates:", comparison.to_markdown()]
+    return "\n".join(lines)
