@@ -174,8 +174,18 @@ class Automaton:
         """All names indexed by code: the modes, then DONE and SAFE."""
         return (*self.mode_names, DONE, SAFE)
 
-    def _guard_codes(self) -> NDArray[np.intp]:
+    @functools.cached_property
+    def _codes(self) -> NDArray[np.intp]:
+        """Mode code of each guard, in the layout's priority order."""
         return np.array([self.mode_names.index(m) for m in self.layout.mode_names], dtype=np.intp)
+
+    @functools.cached_property
+    def _guard_of_code(self) -> NDArray[np.intp]:
+        """Guard index of each code (-1 for DONE, SAFE and modes without a guard); the
+        last entry maps the code -1 ("none") to -1."""
+        table = np.full(self.safe_code + 2, -1, dtype=np.intp)
+        table[self._codes] = np.arange(self._codes.size)
+        return table
 
     def select_codes(self, obs: Observation,
                      previous: NDArray[np.intp] | None = None) -> NDArray[np.intp]:
@@ -195,12 +205,12 @@ class Automaton:
         r = np.asarray(obs.s_ratio) if all_valid else np.where(valid, obs.s_ratio, 0.0)
         v = np.asarray(obs.v) if all_valid else np.where(valid, obs.v, 0.0)
         vt = self.schedule(r)
-        chosen = np.full(shape, self.safe_code, dtype=np.intp)
-        # Lowest priority first, so that a higher-priority guard overwrites it.
-        for guard, code in zip(self.layout.guards[::-1], self._guard_codes()[::-1], strict=True):
-            chosen[guard.contains(r, v, vt)] = code
+        gcodes = self._codes
+        prev_guard = None
         if previous is not None and self.hysteresis > 0.0:
-            chosen = self._hold(previous, r, v, vt, chosen)
+            prev_guard = self._guard_of_code[np.clip(np.asarray(previous), -1, self.safe_code)]
+        index = self.layout.guard_index(r, v, vt, prev_guard, self.hysteresis)
+        chosen = np.where(index >= 0, gcodes[index], self.safe_code).astype(np.intp)
         chosen[np.asarray(obs.s) <= self.goal_radius] = self.done_code
         if previous is not None:
             prev = np.broadcast_to(np.asarray(previous), shape)
@@ -208,16 +218,6 @@ class Automaton:
         if not all_valid:
             chosen[~valid] = self.safe_code
         return chosen
-
-    def _hold(self, previous: ArrayLike, r: NDArray[np.float64], v: NDArray[np.float64],
-              vt: NDArray[np.float64], chosen: NDArray[np.intp]) -> NDArray[np.intp]:
-        prev = np.broadcast_to(np.asarray(previous), np.shape(chosen))
-        widened = self.layout.membership(r, v, vt, margin=self.hysteresis)
-        out = np.array(chosen, copy=True)
-        for row, code in enumerate(self._guard_codes()):
-            keep = (prev == code) & widened[row]
-            out[keep] = code
-        return out
 
     def codes_of(self, names: ArrayLike) -> NDArray[np.intp]:
         """Codes of mode names (unknown names, None and "" give -1)."""

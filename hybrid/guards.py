@@ -46,6 +46,7 @@ The layouts must partition the observation domain ``r ∈ [0, ∞), v ∈ (-π, 
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -440,6 +441,60 @@ class Layout:
         vv = np.asarray(v, dtype=float)
         t = np.asarray(vt, dtype=float)
         return np.stack([g.contains(r, vv, t, margin) for g in self.guards])
+
+    @functools.cached_property
+    def _table(self) -> dict[str, NDArray[Any]]:
+        """All cells as (C, 1) columns, in priority order (computed once)."""
+        cells = [(i, c) for i, g in enumerate(self.guards) for c in g.cells]
+
+        def col(values: list[Any], dtype: Any = float) -> NDArray[Any]:
+            return np.asarray(values, dtype=dtype)[:, None]
+
+        return {
+            "lo": col([c.lo.pi * math.pi for _, c in cells]),
+            "lo_vt": col([c.lo.vt for _, c in cells]),
+            "lo_closed": col([c.lo.closed for _, c in cells], bool),
+            "hi": col([c.hi.pi * math.pi for _, c in cells]),
+            "hi_vt": col([c.hi.vt for _, c in cells]),
+            "hi_closed": col([c.hi.closed for _, c in cells], bool),
+            "r_lo": col([c.r_lo for _, c in cells]),
+            "r_hi": col([c.r_hi for _, c in cells]),
+            "r_open": col([c.r_hi == math.inf for _, c in cells], bool),
+            "guard": np.asarray([i for i, _ in cells], dtype=np.intp),
+        }
+
+    def _cell_membership(self, r: NDArray[np.float64], v: NDArray[np.float64],
+                         vt: NDArray[np.float64], margin: float) -> NDArray[np.bool_]:
+        t = self._table
+        lo = t["lo"] + t["lo_vt"] * vt - margin
+        hi = t["hi"] + t["hi_vt"] * vt + margin
+        above = (v > lo) | (t["lo_closed"] & (v == lo))
+        below = (v < hi) | (t["hi_closed"] & (v == hi))
+        in_range = (r >= t["r_lo"]) & ((r < t["r_hi"]) | t["r_open"])
+        return np.asarray(above & below & in_range)
+
+    def guard_index(self, s_ratio: ArrayLike, v: ArrayLike, vt: ArrayLike,
+                    previous: ArrayLike | None = None, margin: float = 0.0) -> NDArray[np.intp]:
+        """Fast selection: index of the first guard holding each observation (-1: none).
+
+        Same result as :meth:`classify`, computed on all cells at once.  With
+        ``previous`` (guard indices, -1 for none) and ``margin`` > 0 rad, an
+        observation still inside its previous guard widened by ``margin`` keeps it
+        (hysteresis).
+        """
+        r = np.asarray(s_ratio, dtype=float)
+        shape = r.shape
+        r = r.reshape(1, -1)
+        vv = np.asarray(v, dtype=float).reshape(1, -1)
+        t = np.asarray(vt, dtype=float).reshape(1, -1)
+        member = self._cell_membership(r, vv, t, 0.0)
+        guard = self._table["guard"]
+        out = np.where(member.any(axis=0), guard[np.argmax(member, axis=0)], -1)
+        if previous is not None and margin > 0.0:
+            prev = np.broadcast_to(np.asarray(previous), shape).reshape(-1)
+            wide = self._cell_membership(r, vv, t, margin) & (guard[:, None] == prev[None, :])
+            out = np.where(wide.any(axis=0), prev, out)
+        return np.asarray(out, dtype=np.intp).reshape(shape)
 
     def classify(self, s_ratio: ArrayLike, v: ArrayLike, vt: ArrayLike) -> NDArray[np.intp]:
         """Index (into :attr:`guards`) of the first guard holding each observation; -1 if none."""

@@ -283,3 +283,21 @@ def test_partition_check_looks_beyond_large_ratio_limits() -> None:
     assert info.value.point[0] >= 5.0
     infinite = Layout("inf", LAYOUTS["paper"].guards)
     assert infinite.classify(math.inf, 0.0, 0.1) == 2     # S+ holds r = inf
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_fast_guard_index_equals_guard_by_guard_classification(name) -> None:
+    layout = LAYOUTS[name]
+    rng = np.random.default_rng(5)
+    r = rng.uniform(0, 2, 20000)
+    vt = PAPER_SCHEDULE(r)
+    v = rng.uniform(-math.pi, math.pi, r.size)
+    v[:4000] = np.concatenate([vt[:1000], -vt[1000:2000], math.pi - vt[2000:3000],
+                               np.full(1000, math.pi)])           # exact boundaries
+    assert np.array_equal(layout.guard_index(r, v, vt), layout.classify(r, v, vt))
+    previous = rng.integers(-1, len(layout.guards), r.size)
+    wide = layout.membership(r, v, vt, margin=0.05)
+    expected = layout.classify(r, v, vt)
+    for g in range(len(layout.guards)):
+        expected[(previous == g) & wide[g]] = g
+    assert np.array_equal(layout.guard_index(r, v, vt, previous, 0.05), expected)
