@@ -568,8 +568,8 @@ class SyntheticSource(FrameSource):
     ----------
     renderer : RobotRenderer
     pose_at : callable or sequence
-        ``pose_at(t, frame_id) -> [x, y, theta]`` (mm, mm, rad, world frame), or a
-        sequence of such poses (the stream ends after the last).
+        ``pose_at(t, frame_id) -> [x, y, theta]`` (mm, mm, rad, world frame; ``None``
+        ends the stream), or a sequence of such poses (the stream ends after the last).
     dt : float, optional
         Frame period, s (timestamps are ``frame_id * dt``).
     seed : int or numpy.random.Generator, optional
@@ -581,7 +581,7 @@ class SyntheticSource(FrameSource):
     """
 
     def __init__(self, renderer: RobotRenderer,
-                 pose_at: Callable[[float, int], ArrayLike] | Sequence[ArrayLike], *,
+                 pose_at: Callable[[float, int], ArrayLike | None] | Sequence[ArrayLike], *,
                  dt: float = 1.0 / 15.0, seed: np.random.Generator | int | None = 0,
                  occlusion_at: Callable[[float, int], str | None] | None = None,
                  max_frames: int | None = None) -> None:

@@ -1,4 +1,4 @@
-"""Command-line commands of the hardware layer: ``calibrate``.
+"""Command-line commands of the hardware layer: ``calibrate``, ``twin``, ``deploy``.
 
 Handlers import OpenCV and the bench modules when they run, so that ``softdubins``
 starts fast; :func:`register` itself imports nothing heavy.
@@ -54,6 +54,156 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="refuse the fit if a reference is off by more than this, mm")
     add_json_flag(cal)
     cal.set_defaults(func=_calibrate)
+    _register_twin(subparsers)
+    _register_deploy(subparsers)
+
+
+def _register_twin(subparsers: argparse._SubParsersAction) -> None:
+    twin = _add(
+        subparsers,
+        "twin",
+        "run the executor on the digital twin (simulated robot, camera and DG822)",
+        """
+        softdubins twin --scenario quadrants --json
+        softdubins twin --scenario maze --out runs/maze
+        softdubins twin --scenario wind --controller tuned.toml --seed 3
+        """,
+    )
+    twin.add_argument("--scenario", required=True, choices=["quadrants", "maze", "wind"],
+                      help="paper §V: one goal from four headings, waypoints, wind kicks")
+    twin.add_argument("--controller", metavar="FILE",
+                      help="controller file (default: the paper's modes and threshold schedule "
+                           "with the 'rsminus' guard layout)")
+    twin.add_argument("--out", metavar="DIR", help="write the run logs and a trajectory plot here")
+    twin.add_argument("--seed", type=int, default=0, help="seed of the motion and image noise")
+    add_json_flag(twin)
+    twin.set_defaults(func=_twin)
+
+
+def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
+    dep = _add(
+        subparsers,
+        "deploy",
+        "run a controller on the real bench (a dry run unless --arm)",
+        """
+        softdubins deploy --controller tuned.toml --camera 0 --calibration cal.toml \
+            --generator USB0::0x1AB1::0x0643::DG8A123456789::INSTR --goal 300,150
+        softdubins deploy --controller tuned.toml --camera genicam:/opt/mvs.cti \
+            --calibration cal.toml --generator USB0::...::INSTR --goal 100,0;300,150 --arm
+        """,
+    )
+    dep.add_argument("--controller", required=True, metavar="FILE", help="controller file")
+    dep.add_argument("--camera", required=True, metavar="SOURCE",
+                     help="device index, video file, image folder, URL or genicam:FILE.cti")
+    dep.add_argument("--generator", required=True, metavar="RESOURCE",
+                     help="VISA resource of the DG822 ('sim' for the simulated instrument)")
+    dep.add_argument("--calibration", default="calibration.toml", metavar="FILE",
+                     help="calibration file from 'softdubins calibrate' (default: "
+                          "calibration.toml)")
+    dep.add_argument("--goal", required=True, metavar="X,Y[;X,Y...]",
+                     help="waypoints then the destination, world mm")
+    dep.add_argument("--arm", action="store_true",
+                     help="drive the output (without it: a dry run, output never enabled)")
+    dep.add_argument("--amplitude", type=float, default=2.0, help="sine amplitude, Vpp")
+    dep.add_argument("--offset", type=float, default=0.0, help="DC offset, V")
+    dep.add_argument("--limit", type=float, default=5.0, help="generator voltage limit, V")
+    dep.add_argument("--backend", default="", help="pyvisa backend (default: system VISA)")
+    dep.add_argument("--expected-hash", help="refuse a controller with another content hash")
+    dep.add_argument("--max-time", type=float, default=300.0, help="maximum run time, s")
+    dep.add_argument("--lost-timeout", type=float, default=1.0,
+                     help="end the run when tracking is lost this long, s")
+    dep.add_argument("--log", metavar="FILE", help="CSV log (default: deploy-<time>.csv)")
+    add_json_flag(dep)
+    dep.set_defaults(func=_deploy)
+
+
+#: Exit codes of runs ended by a signal (128 + signal number).
+_SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
+
+
+def _twin_controller(path: str | None) -> Any:
+    from hybrid.controller import paper_controller
+
+    if path is None:
+        return paper_controller(layout="rsminus")
+    from hardware.executor import load_checked_controller
+
+    return load_checked_controller(path)
+
+
+def _twin(args: argparse.Namespace) -> int:
+    from hardware.twin import SCENARIOS, run_scenario
+
+    ctrl = _twin_controller(args.controller)
+    out = None if args.out is None else Path(args.out)
+    result = run_scenario(ctrl, args.scenario, out_dir=out, seed=args.seed)
+    full = result.to_dict()
+    summary = {k: full[k] for k in ("scenario", "reached", "time", "frames",
+                                     "max_tracking_error_mm")}
+    summary["reasons"] = full["reasons"]
+    summary["output_off"] = not full["output_on_after"]
+    if out is not None:
+        from hardware.figures import plot_runs, save
+
+        scenario = SCENARIOS[args.scenario]
+        r = ctrl.rmin_mm
+        logs = [out / f"{args.scenario}_{k}.csv" for k in range(len(result.runs))]
+        fig = plot_runs(logs, [(x * r, y * r) for x, y in scenario.goals],
+                        ctrl.goal_radius * r, title=f"twin: {args.scenario}")
+        summary["plot"] = str(save(fig, out / f"{args.scenario}.png"))
+    text = (f"{args.scenario}: {'reached' if summary['reached'] else 'NOT reached'} "
+            f"({', '.join(summary['reasons'])}); {summary['time']:.1f} s, "
+            f"{summary['frames']} frames, max tracking error "
+            f"{summary['max_tracking_error_mm']:.3g} mm, output "
+            f"{'OFF' if summary['output_off'] else 'ON (!)'}")
+    emit(summary, args.json, text)
+    for reason in summary["reasons"]:
+        if reason in _SIGNAL_EXIT:
+            return _SIGNAL_EXIT[reason]
+    return 0 if summary["reached"] else 1
+
+
+def _deploy(args: argparse.Namespace) -> int:
+    import time
+
+    from hardware.calibration import load_calibration
+    from hardware.camera import open_source
+    from hardware.executor import Executor, ExecutorConfig, load_checked_controller
+    from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
+
+    ctrl = load_checked_controller(args.controller, args.expected_hash)
+    goals = [parse_floats(g, name="--goal", counts=(2,), angle_index=None)
+             for g in args.goal.split(";") if g.strip()]
+    if not goals:
+        raise UsageError("--goal needs at least one X,Y")
+    cal_path = Path(args.calibration)
+    if not cal_path.is_file():
+        raise UsageError(f"calibration file {str(cal_path)!r} not found (make one with "
+                         "'softdubins calibrate')")
+    calibration = load_calibration(cal_path)
+    freqs = tuple(ctrl.modes[m].frequency_hz for m in ctrl.mode_names)
+    gen_config = GeneratorConfig(freqs, amplitude_vpp=args.amplitude, offset_v=args.offset,
+                                 limit_v=args.limit)
+    if args.generator == "sim":
+        generator = DG822(gen_config, SIM_RESOURCE, backend=sim_backend())
+    else:
+        generator = DG822(gen_config, args.generator, backend=args.backend)
+    log_path = Path(args.log or f"deploy-{time.strftime('%Y%m%d-%H%M%S')}.csv")
+    config = ExecutorConfig(goals_mm=tuple((g[0], g[1]) for g in goals), arm=args.arm,
+                            max_run_time_s=args.max_time, lost_timeout_s=args.lost_timeout,
+                            expected_hash=args.expected_hash)
+    executor = Executor(ctrl, open_source(args.camera), generator, calibration, config,
+                        log_path=log_path)
+    result = executor.run().to_dict()
+    text = (f"{'ARMED' if args.arm else 'dry run'}: {result['reason']}"
+            f"{' (' + result['detail'] + ')' if result['detail'] else ''}; "
+            f"{result['frames']} frames, {result['time_s']:.1f} s, reached "
+            f"{result['reached']}, output {'OFF' if result['output_off'] else 'NOT CONFIRMED OFF'}"
+            f"; log {result['log_path']}")
+    emit(result, args.json, text)
+    if result["reason"] in _SIGNAL_EXIT:
+        return _SIGNAL_EXIT[result["reason"]]
+    return 0 if result["reached"] else 1
 
 
 def _reference_points(spec: str) -> list[list[float]]:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -194,7 +195,11 @@ class DG822:
         self._res: Resource | None = None
         self._safe_to_drive = False
         self._frequency: float | None = None
+        self._lock = threading.RLock()
         self.idn: str | None = None
+        #: Whether the last :meth:`shutdown` read the output back as OFF (or the
+        #: instrument was never set up and so never driven).
+        self.confirmed_off = True
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -241,10 +246,12 @@ class DG822:
         res.write_termination = "\n"
         res.timeout = int(self.config.timeout_s * 1000)
         self._res = res
+        self.confirmed_off = False
         try:
             self._identify()
         except BaseException:
             self._close()
+            self.confirmed_off = True  # not our instrument: nothing was driven
             raise
         try:
             self._setup()
@@ -285,17 +292,40 @@ class DG822:
     def shutdown(self) -> None:
         """Switch the output OFF and close the port.  Idempotent; never raises."""
         self._safe_to_drive = False
-        if self._res is None:
-            return
+        with self._lock:
+            if self._res is None:
+                return
+            self.confirmed_off = self._off_confirmed()
+            self._close()
+
+    def _off_confirmed(self) -> bool:
         try:
             self._write(":OUTP1 OFF")
             state = self._query(":OUTP1?").strip().upper()
-            if state not in ("OFF", "0"):
-                log.error("DG822 output reads %r after OFF", state)
         except Exception as exc:  # shutdown must never raise
-            log.error("DG822 shutdown: could not confirm output OFF: %s", exc)
+            log.error("DG822: could not confirm output OFF: %s", exc)
+            return False
+        if state not in ("OFF", "0"):
+            log.error("DG822 output reads %r after OFF", state)
+            return False
+        return True
+
+    def emergency_off(self) -> bool:
+        """Switch the output OFF from any thread (e.g. a watchdog); never raises.
+
+        Returns whether OFF was read back.  The instrument stays connected, but no
+        further output enable is accepted until the next :meth:`connect`.
+        """
+        self._safe_to_drive = False
+        if not self._lock.acquire(timeout=self.config.timeout_s):
+            log.critical("DG822 emergency off: the port is busy; output state unknown")
+            return False
+        try:
+            if self._res is None:
+                return True
+            return self._off_confirmed()
         finally:
-            self._close()
+            self._lock.release()
 
     def _close(self) -> None:
         res, self._res = self._res, None
@@ -394,6 +424,10 @@ class DG822:
             raise GeneratorError(f"{header} read back {back!r}, expected {value!r}")
 
     def _io(self, action: str, message: str) -> Any:
+        with self._lock:
+            return self._io_locked(action, message)
+
+    def _io_locked(self, action: str, message: str) -> Any:
         if self._res is None:
             raise GeneratorError("not connected")
         try:

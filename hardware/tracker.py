@@ -259,9 +259,9 @@ class Tracker:
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
         front: _Blob | None = self._centroid(self.config.front.mask(hsv))
         back: _Blob | None = self._centroid(self.config.back.mask(hsv))
-        if roi is not None and (_clipped(front, roi, image.shape) or
-                                _clipped(back, roi, image.shape)):
-            front = back = None  # a foot cut by the ROI border: its centroid is biased
+        box = (0, 0, image.shape[1], image.shape[0]) if roi is None else roi
+        if _clipped(front, box) or _clipped(back, box):
+            front = back = None  # a foot cut by the ROI or image border: biased centroid
         if front is None or back is None:
             shift = lambda p: None if p is None else (p[0] + x0, p[1] + y0)  # noqa: E731
             return Detection(None, shift(front), shift(back), math.nan, False, search)
@@ -305,12 +305,10 @@ class Tracker:
 _Blob = tuple[float, float, int, int, int, int]
 
 
-def _clipped(blob: _Blob | None, roi: tuple[int, int, int, int],
-             shape: tuple[int, ...]) -> bool:
-    """Whether a blob touches a border of the ROI that is not an image border."""
+def _clipped(blob: _Blob | None, box: tuple[int, int, int, int]) -> bool:
+    """Whether a blob touches the border of the searched window (ROI or image)."""
     if blob is None:
         return False
-    x0, y0, x1, y1 = roi
+    x0, y0, x1, y1 = box
     bx0, by0, bx1, by1 = blob[2:]
-    return ((bx0 == 0 and x0 > 0) or (by0 == 0 and y0 > 0)
-            or (bx1 == x1 - x0 and x1 < shape[1]) or (by1 == y1 - y0 and y1 < shape[0]))
+    return bx0 <= 0 or by0 <= 0 or bx1 >= x1 - x0 or by1 >= y1 - y0

@@ -142,3 +142,11 @@ def test_accuracy_moving_robot_with_roi():
                                                               blur_sigma_px=1.5), moving=True,
                                 cal=CAL)
     assert good == 2000 and pos.max() < 0.5 and np.degrees(head.max()) < 2.0
+
+
+def test_foot_cut_by_the_image_border_is_not_trusted():
+    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=0))
+    # the front foot's centre sits 1 mm inside the right image edge (320 mm)
+    det = Tracker(CAL).track(renderer.render([307.0, 128.0, 0.0], 0))
+    assert not det.quality and det.pose_mm is None
+    assert Tracker(CAL).track(renderer.render([290.0, 128.0, 0.0], 0)).quality

@@ -1,0 +1,556 @@
+"""The bench executor: camera → tracker → pose → controller → generator, safely.
+
+One :class:`Executor` run:
+
+1. *Checks* (nothing is driven yet): the controller is a validated
+   :class:`hybrid.controller.Controller` (a file is loaded with
+   :func:`hybrid.controller.load_controller`, which refuses malformed or tampered
+   files, and optionally compared with an expected content hash); the generator's
+   allowed frequencies are exactly the controller's mode frequencies; the generator
+   connects (model check, high-impedance load read back, limits set, output OFF);
+   the camera opens and the robot is tracked with good quality in a first frame.
+2. *Armed loop*, per frame: track → raw pose (mm) → filtered pose → normalised
+   pose → ``controller.observe`` / ``controller.select`` → a frequency command
+   when the mode changes (output ON while a drive mode is selected, OFF for SAFE).
+   DONE moves on to the next waypoint, or ends the run at the last one.
+3. *End*: the output is switched OFF and the port closed, whatever ended the run —
+   the goal, the end of the camera stream, a camera failure, tracking lost for
+   longer than ``lost_timeout_s``, an instrument error or timeout, the maximum run
+   time, an exception, Ctrl-C (SIGINT) or SIGTERM (try/finally plus signal
+   handlers).  A watchdog thread also switches the output off if no frame arrives
+   for ``frame_timeout_s`` of wall time (a camera that hangs).
+
+Without ``arm=True`` the run is a *dry run*: the instrument is set up and checked,
+commands are computed and logged, but the output is never switched on.
+
+Every frame is appended to a CSV log (flushed after each row, so it stays readable
+after ``kill -9``): times, raw and filtered pose, distance, deviation v, threshold
+v_t, mode, command, frequency, output state, tracking quality and latency.
+"""
+
+from __future__ import annotations
+
+import _thread
+import csv
+import logging
+import math
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hardware.calibration import Calibration, normalise_pose
+from hardware.camera import Frame, FrameSource
+from hardware.generator import DG822, GeneratorError
+from hardware.tracker import Detection, Tracker
+from hybrid.controller import Controller, load_controller
+from hybrid.geometry import check_finite, check_positive, wrap_pi
+
+__all__ = [
+    "LOG_COLUMNS",
+    "Executor",
+    "ExecutorConfig",
+    "RunResult",
+    "load_checked_controller",
+]
+
+log = logging.getLogger(__name__)
+
+DONE, SAFE = "DONE", "SAFE"
+
+#: Columns of the per-frame CSV log.
+LOG_COLUMNS = (
+    "frame_id", "t", "wall_time", "latency_ms",
+    "raw_x_mm", "raw_y_mm", "raw_theta",
+    "x_mm", "y_mm", "theta",
+    "goal_index", "goal_x_mm", "goal_y_mm", "s", "s_ratio", "v", "v_t",
+    "mode", "command", "frequency_hz", "output_on", "quality", "search", "foot_distance_mm",
+)
+
+
+class _Stop(Exception):  # noqa: N818 - internal control flow, not an error
+    """Internal: ends the armed loop with a reason."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.detail = detail
+
+
+class _Signalled(BaseException):
+    """Internal: raised by the signal handlers in the main thread."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.name = name
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Settings of one run.
+
+    Parameters
+    ----------
+    goals_mm : sequence of (x, y)
+        Waypoints then the destination, world frame, mm.
+    arm : bool
+        Drive the output; ``False`` is a dry run (output never enabled).
+    max_run_time_s : float
+        End the run after this long (frame time), s.
+    lost_timeout_s : float
+        End the run if tracking stays bad this long (frame time), s.
+    frame_timeout_s : float
+        Watchdog: switch the output off if no frame arrives for this long (wall
+        time), s.
+    filter_alpha : float
+        Exponential smoothing weight of the newest pose in (0, 1] (1: no filter).
+    expected_hash : str, optional
+        Refuse a controller whose content hash differs.
+    fsync : bool
+        Also ``os.fsync`` the log after each row (survives power loss; slower).
+    """
+
+    goals_mm: tuple[tuple[float, float], ...]
+    arm: bool = False
+    max_run_time_s: float = 300.0
+    lost_timeout_s: float = 1.0
+    frame_timeout_s: float = 2.0
+    filter_alpha: float = 1.0
+    expected_hash: str | None = None
+    fsync: bool = False
+
+    def __post_init__(self) -> None:
+        goals = check_finite("goals_mm", self.goals_mm)
+        if goals.ndim != 2 or goals.shape[1] != 2 or len(goals) < 1:
+            raise ValueError(f"goals_mm must be a list of (x, y) pairs, got shape {goals.shape}")
+        object.__setattr__(self, "goals_mm", tuple((float(x), float(y)) for x, y in goals))
+        for name in ("max_run_time_s", "lost_timeout_s", "frame_timeout_s"):
+            check_positive(name, getattr(self, name))
+        alpha = check_positive("filter_alpha", self.filter_alpha)
+        if alpha > 1:
+            raise ValueError(f"filter_alpha must be in (0, 1], got {alpha!r}")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """How a run ended.
+
+    Attributes
+    ----------
+    reason : str
+        ``"done"``, ``"camera_stopped"``, ``"camera_error"``, ``"camera_timeout"``,
+        ``"tracking_lost"``, ``"instrument_error"``, ``"max_time"``, ``"SIGINT"``,
+        ``"SIGTERM"``, ``"check_failed"``.
+    reached : bool
+        The destination was reached.
+    frames : int
+        Frames processed in the armed loop.
+    time_s : float
+        Frame time from the first to the last frame, s.
+    armed : bool
+        Whether the output could be driven (False: dry run).
+    output_off : bool
+        Whether the output was confirmed OFF at the end.
+    log_path : str or None
+    detail : str
+        Error text, if any.
+    controller_hash : str
+    """
+
+    reason: str
+    reached: bool
+    frames: int
+    time_s: float
+    armed: bool
+    output_off: bool
+    log_path: str | None
+    detail: str = ""
+    controller_hash: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the fields as a dictionary."""
+        return {k: getattr(self, k) for k in ("reason", "reached", "frames", "time_s", "armed",
+                                               "output_off", "log_path", "detail",
+                                               "controller_hash")}
+
+
+def load_checked_controller(path: str | Path, expected_hash: str | None = None) -> Controller:
+    """Load a controller file, refusing invalid, tampered or unexpected ones.
+
+    Raises
+    ------
+    ValueError
+        Malformed, out-of-range, hash mismatch, or a hash other than ``expected_hash``.
+    """
+    ctrl = load_controller(path)
+    if expected_hash is not None and ctrl.content_hash != expected_hash:
+        raise ValueError(f"controller {str(path)!r} has hash {ctrl.content_hash}, expected "
+                         f"{expected_hash}")
+    return ctrl
+
+
+class _CsvLog:
+    """Append-only CSV log, one flushed row per frame."""
+
+    def __init__(self, path: Path | None, fsync: bool) -> None:
+        self.path = path
+        self.fsync = fsync
+        self._fh: IO[str] | None = None
+        self._writer: Any = None
+
+    def open(self) -> None:
+        if self.path is None:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = self.path.open("w", newline="", encoding="utf-8")
+        self._writer = csv.writer(self._fh)
+        self._writer.writerow(LOG_COLUMNS)
+        self._flush()
+
+    def write(self, row: dict[str, Any]) -> None:
+        if self._writer is None:
+            return
+        self._writer.writerow([_cell(row.get(c)) for c in LOG_COLUMNS])
+        self._flush()
+
+    def _flush(self) -> None:
+        assert self._fh is not None
+        self._fh.flush()
+        if self.fsync:
+            os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+            self._writer = None
+
+
+def _cell(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    return value
+
+
+@dataclass
+class _State:
+    goal_index: int = 0
+    s0: float = math.nan
+    mode: str = ""
+    output_on: bool = False
+    filtered: NDArray[np.float64] | None = None
+    last_good_t: float = math.nan
+    t_start: float = math.nan
+    t_last: float = math.nan
+    frames: int = 0
+    reached: bool = False
+
+
+@dataclass
+class Executor:
+    """Runs a controller on a camera and a generator (or the digital twin's).
+
+    Parameters
+    ----------
+    controller : Controller
+        The validated controller (see :func:`load_checked_controller`).
+    camera : FrameSource
+        Not yet opened; the executor opens and closes it.
+    generator : DG822
+        Not yet connected; the executor connects and shuts it down.
+    calibration : Calibration
+        Pixel → world mm.
+    config : ExecutorConfig
+    tracker : Tracker, optional
+        Defaults to a :class:`Tracker` with the default colours.
+    log_path : str or Path, optional
+        CSV log file (none when omitted).
+    clock : callable, optional
+        Wall clock for latencies and the watchdog, s.
+    on_frame : callable, optional
+        ``on_frame(row)`` after each logged frame (the twin uses it for truth).
+    """
+
+    controller: Controller
+    camera: FrameSource
+    generator: DG822
+    calibration: Calibration
+    config: ExecutorConfig
+    tracker: Tracker | None = None
+    log_path: str | Path | None = None
+    clock: Callable[[], float] = time.monotonic
+    on_frame: Callable[[dict[str, Any]], None] | None = None
+    _state: _State = field(default_factory=_State, init=False, repr=False)
+    _last_frame_wall: float = field(default=0.0, init=False, repr=False)
+    _watchdog_fired: threading.Event = field(default_factory=threading.Event, init=False,
+                                             repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.controller, Controller):
+            raise TypeError(
+                f"controller must be a Controller, got {type(self.controller).__name__}")
+        if self.tracker is None:
+            self.tracker = Tracker(self.calibration)
+
+    # ---------------------------------------------------------------- public
+
+    def run(self) -> RunResult:
+        """Check, arm, run until something ends the run, and make the output safe.
+
+        Returns
+        -------
+        RunResult
+            Signals (SIGINT, SIGTERM) and expected failures end the run with a reason;
+            unexpected exceptions propagate, after the output is switched off.
+        """
+        ctrl, cfg = self.controller, self.config
+        self._state = _State()
+        logfile = _CsvLog(None if self.log_path is None else Path(self.log_path), cfg.fsync)
+        reason, detail = "done", ""
+        with _signals_raise() as shield:
+            try:
+                self._check_controller()
+                logfile.open()
+                self.generator.connect()
+                self.camera.open()
+                first = self._first_frame()
+                log.info("checks passed; %s", "ARMED" if cfg.arm else "dry run")
+                with self._watchdog():
+                    self._loop(first, logfile)
+            except _Stop as stop:
+                reason, detail = stop.reason, stop.detail
+            except _Signalled as sig:
+                reason = "camera_timeout" if self._watchdog_fired.is_set() else sig.name
+            except KeyboardInterrupt:
+                reason = "camera_timeout" if self._watchdog_fired.is_set() else "SIGINT"
+            finally:
+                shield.set()  # from here on, signals are recorded, not raised
+                self.generator.shutdown()
+                self.camera.close()
+                logfile.close()
+        output_off = self.generator.confirmed_off
+        st = self._state
+        result = RunResult(reason=reason, reached=st.reached, frames=st.frames,
+                           time_s=0.0 if math.isnan(st.t_start) else st.t_last - st.t_start,
+                           armed=cfg.arm, output_off=output_off,
+                           log_path=None if self.log_path is None else str(self.log_path),
+                           detail=detail, controller_hash=ctrl.content_hash)
+        log.info("run ended: %s", result.to_dict())
+        return result
+
+    # ---------------------------------------------------------------- checks
+
+    def _check_controller(self) -> None:
+        ctrl, cfg = self.controller, self.config
+        if cfg.expected_hash is not None and ctrl.content_hash != cfg.expected_hash:
+            raise _Stop("check_failed", f"controller hash {ctrl.content_hash} != expected "
+                                        f"{cfg.expected_hash}")
+        wanted = sorted(ctrl.modes[m].frequency_hz for m in ctrl.mode_names)
+        allowed = sorted(self.generator.config.frequencies_hz)
+        if len(wanted) != len(allowed) or not np.allclose(wanted, allowed, rtol=1e-12, atol=0):
+            raise _Stop("check_failed", f"generator frequencies {allowed} differ from the "
+                                        f"controller's mode frequencies {wanted}")
+
+    def _first_frame(self) -> tuple[Frame, Detection]:
+        frame = self._read()
+        assert self.tracker is not None
+        det = self.tracker.track(frame.image)
+        if not det.quality or det.pose_mm is None:
+            raise _Stop("check_failed", "the robot is not tracked in the first frame")
+        return frame, det
+
+    # ---------------------------------------------------------------- loop
+
+    def _loop(self, first: tuple[Frame, Detection], logfile: _CsvLog) -> None:
+        frame, det = first
+        st, cfg = self._state, self.config
+        st.t_start = frame.timestamp
+        st.last_good_t = frame.timestamp
+        while True:
+            t_in = self.clock()
+            self._last_frame_wall = t_in
+            row = self._step(frame, det, t_in)
+            logfile.write(row)
+            if self.on_frame is not None:
+                self.on_frame(row)
+            if st.reached:
+                raise _Stop("done")
+            if frame.timestamp - st.t_start > cfg.max_run_time_s:
+                raise _Stop("max_time")
+            if frame.timestamp - st.last_good_t > cfg.lost_timeout_s:
+                raise _Stop("tracking_lost", f"no good pose for {cfg.lost_timeout_s} s")
+            frame = self._read()
+            assert self.tracker is not None
+            det = self.tracker.track(frame.image)
+
+    def _read(self) -> Frame:
+        try:
+            frame = self.camera.read()
+        except OSError as exc:
+            raise _Stop("camera_error", str(exc)) from None
+        if frame is None:
+            raise _Stop("camera_stopped", "the camera stream ended")
+        return frame
+
+    def _step(self, frame: Frame, det: Detection, t_in: float) -> dict[str, Any]:
+        ctrl, st, cfg = self.controller, self._state, self.config
+        st.frames += 1
+        st.t_last = frame.timestamp
+        raw = det.pose_mm if det.quality and det.pose_mm is not None else None
+        if raw is not None:
+            st.last_good_t = frame.timestamp
+            st.filtered = self._filter(raw)
+        pose_mm = st.filtered if raw is not None else None
+        goal = np.asarray(cfg.goals_mm[st.goal_index])
+        mode, obs = self._decide(pose_mm, goal)
+        if mode == DONE:
+            if st.goal_index + 1 < len(cfg.goals_mm):
+                st.goal_index += 1
+                st.s0 = math.nan
+                goal = np.asarray(cfg.goals_mm[st.goal_index])
+                st.mode = ""
+                mode, obs = self._decide(pose_mm, goal)
+            else:
+                st.reached = True
+        command = self._command(mode)
+        st.mode = mode
+        v_t = float(ctrl.threshold(obs.s_ratio)) if bool(obs.valid) else math.nan
+        return {
+            "frame_id": frame.frame_id, "t": frame.timestamp, "wall_time": time.time(),
+            "latency_ms": 1000.0 * (self.clock() - t_in),
+            "raw_x_mm": _at(det.pose_mm, 0), "raw_y_mm": _at(det.pose_mm, 1),
+            "raw_theta": _at(det.pose_mm, 2),
+            "x_mm": _at(pose_mm, 0), "y_mm": _at(pose_mm, 1), "theta": _at(pose_mm, 2),
+            "goal_index": st.goal_index, "goal_x_mm": goal[0], "goal_y_mm": goal[1],
+            "s": float(obs.s), "s_ratio": float(obs.s_ratio), "v": float(obs.v), "v_t": v_t,
+            "mode": mode, "command": command,
+            "frequency_hz": self.generator.frequency_hz, "output_on": int(st.output_on),
+            "quality": int(det.quality), "search": det.search,
+            "foot_distance_mm": det.foot_distance_mm,
+        }
+
+    def _filter(self, raw: NDArray[np.float64]) -> NDArray[np.float64]:
+        prev, a = self._state.filtered, self.config.filter_alpha
+        if prev is None or a >= 1.0:
+            return raw.copy()
+        out = prev + a * (raw - prev)
+        out[2] = prev[2] + a * float(wrap_pi(raw[2] - prev[2]))
+        return out
+
+    def _decide(self, pose_mm: NDArray[np.float64] | None, goal_mm: NDArray[np.float64]
+                ) -> tuple[str, Any]:
+        ctrl, st = self.controller, self._state
+        r = ctrl.rmin_mm
+        pose = normalise_pose(pose_mm, r) if pose_mm is not None else np.full(3, np.nan)
+        goal = goal_mm / r
+        if math.isnan(st.s0) and pose_mm is not None:
+            st.s0 = float(np.hypot(*(goal - pose[:2])))
+        obs = ctrl.observe(pose, goal, st.s0 if not math.isnan(st.s0) else -1.0)
+        previous = None if not st.mode else np.asarray(st.mode)
+        mode = str(np.asarray(ctrl.select(obs, previous=previous)).item())
+        return mode, obs
+
+    def _command(self, mode: str) -> str:
+        st, gen, cfg = self._state, self.generator, self.config
+        try:
+            if mode in (DONE, SAFE):
+                if st.output_on:
+                    gen.disable_output()
+                    st.output_on = False
+                    return "OUTPUT OFF"
+                return ""
+            parts = []
+            hz = self.controller.frequency_of(mode)
+            if gen.frequency_hz is None or not math.isclose(gen.frequency_hz, hz):
+                gen.set_frequency(hz)
+                parts.append(f"FREQ {hz:g}")
+            if not st.output_on:
+                if cfg.arm:
+                    gen.enable_output()
+                    st.output_on = True
+                    parts.append("OUTPUT ON")
+                else:
+                    parts.append("(dry run)")
+            return " ".join(parts)
+        except GeneratorError as exc:
+            raise _Stop("instrument_error", str(exc)) from None
+
+    # ---------------------------------------------------------------- watchdog
+
+    @contextmanager
+    def _watchdog(self) -> Iterator[None]:
+        stop = threading.Event()
+        self._watchdog_fired.clear()
+        self._last_frame_wall = self.clock()
+        main = threading.current_thread() is threading.main_thread()
+
+        def watch() -> None:
+            limit = self.config.frame_timeout_s
+            while not stop.wait(min(0.05, limit / 4)):
+                if self.clock() - self._last_frame_wall > limit:
+                    log.error("watchdog: no frame for %.3g s, output OFF", limit)
+                    self._watchdog_fired.set()
+                    self.generator.emergency_off()
+                    self._state.output_on = False
+                    if main:
+                        _thread.interrupt_main()
+                    return
+
+        thread = threading.Thread(target=watch, name="executor-watchdog", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join(timeout=1.0)
+
+
+def _at(pose: NDArray[np.float64] | None, i: int) -> float:
+    return math.nan if pose is None else float(pose[i])
+
+
+@contextmanager
+def _signals_raise() -> Iterator[threading.Event]:
+    """In the main thread, make SIGTERM and SIGINT raise inside the run.
+
+    Yields an event: once it is set (the run is shutting down), further signals are
+    only logged, so that they cannot interrupt switching the output off.
+    """
+    shield = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield shield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        del frame
+        name = signal.Signals(signum).name
+        if shield.is_set():
+            log.warning("%s during shutdown: ignored until the output is off", name)
+            return
+        raise _Signalled(name)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield shield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def goals_from(values: ArrayLike) -> tuple[tuple[float, float], ...]:
+    """Validate waypoints given as (x, y) pairs in mm."""
+    arr = check_finite("goals", values)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"goals must be (x, y) pairs, got shape {arr.shape}")
+    return tuple((float(x), float(y)) for x, y in arr)

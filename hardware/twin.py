@@ -1,0 +1,427 @@
+"""Digital twin of the bench: simulated robot, rendered camera, simulated DG822.
+
+The robot moves according to what is set on the *simulated instrument* (read back
+through a second VISA session on the pyvisa-sim DG822): with the output ON at a
+mode's frequency it follows that mode's velocities (exact arc steps of
+:func:`hybrid.modes.propagate`), plus Gaussian noise per frame (paper eq. 20) and
+optional wind kicks; with the output OFF it stays put.  A
+:class:`~hardware.camera.SyntheticSource` renders it through a calibration, and the
+unchanged :class:`~hardware.executor.Executor` closes the loop.
+
+Scenarios (paper §V): ``quadrants`` (one goal from four initial headings, one in
+each quadrant), ``maze`` (intermediate waypoints), ``wind`` (two wind kicks that
+turn and push the robot).  :class:`Faults` injects camera, tracking and instrument
+failures for the safety tests.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hardware.calibration import Calibration, scale_calibration
+from hardware.camera import RenderNoise, RobotRenderer, SyntheticSource
+from hardware.executor import Executor, ExecutorConfig, RunResult
+from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
+from hybrid.controller import Controller
+from hybrid.geometry import check_finite
+from hybrid.modes import propagate
+
+__all__ = [
+    "SCENARIOS",
+    "Faults",
+    "InstrumentProbe",
+    "Scenario",
+    "ScenarioResult",
+    "TwinRun",
+    "Wind",
+    "run_scenario",
+    "run_twin",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Wind:
+    """A wind kick applied once, at the first frame at or after ``t_s``.
+
+    Parameters
+    ----------
+    t_s : float
+        Time of the kick, s.
+    dx, dy : float
+        Displacement, R_min units (world frame).
+    dtheta : float
+        Heading change, rad (CCW positive).
+    """
+
+    t_s: float
+    dx: float = 0.0
+    dy: float = 0.0
+    dtheta: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Initial poses and goals in R_min units (scaled by the controller's R_min).
+
+    Parameters
+    ----------
+    name : str
+    starts : tuple of (x, y, theta)
+        One run per start pose; world frame, R_min units, rad.
+    goals : tuple of (x, y)
+        Waypoints then destination, R_min units.
+    winds : tuple of Wind
+    max_run_time_s : float
+    """
+
+    name: str
+    starts: tuple[tuple[float, float, float], ...]
+    goals: tuple[tuple[float, float], ...]
+    winds: tuple[Wind, ...] = ()
+    max_run_time_s: float = 150.0
+
+    def bounds(self, margin: float = 8.0) -> tuple[float, float, float, float]:
+        """Arena ``(xmin, xmax, ymin, ymax)`` around starts and goals, R_min units."""
+        pts = np.array([s[:2] for s in self.starts] + list(self.goals))
+        lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+        return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "quadrants": Scenario(
+        "quadrants",
+        starts=tuple((0.0, 0.0, math.radians(a)) for a in (45.0, 135.0, 225.0, 315.0)),
+        goals=((6.0, 0.0),)),
+    "maze": Scenario(
+        "maze", starts=((0.0, 0.0, math.pi / 2),),
+        goals=((0.5, 4.0), (4.5, 4.5), (6.0, 0.5))),
+    "wind": Scenario(
+        "wind", starts=((0.0, 0.0, 0.0),), goals=((8.0, 0.0),),
+        winds=(Wind(5.0, dx=0.4, dy=1.2, dtheta=2.2), Wind(14.0, dx=0.3, dy=-1.0,
+                                                           dtheta=-1.6))),
+}
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Failures to inject into a twin run (frame numbers count from 0).
+
+    Parameters
+    ----------
+    camera_stop_frame : int, optional
+        The camera stream ends before this frame.
+    camera_error_frame : int, optional
+        The camera raises ``OSError`` at this frame.
+    camera_hang_frame : int, optional
+        Reading this frame blocks for ``hang_s`` (a hung camera).
+    hang_s : float
+    occlude : tuple, optional
+        ``(first_frame, last_frame, which)`` with ``which`` in front/back/both.
+    instrument_timeout_on : int, optional
+        The n-th frequency command (1-based, after set-up) times out.
+    instrument_error_on : int, optional
+        The instrument reports an error after the n-th frequency command.
+    """
+
+    camera_stop_frame: int | None = None
+    camera_error_frame: int | None = None
+    camera_hang_frame: int | None = None
+    hang_s: float = 30.0
+    occlude: tuple[int, int, str] | None = None
+    instrument_timeout_on: int | None = None
+    instrument_error_on: int | None = None
+
+
+class FaultyResource:
+    """Wraps a VISA resource; fails the n-th ``:SOUR1:FREQ`` command once."""
+
+    def __init__(self, inner: Any, faults: Faults) -> None:
+        self._inner = inner
+        self._faults = faults
+        self._freq_writes = -1  # the set-up's own frequency write is number 0
+        self._pending_error = False
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name.startswith("_"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self._inner, name, value)
+
+    def write(self, message: str) -> Any:
+        if message.startswith(":SOUR1:FREQ "):
+            self._freq_writes += 1
+            if self._freq_writes == self._faults.instrument_timeout_on:
+                from pyvisa import constants, errors
+
+                raise errors.VisaIOError(constants.StatusCode.error_timeout)
+            if self._freq_writes == self._faults.instrument_error_on:
+                self._pending_error = True
+        return self._inner.write(message)
+
+    def query(self, message: str) -> str:
+        if message == ":SYST:ERR?" and self._pending_error:
+            self._pending_error = False
+            return '-221,"Settings conflict"'
+        return str(self._inner.query(message))
+
+
+class FaultyManager:
+    """A resource manager whose resources are :class:`FaultyResource`."""
+
+    def __init__(self, inner: Any, faults: Faults) -> None:
+        self._inner = inner
+        self._faults = faults
+
+    def open_resource(self, resource_name: str, **kwargs: Any) -> Any:
+        return FaultyResource(self._inner.open_resource(resource_name, **kwargs), self._faults)
+
+
+class InstrumentProbe:
+    """A second session on the simulated DG822: what is really set on it."""
+
+    def __init__(self, resource_name: str = SIM_RESOURCE) -> None:
+        self.resource_name = resource_name
+        self._res: Any = None
+
+    def __enter__(self) -> InstrumentProbe:
+        import pyvisa
+
+        self._res = pyvisa.ResourceManager(sim_backend()).open_resource(
+            self.resource_name, read_termination="\n", write_termination="\n")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._res is not None:
+            self._res.close()
+            self._res = None
+
+    def state(self) -> tuple[bool, float]:
+        """``(output_on, frequency_hz)`` as the instrument reports them."""
+        on = self._res.query(":OUTP1?").strip().upper() == "ON"
+        return on, float(self._res.query(":SOUR1:FREQ?"))
+
+
+@dataclass
+class TwinRobot:
+    """The simulated robot (state in R_min units, world frame).
+
+    Parameters
+    ----------
+    pose : numpy.ndarray, shape (3,)
+        ``[x, y, theta]``, R_min units, rad.
+    velocities : dict
+        Drive frequency (Hz) → ``(u1, u2)``; unknown frequencies do not move it.
+    noise : tuple of float
+        Per-frame Gaussian noise standard deviations on x, y (R_min) and theta (rad).
+    winds : tuple of Wind
+    rng : numpy.random.Generator
+    """
+
+    pose: NDArray[np.float64]
+    velocities: dict[float, tuple[float, float]]
+    noise: tuple[float, float, float]
+    winds: tuple[Wind, ...]
+    rng: np.random.Generator
+    _blown: set[int] = field(default_factory=set)
+
+    def step(self, t: float, dt: float, output_on: bool, hz: float) -> None:
+        """Advance from ``t - dt`` to ``t`` under the instrument's state."""
+        if output_on:
+            u = next((v for f, v in self.velocities.items() if math.isclose(f, hz)), None)
+            if u is not None:
+                self.pose = propagate(self.pose, u[0], u[1], dt)
+                self.pose = self.pose + self.rng.normal(0.0, self.noise)
+        for i, w in enumerate(self.winds):
+            if i not in self._blown and t >= w.t_s:
+                self._blown.add(i)
+                self.pose = self.pose + np.array([w.dx, w.dy, w.dtheta])
+                log.info("wind kick at t=%.2f s", t)
+
+
+@dataclass(frozen=True)
+class TwinRun:
+    """One executor run on the twin."""
+
+    result: RunResult
+    start: tuple[float, float, float]
+    final_true_mm: tuple[float, float, float]
+    final_error_mm: float
+    max_tracking_error_mm: float
+    output_on_after: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the fields as a dictionary."""
+        return {"result": self.result.to_dict(), "start": list(self.start),
+                "final_true_mm": list(self.final_true_mm),
+                "final_error_mm": self.final_error_mm,
+                "max_tracking_error_mm": self.max_tracking_error_mm,
+                "output_on_after": self.output_on_after}
+
+
+@dataclass(frozen=True)
+class ScenarioResult:
+    """All runs of a scenario."""
+
+    scenario: str
+    runs: tuple[TwinRun, ...]
+
+    @property
+    def reached(self) -> bool:
+        """Every run reached its destination."""
+        return bool(self.runs) and all(r.result.reached for r in self.runs)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The summary fields, then the runs."""
+        return {
+            "scenario": self.scenario,
+            "reached": self.reached,
+            "time": sum(r.result.time_s for r in self.runs),
+            "frames": sum(r.result.frames for r in self.runs),
+            "max_tracking_error_mm": max((r.max_tracking_error_mm for r in self.runs),
+                                         default=math.nan),
+            "reasons": [r.result.reason for r in self.runs],
+            "output_on_after": any(r.output_on_after for r in self.runs),
+            "runs": [r.to_dict() for r in self.runs],
+        }
+
+
+def twin_calibration(scenario: Scenario, rmin_mm: float,
+                     size: tuple[int, int] = (960, 720)) -> Calibration:
+    """A top-down camera whose view holds the scenario's arena."""
+    xmin, xmax, ymin, ymax = (b * rmin_mm for b in scenario.bounds())
+    scale = max((xmax - xmin) / size[0], (ymax - ymin) / size[1])
+    return scale_calibration(scale, size, origin_px=(-xmin / scale, ymax / scale))
+
+
+def run_twin(controller: Controller, scenario: Scenario, start_index: int = 0, *,
+             seed: int = 0, log_path: str | Path | None = None, faults: Faults | None = None,
+             noise: tuple[float, float, float] = (0.004, 0.004, 0.01),
+             render_noise: RenderNoise | None = None, arm: bool = True,
+             lost_timeout_s: float = 1.0, frame_timeout_s: float = 2.0,
+             on_frame: Callable[[dict[str, Any]], None] | None = None) -> TwinRun:
+    """Run the unchanged executor on the twin from one start pose of a scenario.
+
+    Parameters
+    ----------
+    controller : Controller
+    scenario : Scenario
+    start_index : int
+        Which of ``scenario.starts``.
+    seed : int
+        Seeds the robot noise and the imaging noise.
+    log_path : str or Path, optional
+        CSV log of the executor.
+    faults : Faults, optional
+    noise : tuple of float
+        Per-frame motion noise σ: x, y (R_min units), theta (rad).
+    render_noise : RenderNoise, optional
+    arm : bool
+        Arm the (simulated) output.
+    lost_timeout_s, frame_timeout_s : float
+        Passed to :class:`~hardware.executor.ExecutorConfig`.
+    on_frame : callable, optional
+        Also called with every logged row.
+    """
+    faults = faults or Faults()
+    r = controller.rmin_mm
+    cal = twin_calibration(scenario, r)
+    rng = np.random.default_rng(seed)
+    start = check_finite("start", scenario.starts[start_index])
+    robot = TwinRobot(pose=start.copy(),
+                      velocities={m.frequency_hz: (m.u1, m.u2) for m in controller.modes.values()},
+                      noise=noise, winds=scenario.winds, rng=rng)
+    dt = controller.sample_time
+    renderer = RobotRenderer(cal, noise=render_noise or RenderNoise())
+    freqs = tuple(controller.modes[m].frequency_hz for m in controller.mode_names)
+    manager: FaultyManager | None = None
+    if faults.instrument_timeout_on is not None or faults.instrument_error_on is not None:
+        import pyvisa
+
+        manager = FaultyManager(pyvisa.ResourceManager(sim_backend()), faults)
+    generator = DG822(GeneratorConfig(freqs), resource_manager=manager)
+    errors: list[float] = []
+    with InstrumentProbe() as probe:
+        def pose_at(t: float, k: int) -> NDArray[np.float64] | None:
+            if faults.camera_stop_frame is not None and k >= faults.camera_stop_frame:
+                return None
+            if faults.camera_error_frame is not None and k == faults.camera_error_frame:
+                raise OSError("simulated camera failure")
+            if faults.camera_hang_frame is not None and k == faults.camera_hang_frame:
+                time.sleep(faults.hang_s)
+            if k > 0:
+                on, hz = probe.state()
+                robot.step(t, dt, on, hz)
+            return np.array([robot.pose[0] * r, robot.pose[1] * r, robot.pose[2]])
+
+        def occlusion_at(t: float, k: int) -> str | None:
+            del t
+            if faults.occlude is not None and faults.occlude[0] <= k <= faults.occlude[1]:
+                return faults.occlude[2]
+            return None
+
+        camera = SyntheticSource(renderer, pose_at, dt=dt, seed=rng, occlusion_at=occlusion_at)
+
+        def record(row: dict[str, Any]) -> None:
+            truth = camera.truth
+            if truth is not None and row["quality"] and not math.isnan(row["raw_x_mm"]):
+                errors.append(math.hypot(row["raw_x_mm"] - truth[0], row["raw_y_mm"] - truth[1]))
+            if on_frame is not None:
+                on_frame(row)
+
+        config = ExecutorConfig(goals_mm=tuple((x * r, y * r) for x, y in scenario.goals),
+                                arm=arm, max_run_time_s=scenario.max_run_time_s,
+                                lost_timeout_s=lost_timeout_s, frame_timeout_s=frame_timeout_s)
+        executor = Executor(controller, camera, generator, cal, config, log_path=log_path,
+                            on_frame=record)
+        result = executor.run()
+        output_on_after, _ = probe.state()
+    final = (float(robot.pose[0] * r), float(robot.pose[1] * r), float(robot.pose[2]))
+    goal = scenario.goals[-1]
+    return TwinRun(result=result, start=tuple(float(v) for v in start),  # type: ignore[arg-type]
+                   final_true_mm=final,
+                   final_error_mm=math.hypot(final[0] - goal[0] * r, final[1] - goal[1] * r),
+                   max_tracking_error_mm=max(errors, default=math.nan),
+                   output_on_after=output_on_after)
+
+
+def run_scenario(controller: Controller, name: str, *, out_dir: str | Path | None = None,
+                 seed: int = 0, **kwargs: Any) -> ScenarioResult:
+    """Run every start pose of a named scenario (stops early on a signal).
+
+    Parameters
+    ----------
+    controller : Controller
+    name : str
+        A key of :data:`SCENARIOS`.
+    out_dir : str or Path, optional
+        Where the per-run CSV logs go (``<name>_<k>.csv``).
+    seed : int
+        Base seed; run k uses ``seed + k``.
+    **kwargs
+        Passed to :func:`run_twin`.
+    """
+    if name not in SCENARIOS:
+        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
+    scenario = SCENARIOS[name]
+    runs = []
+    for k in range(len(scenario.starts)):
+        path = None if out_dir is None else Path(out_dir) / f"{name}_{k}.csv"
+        run = run_twin(controller, scenario, k, seed=seed + k, log_path=path, **kwargs)
+        runs.append(run)
+        if run.result.reason in ("SIGINT", "SIGTERM"):
+            break
+    return ScenarioResult(name, tuple(runs))
