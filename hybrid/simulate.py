@@ -103,7 +103,10 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # At p = 0 or 1 the bound is exactly 0 or 1 (rounding would leave 1 - 1e-16).
+    lo = 0.0 if successes == 0 else max(0.0, min(p, centre - half))
+    hi = 1.0 if successes == n else min(1.0, max(p, centre + half))
+    return lo, hi
 
 
 def default_time_limit(controller: Controller, start_xy: ArrayLike, mission: Mission) -> float:
@@ -189,6 +192,22 @@ class SimulationResult:
     def mean_switches(self) -> float:
         """Mean number of mode switches over the runs that reach (NaN if none)."""
         return float(np.mean(self.switches[self.reached])) if self.reached.any() else math.nan
+
+    def to_evidence(self, source: str = "hybrid.simulate") -> dict[str, Any]:
+        """An evidence record for a controller file: the reach rate, its 95 % CI, the
+        number of runs and every condition of the campaign."""
+        cfg = self.config
+        conditions: dict[str, Any] = {
+            "noise": cfg["noise"], "amplitude": cfg["amplitude"], "integrator": cfg["integrator"],
+            "dt": cfg["dt"], "time_limit": cfg["time_limit"], "goal_radius": cfg["goal_radius"],
+            "start": cfg["start"], "goal": cfg["goals"][-1], "waypoints": len(cfg["goals"]) - 1,
+            "kicks": len(cfg["kicks"]), "drift": cfg["drift"], "layout": cfg["layout"],
+        }
+        if cfg["seed"] is not None:
+            conditions["seed"] = cfg["seed"]
+        return {"metric": "reach_rate", "value": self.reach_rate,
+                "ci": list(self.reach_rate_ci), "runs": self.runs, "source": source,
+                "conditions": conditions}
 
     def to_dict(self, per_run: bool = False) -> dict[str, Any]:
         """Summary (and, if ``per_run``, the per-run arrays) as JSON-ready data (NaN → None)."""

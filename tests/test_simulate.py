@@ -284,3 +284,27 @@ def test_cli_controller_file_and_plot(tmp_path) -> None:
     text = buf.getvalue()
     assert "layout        forward" in text and "goal radius   0.4" in text
     assert (tmp_path / "f.png").stat().st_size > 1000
+
+
+def test_evidence_record_goes_into_a_controller_file(tmp_path) -> None:
+    from hybrid.controller import load_controller, save_controller
+
+    ctrl = paper_controller(layout="rsminus")
+    result = simulate(ctrl, [0, 0, 0.5], GOAL, runs=30, noise="gauss", amplitude=0.02, seed=9)
+    record = result.to_evidence()
+    assert record["value"] == result.reach_rate and record["runs"] == 30
+    with_evidence = ctrl.replace(evidence=(record,))
+    back = load_controller(save_controller(with_evidence, tmp_path / "c.toml"))
+    assert back.evidence[0]["conditions"]["amplitude"] == 0.02
+    assert back.evidence[0]["ci"] == list(result.reach_rate_ci)
+
+
+def test_model_layer_imports_no_plotting_or_control() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, hybrid.simulate, hybrid.controller; "
+            "bad = [m for m in ('matplotlib', 'control', 'analysis', 'hardware', 'scipy') "
+            "if m in sys.modules]; print(bad)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
