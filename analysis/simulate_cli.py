@@ -14,11 +14,14 @@ from typing import Any
 
 from hybrid.cli import UsageError, add_json_flag, emit, parse_floats
 
-__all__ = ["JSON_KEYS", "register"]
+__all__ = ["JSON_KEYS", "LAYOUT_NAMES", "register"]
 
 #: Keys of ``simulate --json``.
 JSON_KEYS = ("runs", "reach_rate", "reach_rate_ci", "mean_time", "mean_switches", "layout",
              "goal_radius", "time_limit")
+
+#: Built-in guard layouts (hybrid.guards.LAYOUTS; listed here to keep start-up light).
+LAYOUT_NAMES = ("paper", "rsminus", "forward")
 
 #: Runs whose trajectories are kept for ``--plot`` (the swept region).
 PLOT_RUNS = 400
@@ -42,9 +45,9 @@ def register(subparsers: argparse._SubParsersAction,
     p.add_argument("--goal", required=True, metavar="X,Y", help="goal position, R_min units")
     p.add_argument("--waypoints", metavar="X,Y;X,Y...",
                    help="intermediate goals visited first, in order (s0 reset at each)")
-    p.add_argument("--layout", help="guard layout: paper (Table III literally), rsminus "
-                                    "(back toward goal -> S-), forward (no reversing); "
-                                    "default: the controller's, or paper")
+    p.add_argument("--layout", choices=LAYOUT_NAMES,
+                   help="guard layout: paper (Table III literally), rsminus (back toward "
+                        "goal -> S-), forward (no reversing); default: the controller's, or paper")
     p.add_argument("--controller", metavar="FILE", help="controller TOML file to use")
     p.add_argument("--noise", choices=["gauss", "uniform"], default="gauss",
                    help="state noise per step: a*N(0,1) or a*U[-1,1] (default gauss)")

@@ -308,3 +308,10 @@ def test_model_layer_imports_no_plotting_or_control() -> None:
             "if m in sys.modules]; print(bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_cli_layout_choices_are_the_builtin_layouts() -> None:
+    from analysis.simulate_cli import LAYOUT_NAMES
+    from hybrid.guards import LAYOUTS
+
+    assert set(LAYOUT_NAMES) == set(LAYOUTS)
