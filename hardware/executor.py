@@ -30,20 +30,20 @@ v_t, mode, command, frequency, output state, tracking quality and latency.
 
 from __future__ import annotations
 
-import _thread
 import csv
+import io
 import logging
 import math
 import os
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -199,40 +199,40 @@ def load_checked_controller(path: str | Path, expected_hash: str | None = None) 
 
 
 class _CsvLog:
-    """Append-only CSV log, one flushed row per frame."""
+    """Append-only CSV log: each row is formatted first, then written with a single
+    ``os.write`` (so a killed process leaves only whole rows), header first."""
 
     def __init__(self, path: Path | None, fsync: bool) -> None:
         self.path = path
         self.fsync = fsync
-        self._fh: IO[str] | None = None
-        self._writer: Any = None
+        self._fd: int | None = None
 
     def open(self) -> None:
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = self.path.open("w", newline="", encoding="utf-8")
-        self._writer = csv.writer(self._fh)
-        self._writer.writerow(LOG_COLUMNS)
-        self._flush()
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        self._emit(LOG_COLUMNS)
 
     def write(self, row: dict[str, Any]) -> None:
-        if self._writer is None:
-            return
-        self._writer.writerow([_cell(row.get(c)) for c in LOG_COLUMNS])
-        self._flush()
+        if self._fd is not None:
+            self._emit([_cell(row.get(c)) for c in LOG_COLUMNS])
 
-    def _flush(self) -> None:
-        assert self._fh is not None
-        self._fh.flush()
+    def _emit(self, cells: Sequence[Any]) -> None:
+        assert self._fd is not None
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(cells)
+        data = buf.getvalue().encode("utf-8")
+        written = os.write(self._fd, data)
+        if written != len(data):  # pragma: no cover - regular files write whole buffers
+            os.write(self._fd, data[written:])
         if self.fsync:
-            os.fsync(self._fh.fileno())
+            os.fsync(self._fd)
 
     def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
-            self._writer = None
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def _cell(value: Any) -> Any:
@@ -292,6 +292,7 @@ class Executor:
     clock: Callable[[], float] = time.monotonic
     on_frame: Callable[[dict[str, Any]], None] | None = None
     _state: _State = field(default_factory=_State, init=False, repr=False)
+    _pending_stop: _Stop | None = field(default=None, init=False, repr=False)
     _last_frame_wall: float = field(default=0.0, init=False, repr=False)
     _watchdog_fired: threading.Event = field(default_factory=threading.Event, init=False,
                                              repr=False)
@@ -362,26 +363,29 @@ class Executor:
             raise _Stop("check_failed", f"generator frequencies {allowed} differ from the "
                                         f"controller's mode frequencies {wanted}")
 
-    def _first_frame(self) -> tuple[Frame, Detection]:
+    def _first_frame(self) -> tuple[Frame, Detection, float]:
         frame = self._read()
+        t_in = self.clock()
         assert self.tracker is not None
         det = self.tracker.track(frame.image)
         if not det.quality or det.pose_mm is None:
             raise _Stop("check_failed", "the robot is not tracked in the first frame")
-        return frame, det
+        return frame, det, t_in
 
     # ---------------------------------------------------------------- loop
 
-    def _loop(self, first: tuple[Frame, Detection], logfile: _CsvLog) -> None:
-        frame, det = first
+    def _loop(self, first: tuple[Frame, Detection, float], logfile: _CsvLog) -> None:
+        frame, det, t_in = first
         st, cfg = self._state, self.config
         st.t_start = frame.timestamp
         st.last_good_t = frame.timestamp
         while True:
-            t_in = self.clock()
             self._last_frame_wall = t_in
+            self._pending_stop = None
             row = self._step(frame, det, t_in)
             logfile.write(row)
+            if self._pending_stop is not None:
+                raise self._pending_stop
             if self.on_frame is not None:
                 self.on_frame(row)
             if st.reached:
@@ -391,6 +395,7 @@ class Executor:
             if frame.timestamp - st.last_good_t > cfg.lost_timeout_s:
                 raise _Stop("tracking_lost", f"no good pose for {cfg.lost_timeout_s} s")
             frame = self._read()
+            t_in = self.clock()  # latency: from the frame in hand to the command sent
             assert self.tracker is not None
             det = self.tracker.track(frame.image)
 
@@ -423,7 +428,11 @@ class Executor:
                 mode, obs = self._decide(pose_mm, goal)
             else:
                 st.reached = True
-        command = self._command(mode)
+        try:
+            command = self._command(mode)
+        except _Stop as stop:  # log this frame, then end the run
+            self._pending_stop = stop
+            command = f"FAILED: {stop.detail}"
         st.mode = mode
         v_t = float(ctrl.threshold(obs.s_ratio)) if bool(obs.valid) else math.nan
         return {
@@ -493,7 +502,8 @@ class Executor:
         stop = threading.Event()
         self._watchdog_fired.clear()
         self._last_frame_wall = self.clock()
-        main = threading.current_thread() is threading.main_thread()
+        main_id = (threading.main_thread().ident
+                   if threading.current_thread() is threading.main_thread() else None)
 
         def watch() -> None:
             limit = self.config.frame_timeout_s
@@ -503,8 +513,8 @@ class Executor:
                     self._watchdog_fired.set()
                     self.generator.emergency_off()
                     self._state.output_on = False
-                    if main:
-                        _thread.interrupt_main()
+                    if main_id is not None:  # interrupts a blocking read, too
+                        signal.pthread_kill(main_id, signal.SIGINT)
                     return
 
         thread = threading.Thread(target=watch, name="executor-watchdog", daemon=True)

@@ -312,6 +312,7 @@ def run_twin(controller: Controller, scenario: Scenario, start_index: int = 0, *
              noise: tuple[float, float, float] = (0.004, 0.004, 0.01),
              render_noise: RenderNoise | None = None, arm: bool = True,
              lost_timeout_s: float = 1.0, frame_timeout_s: float = 2.0,
+             image_size: tuple[int, int] = (960, 720),
              on_frame: Callable[[dict[str, Any]], None] | None = None) -> TwinRun:
     """Run the unchanged executor on the twin from one start pose of a scenario.
 
@@ -333,12 +334,14 @@ def run_twin(controller: Controller, scenario: Scenario, start_index: int = 0, *
         Arm the (simulated) output.
     lost_timeout_s, frame_timeout_s : float
         Passed to :class:`~hardware.executor.ExecutorConfig`.
+    image_size : tuple of int
+        Synthetic camera resolution ``(width, height)``, px.
     on_frame : callable, optional
         Also called with every logged row.
     """
     faults = faults or Faults()
     r = controller.rmin_mm
-    cal = twin_calibration(scenario, r)
+    cal = twin_calibration(scenario, r, image_size)
     rng = np.random.default_rng(seed)
     start = check_finite("start", scenario.starts[start_index])
     robot = TwinRobot(pose=start.copy(),

@@ -1,0 +1,144 @@
+"""Tests of hardware.executor on the digital twin: checks, arming, faults, the log.
+
+Every run must end with the simulated DG822 output OFF (read back through a second
+VISA session) and a complete, pandas-readable log.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+
+import pandas as pd
+import pytest
+
+from hardware.executor import LOG_COLUMNS, Executor, ExecutorConfig, load_checked_controller
+from hardware.generator import DG822, GeneratorConfig
+from hardware.twin import Faults, InstrumentProbe, Scenario, run_twin, twin_calibration
+from hybrid.controller import paper_controller, save_controller
+
+CTRL = paper_controller(layout="rsminus")
+SHORT = Scenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),), max_run_time_s=30.0)
+SMALL = (480, 360)
+
+
+def _run(tmp_path, **kwargs):
+    path = tmp_path / "run.csv"
+    outputs = []
+
+    def watch(row):
+        outputs.append(row["output_on"])
+
+    run = run_twin(CTRL, kwargs.pop("scenario", SHORT), log_path=path, image_size=SMALL,
+                   on_frame=watch, **kwargs)
+    df = pd.read_csv(path)
+    assert list(df.columns) == list(LOG_COLUMNS)
+    assert len(df) == run.result.frames
+    assert not run.output_on_after, "the simulated output was left ON"
+    return run, df, outputs
+
+
+def test_armed_run_reaches_the_goal_and_logs_every_frame(tmp_path):
+    run, df, outputs = _run(tmp_path)
+    res = run.result
+    assert res.reason == "done" and res.reached and res.armed and res.output_off
+    # reached in truth, not only in the tracker's opinion
+    assert run.final_error_mm <= CTRL.goal_radius * CTRL.rmin_mm + 3.0
+    assert run.max_tracking_error_mm < 0.5
+    assert df["frame_id"].is_monotonic_increasing and df["t"].is_monotonic_increasing
+    assert set(df["mode"]) <= {*CTRL.mode_names, "DONE", "SAFE"}
+    assert df["mode"].iloc[-1] == "DONE" and df["output_on"].iloc[-1] == 0
+    assert any(outputs)
+    # frequency commands only when the mode changes, and only mode frequencies
+    sent = df["command"].fillna("").str.contains("FREQ")
+    changed = df["mode"].ne(df["mode"].shift())
+    assert not (sent & ~changed).any()
+    assert set(df["frequency_hz"].dropna()) <= {m.frequency_hz for m in CTRL.modes.values()}
+
+
+def test_dry_run_never_enables_the_output(tmp_path):
+    run, df, outputs = _run(tmp_path, arm=False, scenario=Scenario(
+        "dry", SHORT.starts, SHORT.goals, max_run_time_s=1.0))
+    assert run.result.reason == "max_time" and not run.result.armed
+    assert not any(outputs) and (df["output_on"] == 0).all()
+    assert df["command"].fillna("").str.contains("dry run").any()
+
+
+def test_tampered_or_unexpected_controller_is_refused(tmp_path):
+    path = save_controller(CTRL, tmp_path / "c.toml")
+    assert load_checked_controller(path, CTRL.content_hash).content_hash == CTRL.content_hash
+    with pytest.raises(ValueError, match="expected"):
+        load_checked_controller(path, "sha256:" + "0" * 64)
+    text = path.read_text().replace("goal_radius = 0.25", "goal_radius = 0.5")
+    assert text != path.read_text()
+    path.write_text(text)
+    with pytest.raises(ValueError, match="content_hash"):
+        load_checked_controller(path)
+
+
+def test_checks_fail_before_anything_is_driven(tmp_path):
+    cal = twin_calibration(SHORT, CTRL.rmin_mm, SMALL)
+    from hardware.camera import RobotRenderer, SyntheticSource
+
+    camera = SyntheticSource(RobotRenderer(cal), [[0.0, 0.0, 0.0]] * 5)
+    wrong = DG822(GeneratorConfig((1.0, 2.0, 3.0)))  # not the controller's frequencies
+    config = ExecutorConfig(goals_mm=((75.0, 0.0),), arm=True)
+    res = Executor(CTRL, camera, wrong, cal, config, log_path=tmp_path / "x.csv").run()
+    assert res.reason == "check_failed" and "frequencies" in res.detail and res.frames == 0
+    with InstrumentProbe() as probe:
+        assert probe.state()[0] is False
+    hidden = SyntheticSource(RobotRenderer(cal), [[0.0, 0.0, 0.0]] * 5,
+                             occlusion_at=lambda t, k: "both")
+    freqs = tuple(CTRL.modes[m].frequency_hz for m in CTRL.mode_names)
+    res = Executor(CTRL, hidden, DG822(GeneratorConfig(freqs)), cal, config).run()
+    assert res.reason == "check_failed" and "first frame" in res.detail
+    with pytest.raises(ValueError):
+        ExecutorConfig(goals_mm=((math.nan, 0.0),))
+
+
+@pytest.mark.parametrize(("faults", "reason"), [
+    (Faults(camera_stop_frame=25), "camera_stopped"),
+    (Faults(camera_error_frame=25), "camera_error"),
+    (Faults(occlude=(20, 200, "front")), "tracking_lost"),
+    (Faults(instrument_timeout_on=2), "instrument_error"),
+    (Faults(instrument_error_on=2), "instrument_error"),
+])
+def test_faults_end_the_run_with_the_output_off(tmp_path, faults, reason):
+    run, df, outputs = _run(tmp_path, faults=faults, lost_timeout_s=0.5)
+    assert run.result.reason == reason and not run.result.reached
+    assert run.result.output_off
+    assert any(outputs)  # it was driving when the fault came
+    assert df["frame_id"].notna().all()
+
+
+def test_short_occlusion_is_safe_then_resumes(tmp_path):
+    run, df, _ = _run(tmp_path, faults=Faults(occlude=(10, 14, "back")), lost_timeout_s=1.0)
+    hidden = df[(df["frame_id"] >= 11) & (df["frame_id"] <= 14)]
+    assert (hidden["mode"] == "SAFE").all() and (hidden["output_on"] == 0).all()
+    assert run.result.reason == "done" and run.result.reached
+
+
+def test_hung_camera_trips_the_watchdog(tmp_path):
+    run, df, _ = _run(tmp_path, faults=Faults(camera_hang_frame=20, hang_s=20.0),
+                      frame_timeout_s=0.3)
+    assert run.result.reason == "camera_timeout" and run.result.output_off
+    assert len(df) == 20
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_mid_run_turns_the_output_off(tmp_path, sig):
+    path = tmp_path / "sig.csv"
+    sent = []
+
+    def kick(row):
+        if row["frame_id"] == 15 and not sent:
+            sent.append(True)
+            os.kill(os.getpid(), sig)
+
+    run = run_twin(CTRL, SHORT, log_path=path, image_size=SMALL, on_frame=kick)
+    assert run.result.reason == signal.Signals(sig).name
+    assert not run.output_on_after and run.result.output_off
+    assert len(pd.read_csv(path)) == 16
+    # the previous handlers are back
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
