@@ -88,6 +88,7 @@ __all__ = [
     "Controller",
     "ModeSpec",
     "Observation",
+    "controller_from_dict",
     "load_controller",
     "paper_controller",
     "save_controller",
