@@ -39,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction,
              add: Callable[..., argparse.ArgumentParser]) -> None:
     """Add the ``stability`` and ``tune`` sub-commands (``add``: analysis.cli's factory)."""
     p = add(subparsers, "stability",
-            "reach rate against noise type and amplitude, with 95% CIs (paper IV-C, "
+            "reach rate against noise type and amplitude, with 95%% CIs (paper IV-C, "
             "Figs. 8-9)", STABILITY_EXAMPLES)
     p.add_argument("--layout", help="guard layout with the paper's schedule: paper, rsminus, "
                                     "forward, or all (default: paper, or the controller's)")
