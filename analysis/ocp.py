@@ -711,6 +711,12 @@ def solve_word(
         solver (an order of magnitude faster on these small problems, less robust
         from a poor guess; used by the enumeration).
 
+    Raises
+    ------
+    ValueError
+        On an unknown letter or solver, or a word with fewer segments than end
+        constraints (3 with a prescribed heading, 2 without).
+
     Returns
     -------
     Solution or None
@@ -720,6 +726,11 @@ def solve_word(
     letters = _letters(word)
     if starts < 0:
         raise ValueError(f"starts must be >= 0, got {starts!r}")
+    needed = 2 if problem.free_heading else 3
+    if len(letters) < needed:
+        raise ValueError(f"word {format_word(letters)!r} has {len(letters)} segments but the goal "
+                         f"sets {needed} end constraints; pad it (e.g. RS+R for S+): segments "
+                         "may have zero length")
     rng = np.random.default_rng(seed)
     index = tuple(LETTERS.index(x) for x in letters)
     if solver not in _SOLVER_OPTIONS:
