@@ -153,7 +153,7 @@ class RunResult:
     reached : bool
         The destination was reached.
     frames : int
-        Frames processed in the armed loop.
+        Frames processed and logged in the armed loop.
     time_s : float
         Frame time from the first to the last frame, s.
     armed : bool
@@ -384,6 +384,7 @@ class Executor:
             self._pending_stop = None
             row = self._step(frame, det, t_in)
             logfile.write(row)
+            st.frames += 1  # frames counts logged rows
             if self._pending_stop is not None:
                 raise self._pending_stop
             if self.on_frame is not None:
@@ -410,7 +411,6 @@ class Executor:
 
     def _step(self, frame: Frame, det: Detection, t_in: float) -> dict[str, Any]:
         ctrl, st, cfg = self.controller, self._state, self.config
-        st.frames += 1
         st.t_last = frame.timestamp
         raw = det.pose_mm if det.quality and det.pose_mm is not None else None
         if raw is not None:

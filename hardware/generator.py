@@ -81,6 +81,10 @@ class Resource(Protocol):
 
     def query(self, message: str) -> str: ...
 
+    def read(self) -> str: ...
+
+    def clear(self) -> None: ...
+
     def close(self) -> None: ...
 
 
@@ -196,6 +200,7 @@ class DG822:
         self._safe_to_drive = False
         self._frequency: float | None = None
         self._lock = threading.RLock()
+        self._dirty = False
         self.idn: str | None = None
         #: Whether the last :meth:`shutdown` read the output back as OFF (or the
         #: instrument was never set up and so never driven).
@@ -430,12 +435,41 @@ class DG822:
     def _io_locked(self, action: str, message: str) -> Any:
         if self._res is None:
             raise GeneratorError("not connected")
+        if self._dirty:
+            self._resync()
         try:
             return getattr(self._res, action)(message)
         except Exception as exc:
             if _is_timeout(exc):
+                self._dirty = True  # a late reply may still arrive
                 raise GeneratorTimeout(f"timeout on {message!r}") from exc
             raise GeneratorError(f"I/O error on {message!r}: {exc}") from exc
+        except BaseException:
+            # Interrupted (Ctrl-C, a signal) between the write and the read of a query:
+            # the reply is left in the instrument's output queue and would be read as
+            # the answer to the next query.  Resynchronise before the next exchange.
+            self._dirty = True
+            raise
+
+    def _resync(self) -> None:
+        """Discard a stale reply: device clear, or else one short read."""
+        res = self._res
+        self._dirty = False
+        assert res is not None
+        try:
+            res.clear()
+            return
+        except Exception as exc:
+            log.debug("DG822: device clear unavailable (%s); reading a stale reply", exc)
+        old = res.timeout
+        try:
+            res.timeout = 200
+            stale = res.read()
+            log.warning("DG822: discarded stale reply %r", stale)
+        except Exception as exc:
+            log.debug("DG822: no stale reply (%s)", exc)
+        finally:
+            res.timeout = old
 
     def _write(self, message: str) -> None:
         log.debug("DG822 <- %s", message)

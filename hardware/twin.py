@@ -196,6 +196,7 @@ class InstrumentProbe:
     def __init__(self, resource_name: str = SIM_RESOURCE) -> None:
         self.resource_name = resource_name
         self._res: Any = None
+        self._dirty = False
 
     def __enter__(self) -> InstrumentProbe:
         import pyvisa
@@ -211,8 +212,16 @@ class InstrumentProbe:
 
     def state(self) -> tuple[bool, float]:
         """``(output_on, frequency_hz)`` as the instrument reports them."""
-        on = self._res.query(":OUTP1?").strip().upper() == "ON"
-        return on, float(self._res.query(":SOUR1:FREQ?"))
+        if self._dirty:  # a query was interrupted: drop its reply
+            self._dirty = False
+            self._res.read()
+        try:
+            on = self._res.query(":OUTP1?").strip().upper() == "ON"
+            hz = float(self._res.query(":SOUR1:FREQ?"))
+        except BaseException:
+            self._dirty = True
+            raise
+        return on, hz
 
 
 @dataclass

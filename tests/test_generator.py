@@ -46,10 +46,15 @@ class ScriptedResource:
 
     def query(self, message: str) -> str:
         reply = self._take(message, True)
-        if isinstance(reply, Exception):
+        if isinstance(reply, BaseException):
             raise reply
         assert reply.endswith(self.read_termination.encode())
         return reply.decode("ascii")[: -len(self.read_termination)]
+
+    def clear(self) -> None:
+        self.sent.append(b"<device clear>")
+        expected, _ = self.script.pop(0)
+        assert expected == b"<device clear>", f"device clear, expected {expected!r}"
 
     def close(self) -> None:
         self.closed = True
@@ -70,7 +75,8 @@ def w(cmd):
 
 
 def q(cmd, reply):
-    return (cmd.encode() + b"\n", reply if isinstance(reply, Exception) else reply.encode() + b"\n")
+    return (cmd.encode() + b"\n",
+            reply if isinstance(reply, BaseException) else reply.encode() + b"\n")
 
 
 def setting(cmd, value, readback):
@@ -163,6 +169,19 @@ def test_timeout_is_reported_and_shutdown_never_raises():
         gen.set_frequency(30.0)
     gen.shutdown()  # cannot confirm OFF: logs, closes, does not raise
     assert res.closed and res.script == []
+
+
+def test_interrupted_query_is_resynchronised_before_shutdown():
+    # Ctrl-C between a query's write and read leaves its reply in the instrument;
+    # the driver clears the device before confirming the output OFF.
+    script = [*CONNECT, w(":SOUR1:FREQ 30.000000"), q(":SYST:ERR?", KeyboardInterrupt()),
+              (b"<device clear>", None), *SHUTDOWN]
+    gen, res = _driver(script)
+    gen.connect()
+    with pytest.raises(KeyboardInterrupt):
+        gen.set_frequency(30.0)
+    gen.shutdown()
+    assert res.script == [] and gen.confirmed_off
 
 
 def test_disallowed_frequency_sends_nothing():

@@ -1,0 +1,136 @@
+"""Tests of hardware.twin and the twin/deploy commands, including signals and kill -9
+on a separate process."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from hardware.executor import LOG_COLUMNS
+from hardware.twin import SCENARIOS, TwinRobot, Wind, run_scenario
+from hybrid.cli import main
+from hybrid.controller import paper_controller, save_controller
+
+CTRL = paper_controller(layout="rsminus")
+
+
+def test_robot_moves_only_with_the_output_on_at_a_mode_frequency():
+    import numpy as np
+
+    robot = TwinRobot(pose=np.zeros(3), velocities={30.0: (0.37, 0.0), 50.0: (0.37, -0.37)},
+                      noise=(0.0, 0.0, 0.0), winds=(Wind(1.0, dx=1.0, dtheta=0.5),),
+                      rng=np.random.default_rng(0))
+    robot.step(0.5, 0.5, False, 30.0)
+    assert robot.pose.tolist() == [0.0, 0.0, 0.0]
+    robot.step(0.5, 0.5, True, 42.0)  # not a mode frequency: no motion
+    assert robot.pose.tolist() == [0.0, 0.0, 0.0]
+    robot.step(0.5, 0.5, True, 30.0)
+    assert robot.pose == pytest.approx([0.185, 0.0, 0.0])
+    robot.step(1.0, 0.5, True, 50.0)  # right turn: heading decreases; wind at t=1
+    assert robot.pose[2] == pytest.approx(-0.185 + 0.5)
+    assert robot.pose[0] > 1.185 and robot.pose[1] < 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_paper_scenarios_reach_their_goals(tmp_path, name):
+    result = run_scenario(CTRL, name, out_dir=tmp_path)
+    summary = result.to_dict()
+    assert summary["reached"], summary["reasons"]
+    assert not summary["output_on_after"]
+    assert summary["max_tracking_error_mm"] < 0.5
+    for run in result.runs:  # the truth is within the goal radius (+ tracking error)
+        assert run.final_error_mm < CTRL.goal_radius * CTRL.rmin_mm + 1.0
+    assert len(list(tmp_path.glob(f"{name}_*.csv"))) == len(SCENARIOS[name].starts)
+
+
+def test_twin_command_json_and_plot(tmp_path, capsys):
+    path = save_controller(CTRL, tmp_path / "c.toml")
+    code = main(["twin", "--scenario", "wind", "--controller", str(path), "--out",
+                 str(tmp_path / "out"), "--json"])
+    reply = json.loads(capsys.readouterr().out)
+    assert code == 0
+    for key in ("scenario", "reached", "time", "frames", "max_tracking_error_mm"):
+        assert key in reply
+    assert reply["reached"] and reply["output_off"] and reply["scenario"] == "wind"
+    assert Path(reply["plot"]).stat().st_size > 1000
+    df = pd.read_csv(tmp_path / "out" / "wind_0.csv")
+    assert len(df) == reply["frames"]
+
+
+def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
+    import cv2
+    import numpy as np
+
+    from hardware.calibration import save_calibration, scale_calibration
+    from hardware.camera import RobotRenderer
+
+    cal = scale_calibration(0.5, (320, 240))
+    save_calibration(cal, tmp_path / "cal.toml")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    renderer = RobotRenderer(cal)
+    for k in range(6):
+        cv2.imwrite(str(frames / f"f{k:02d}.png"), renderer.render([60.0 + k, 60.0, 0.2], k))
+    ctrl = save_controller(CTRL, tmp_path / "c.toml")
+    code = main(["deploy", "--controller", str(ctrl), "--camera", str(frames), "--generator",
+                 "sim", "--calibration", str(tmp_path / "cal.toml"), "--goal", "150,60",
+                 "--log", str(tmp_path / "d.csv"), "--json"])
+    reply = json.loads(capsys.readouterr().out)
+    assert code == 1 and reply["reason"] == "camera_stopped" and not reply["armed"]
+    df = pd.read_csv(tmp_path / "d.csv")
+    assert len(df) == 6 and (df["output_on"] == 0).all()
+    assert np.allclose(df["raw_x_mm"], 60.0 + np.arange(6), atol=0.3)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(Path(ctrl).read_text().replace("rmin_mm = 30.0", "rmin_mm = 31.0"))
+    assert main(["deploy", "--controller", str(bad), "--camera", str(frames), "--generator",
+                 "sim", "--calibration", str(tmp_path / "cal.toml"), "--goal", "1,1"]) == 1
+
+
+def _start_twin(tmp_path) -> tuple[subprocess.Popen[str], Path]:
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "hardware", "twin", "--scenario",
+                             "quadrants", "--out", str(out), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    log = out / "quadrants_0.csv"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if log.exists() and log.read_text().count("\n") > 40:
+            return proc, log
+        time.sleep(0.05)
+    proc.kill()
+    raise AssertionError("the twin did not start logging")
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_to_a_running_twin_process(tmp_path, sig, code):
+    proc, log = _start_twin(tmp_path)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == code, stderr
+    reply = json.loads(stdout)
+    assert reply["reasons"] == [signal.Signals(sig).name]
+    assert reply["output_off"] and not reply["reached"]
+    df = pd.read_csv(log)
+    assert list(df.columns) == list(LOG_COLUMNS) and len(df) == reply["frames"]
+
+
+def test_kill_9_leaves_a_readable_log(tmp_path):
+    proc, log = _start_twin(tmp_path)
+    seen = log.read_text().count("\n")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    df = pd.read_csv(log)
+    assert list(df.columns) == list(LOG_COLUMNS)
+    assert len(df) >= seen - 1
+    assert df["frame_id"].tolist() == list(range(len(df)))  # whole rows only, none torn
+    assert df["t"].notna().all() and df["mode"].notna().all()
