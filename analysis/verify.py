@@ -408,6 +408,25 @@ class VerificationReport:
         cases = self.free if free else self.prescribed
         return [c for c in cases if c.not_optimal and c.recheck_error <= RECHECK_TOLERANCE]
 
+    def pmp_disagreements(self) -> list[dict[str, Any]]:
+        """Length runs: cases whose numerical optimum differs from :mod:`analysis.pmp`'s family.
+
+        The maximum-principle argument says the shortest length is
+        min(RS+R, RS-R, SRS); any case listed here contradicts it (or the numerics).
+        """
+        if self.settings.objective != "length" or not self.prescribed:
+            return []
+        from analysis.pmp import family_shortest_length
+
+        cases = self.prescribed
+        family, words = family_shortest_length(
+            np.array([c.alpha for c in cases]), np.array([c.beta for c in cases]),
+            np.array([c.d for c in cases]))
+        return [{"alpha": c.alpha, "beta": c.beta, "d": c.d, "numeric": c.best_length,
+                 "numeric_sequence": c.best_sequence, "family": float(f), "family_word": str(w)}
+                for c, f, w in zip(cases, family, words, strict=True)
+                if abs(c.best_cost - f) > IMPROVEMENT_TOLERANCE * max(1.0, float(f))]
+
     def fastest_differs(self) -> list[CaseResult]:
         """Prescribed cases where the cheapest sequences of the two objectives differ."""
         return [c for c in self.prescribed if c.fastest_differs]
@@ -432,6 +451,7 @@ class VerificationReport:
             free_words[c.best_sequence] = free_words.get(c.best_sequence, 0) + 1
         gaps = [c.bound_gap for c in self.prescribed if math.isfinite(c.bound_gap)]
         return {
+            "pmp_family_disagreements": self.pmp_disagreements(),
             **self.summary(),
             "grid": self.grid,
             "settings": asdict(self.settings),

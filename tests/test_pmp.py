@@ -1,0 +1,41 @@
+"""Tests of analysis.pmp: the SRS path reaches its goal; the family bounds the closed forms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from analysis.pmp import family_shortest_length, straight_arc_straight
+from hybrid.modes import propagate
+from hybrid.planner import prescribed_word_lengths
+
+angles = st.floats(0.0, 2.0 * math.pi, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(alpha=angles, beta=angles, d=st.floats(0.0, 30.0, allow_nan=False))
+def test_srs_path_ends_on_the_goal_pose(alpha: float, beta: float, d: float) -> None:
+    s1, phi, s2 = (float(v) for v in straight_arc_straight(alpha, beta, d))
+    if math.isnan(phi):
+        assert abs(math.sin(alpha - beta)) < 1e-8
+        return
+    pose = propagate(np.array([0.0, 0.0, alpha]), 1.0, 0.0, s1)  # signed straight
+    pose = propagate(pose, 1.0, -1.0, phi)  # clockwise unit-radius arc
+    pose = propagate(pose, 1.0, 0.0, s2)
+    scale = 1.0 + abs(s1) + abs(s2)
+    assert math.hypot(pose[0] - d, pose[1]) < 1e-9 * scale
+    assert abs(math.remainder(pose[2] - beta, 2 * math.pi)) < 1e-9
+
+
+def test_family_is_never_longer_than_the_closed_forms_and_beats_them_somewhere() -> None:
+    a, b = np.meshgrid(np.linspace(0, 2 * math.pi, 37), np.linspace(0, 2 * math.pi, 37))
+    length, word = family_shortest_length(a, b, 1.0)
+    closed = prescribed_word_lengths(a, b, 1.0)
+    shortest = np.minimum(closed["RS+R"].length, closed["RS-R"].length)
+    assert np.all(length <= shortest)
+    better = length < shortest - 1e-9
+    assert better.any()
+    assert set(np.unique(word[better])) <= {"S+RS-", "S-RS+", "S+RS+", "S-RS-"}
