@@ -113,6 +113,9 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
     dep.add_argument("--lost-timeout", type=float, default=1.0,
                      help="end the run when tracking is lost this long, s")
     dep.add_argument("--log", metavar="FILE", help="CSV log (default: deploy-<time>.csv)")
+    dep.add_argument("--no-guardian", action="store_true",
+                     help="do not start the process that turns the output off if this one "
+                          "is killed (kill -9)")
     add_json_flag(dep)
     dep.set_defaults(func=_deploy)
 
@@ -194,7 +197,17 @@ def _deploy(args: argparse.Namespace) -> int:
                             expected_hash=args.expected_hash)
     executor = Executor(ctrl, open_source(args.camera), generator, calibration, config,
                         log_path=log_path)
-    result = executor.run().to_dict()
+    guardian = None
+    if args.arm and not args.no_guardian:
+        from hardware.guardian import start_guardian
+
+        guardian = start_guardian(generator.resource_name,
+                                  sim_backend() if args.generator == "sim" else args.backend)
+    try:
+        result = executor.run().to_dict()
+    finally:
+        if guardian is not None and generator.confirmed_off:
+            guardian.release()  # else it acts when this process exits
     text = (f"{'ARMED' if args.arm else 'dry run'}: {result['reason']}"
             f"{' (' + result['detail'] + ')' if result['detail'] else ''}; "
             f"{result['frames']} frames, {result['time_s']:.1f} s, reached "

@@ -142,3 +142,15 @@ def test_signal_mid_run_turns_the_output_off(tmp_path, sig):
     assert len(pd.read_csv(path)) == 16
     # the previous handlers are back
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_unexpected_exception_propagates_after_the_output_is_off(tmp_path):
+    def boom(row):
+        if row["frame_id"] == 10:
+            raise RuntimeError("bug in a callback")
+
+    with pytest.raises(RuntimeError, match="bug"):
+        run_twin(CTRL, SHORT, log_path=tmp_path / "e.csv", image_size=SMALL, on_frame=boom)
+    with InstrumentProbe() as probe:
+        assert probe.state()[0] is False
+    assert len(pd.read_csv(tmp_path / "e.csv")) == 11
