@@ -107,6 +107,8 @@ def test_mini_grid_report(mini_report) -> None:  # type: ignore[no-untyped-def]
     best = np.array([c.best_length for c in report.prescribed])
     assert np.all(best <= shortest + 1e-6)
     assert report.to_markdown().startswith("# Verification")
+    # the numerical optimum is the maximum-principle family min(RS+R, RS-R, SRS)
+    assert report.pmp_disagreements() == []
     json.dumps(report.summary())
 
 
