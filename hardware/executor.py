@@ -323,8 +323,14 @@ class Executor:
             try:
                 self._check_controller()
                 logfile.open()
-                self.generator.connect()
-                self.camera.open()
+                try:
+                    self.generator.connect()
+                except GeneratorError as exc:
+                    raise _Stop("check_failed", f"generator: {exc}") from None
+                try:
+                    self.camera.open()
+                except (OSError, RuntimeError) as exc:
+                    raise _Stop("check_failed", f"camera: {exc}") from None
                 first = self._first_frame()
                 log.info("checks passed; %s", "ARMED" if cfg.arm else "dry run")
                 with self._watchdog():

@@ -95,6 +95,10 @@ def test_checks_fail_before_anything_is_driven(tmp_path):
     assert res.reason == "check_failed" and "first frame" in res.detail
     with pytest.raises(ValueError):
         ExecutorConfig(goals_mm=((math.nan, 0.0),))
+    not_a_dg822 = DG822(GeneratorConfig(freqs), "USB0::0x1AB1::0x0643::NOPE::INSTR")
+    res = Executor(CTRL, SyntheticSource(RobotRenderer(cal), [[0.0, 0.0, 0.0]]), not_a_dg822,
+                   cal, config).run()
+    assert res.reason == "check_failed" and "generator" in res.detail
 
 
 @pytest.mark.parametrize(("faults", "reason"), [
