@@ -235,9 +235,12 @@ def rate_row(result: SimulationResult, condition: NoiseCondition, seed: int,
              case: str = "") -> RateRow:
     """Summarise a :class:`hybrid.simulate.SimulationResult` as a :class:`RateRow`."""
     k = int(result.reached.sum())
-    return RateRow(condition.noise, condition.amplitude, result.runs, k, k / result.runs,
-                   wilson_interval(k, result.runs), result.mean_time, result.mean_switches,
-                   seed, case or condition.label)
+    rate = k / result.runs
+    lo, hi = wilson_interval(k, result.runs)
+    # The Wilson bounds can miss 0 or 1 by one rounding error; keep low <= rate <= high.
+    ci = (min(lo, rate), max(hi, rate))
+    return RateRow(condition.noise, condition.amplitude, result.runs, k, rate, ci,
+                   result.mean_time, result.mean_switches, seed, case or condition.label)
 
 
 @dataclass(frozen=True)

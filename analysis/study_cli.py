@@ -55,7 +55,7 @@ def register(subparsers: argparse._SubParsersAction,
     t = add(subparsers, "tune",
             "tune the v_t schedule, hysteresis and guard layout by differential evolution",
             TUNE_EXAMPLES)
-    t.add_argument("--budget", type=int, help="candidate evaluations (default 160)")
+    t.add_argument("--budget", type=int, help="candidate evaluations (default 128)")
     t.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
     t.add_argument("--runs", type=int, default=128,
                    help="training runs per noise condition per candidate (default 128)")

@@ -98,7 +98,7 @@ __all__ = [
 _LOG = logging.getLogger(__name__)
 
 #: Default number of candidate evaluations of :func:`tune`.
-DEFAULT_BUDGET: Final = 160
+DEFAULT_BUDGET: Final = 128
 #: Weight of the switch term inside the secondary term of J.
 SWITCH_WEIGHT: Final = 1e-3
 

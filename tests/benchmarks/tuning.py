@@ -1,0 +1,47 @@
+"""Benchmark: one tuning candidate, batched conditions vs one simulate call per condition.
+
+Prints the CPU time of scoring a candidate on the paper's six noise conditions with
+:func:`analysis.tuning.evaluate_candidate` (all conditions in one loop, noise table
+cached) against the baseline of six :func:`hybrid.simulate.simulate` calls, measured
+in the same process, and checks that both give the same reach counts.
+
+Run: ``python tests/benchmarks/tuning.py [runs]``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from analysis.stability import PAPER_SCENARIO, rate_row
+from analysis.tuning import PAPER_CANDIDATE, Candidate, EvaluationSpec, evaluate_candidate
+from hybrid.simulate import simulate
+
+
+def _baseline(cand: Candidate, spec: EvaluationSpec) -> list[int]:
+    ctrl = cand.controller()
+    out = []
+    for cond, seed in zip(spec.conditions, spec.seeds, strict=True):
+        res = simulate(ctrl, PAPER_SCENARIO.start, PAPER_SCENARIO.goal, runs=spec.runs,
+                       noise=cond.noise, amplitude=cond.amplitude,  # type: ignore[arg-type]
+                       seed=seed, time_limit=PAPER_SCENARIO.limit)
+        out.append(rate_row(res, cond, seed).reached)
+    return out
+
+
+def main(runs: int = 128) -> None:
+    spec = EvaluationSpec.make(0, runs=runs)
+    evaluate_candidate(PAPER_CANDIDATE, spec)  # builds the cached noise table
+    for cand in (PAPER_CANDIDATE, Candidate("rsminus", 0.1, 0.2, 0.9, 0.30103, 0.0)):
+        t0 = time.process_time()
+        base = _baseline(cand, spec)
+        t1 = time.process_time()
+        fast = [r.reached for r in evaluate_candidate(cand, spec).rows]
+        t2 = time.process_time()
+        assert base == fast, (base, fast)
+        print(f"{cand.layout:8s} runs/condition {runs}: simulate x6 {t1 - t0:.2f} s CPU, "
+              f"batched {t2 - t1:.2f} s CPU, speed-up {(t1 - t0) / (t2 - t1):.2f}x")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 128)
