@@ -56,6 +56,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cal.set_defaults(func=_calibrate)
     _register_twin(subparsers)
     _register_deploy(subparsers)
+    _register_demo(subparsers)
 
 
 def _register_twin(subparsers: argparse._SubParsersAction) -> None:
@@ -78,6 +79,45 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
     twin.add_argument("--seed", type=int, default=0, help="seed of the motion and image noise")
     add_json_flag(twin)
     twin.set_defaults(func=_twin)
+
+
+def _register_demo(subparsers: argparse._SubParsersAction) -> None:
+    demo = _add(
+        subparsers,
+        "demo",
+        "the whole workflow in one folder: plan, verify, stability, tune, export, digital twin",
+        """
+        softdubins demo --out out/demo
+        softdubins demo --quick --out /tmp/demo --json
+        """,
+    )
+    demo.add_argument("--out", default="demo", metavar="DIR",
+                      help="folder for the report, figures, controller file and logs "
+                           "(default: demo); must be new, empty or an earlier demo's")
+    demo.add_argument("--quick", action="store_true",
+                      help="smaller studies (about a minute on an idle 2-core machine)")
+    add_json_flag(demo)
+    demo.set_defaults(func=_demo)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import sys
+
+    from hardware.demo import run_demo
+
+    print(f"softdubins demo: writing {args.out}{' (quick)' if args.quick else ''}; each step "
+          "is a softdubins command, its output in logs/", file=sys.stderr)
+    result = run_demo(args.out, quick=args.quick)
+    summary = result.to_dict()
+    failed = [s["name"] for s in summary["steps"] if s["status"] != "ok"]
+    text = (f"{'all steps ok' if not failed else 'FAILED: ' + ', '.join(failed)}; "
+            f"{result.seconds:.0f} s; report {result.report_md}")
+    emit({k: v for k, v in summary.items() if k != "steps"} | {
+        "steps": [{k: s[k] for k in ("name", "status", "seconds", "command")}
+                  for s in summary["steps"]]}, args.json, text)
+    if any(s["exit_code"] == 130 for s in summary["steps"]):
+        return 130
+    return 0 if result.ok else 1
 
 
 def _register_deploy(subparsers: argparse._SubParsersAction) -> None:

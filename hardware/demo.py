@@ -1,0 +1,435 @@
+"""The end-to-end demo: plan, verify, study, tune, export, then the digital twin.
+
+Every step is a ``softdubins`` command run through the dispatcher
+(:func:`hybrid.cli.main`) with the argument list a user would type, so the report
+can quote the exact commands and this layer never imports ``analysis``.  Each
+step's printed JSON is captured and parsed; its stdout, stderr and log records go
+to ``logs/NN_<step>.txt``.  A failing step is recorded and the demo carries on
+where it can (the twin falls back to the default controller when tuning failed).
+
+Output folder::
+
+    report.md, report.html   one page linking everything below
+    summary.json             every step: command, exit code, seconds, parsed result
+    controller.toml          the tuned controller (written by ``tune``)
+    plan/ verify/ stability/ tune/ export/ twin/   each command's own output
+    logs/                    captured output of every step
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import logging
+import os
+import platform
+import shlex
+import shutil
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hardware.report import build_report, render_html, render_markdown
+
+__all__ = ["DemoResult", "Step", "StepResult", "demo_steps", "run_demo", "run_step"]
+
+_LOG = logging.getLogger(__name__)
+
+Dispatcher = Callable[[Sequence[str]], int]
+
+#: The twin scenarios of paper §V, in the order they run.
+TWIN_SCENARIOS = ("quadrants", "maze", "wind")
+
+#: Start and goal of the demo's planning and export checks (R_min units, deg).
+PLAN_START, PLAN_GOAL = "0,0,30", "10,0"
+
+
+@dataclass(frozen=True)
+class Step:
+    """One command of the demo.
+
+    Parameters
+    ----------
+    name : str
+        Short name (also names the log file).
+    argv : tuple of str
+        Arguments after ``softdubins``, exactly as a user would type them.
+    purpose : str
+        One line for the report.
+    """
+
+    name: str
+    argv: tuple[str, ...]
+    purpose: str
+
+    @property
+    def command(self) -> str:
+        """The shell command a user would type."""
+        return shlex.join(("softdubins", *self.argv))
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one step did.
+
+    Attributes
+    ----------
+    step : Step
+    exit_code : int
+        The command's exit code (None: not run).
+    seconds : float
+        Wall time, s.
+    result : dict or None
+        The command's ``--json`` output.
+    log : str
+        Log file, relative to the demo folder.
+    error : str
+        The last line of the step's stderr when it failed.
+    note : str
+        What the demo changed or checked around the command.
+    """
+
+    step: Step
+    exit_code: int | None
+    seconds: float = 0.0
+    result: dict[str, Any] | None = None
+    log: str = ""
+    error: str = ""
+    note: str = ""
+
+    @property
+    def ok(self) -> bool:
+        """The command ran and exited with 0."""
+        return self.exit_code == 0
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``FAILED (exit N)`` or ``not run``."""
+        if self.exit_code is None:
+            return "not run"
+        return "ok" if self.ok else f"FAILED (exit {self.exit_code})"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the fields (and the command) as a dictionary."""
+        return {"name": self.step.name, "command": self.step.command,
+                "purpose": self.step.purpose, "status": self.status,
+                "exit_code": self.exit_code, "seconds": self.seconds, "log": self.log,
+                "error": self.error, "note": self.note, "result": self.result}
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """The whole demo: its steps, the report files and the machine it ran on."""
+
+    out_dir: Path
+    quick: bool
+    steps: tuple[StepResult, ...]
+    seconds: float
+    machine: dict[str, Any] = field(default_factory=dict)
+    report_md: Path | None = None
+    report_html: Path | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Every step succeeded."""
+        return all(s.ok for s in self.steps)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the summary as a dictionary."""
+        return {"out_dir": str(self.out_dir), "quick": self.quick, "ok": self.ok,
+                "seconds": self.seconds, "machine": self.machine,
+                "report": None if self.report_md is None else str(self.report_md),
+                "report_html": None if self.report_html is None else str(self.report_html),
+                "steps": [s.to_dict() for s in self.steps]}
+
+
+def _budget(quick: bool) -> dict[str, list[str]]:
+    """Arguments that set the size of each study (quick: well under 2 minutes)."""
+    if quick:
+        return {"stability": ["--runs", "200"],
+                "tune": ["--budget", "5", "--population", "5", "--runs", "8",
+                         "--held-out-runs", "50", "--robustness-runs", "20"],
+                "simulate": ["--runs", "100"]}
+    return {"stability": ["--layout", "all", "--runs", "1000"],
+            "tune": ["--budget", "40", "--population", "8", "--runs", "32",
+                     "--held-out-runs", "500", "--robustness-runs", "200"],
+            "simulate": ["--runs", "1000"]}
+
+
+def demo_steps(out: str | Path, *, quick: bool = False,
+               controller: str | Path | None = None) -> list[Step]:
+    """The demo's commands, in order.
+
+    Parameters
+    ----------
+    out : str or Path
+        The demo folder (as the user gave it; commands quote it unchanged).
+    quick : bool, optional
+        Smaller studies.
+    controller : str or Path, optional
+        Controller file for the export check and the twin (default ``out/controller.toml``,
+        written by the tune step).
+    """
+    o = Path(out)
+    ctrl = str(controller or o / "controller.toml")
+    b = _budget(quick)
+    steps = [
+        Step("plan", ("plan", "--start", PLAN_START, "--goal", PLAN_GOAL, "--deg", "--plot",
+                      str(o / "plan" / "path.png"), "--json"),
+             "shortest path for a free final heading (paper §III)"),
+        Step("verify", ("verify", "--grid", "small", "--out", str(o / "verify"), "--json"),
+             "closed-form words against numerical optimal control (small grid)"),
+        Step("stability", ("stability", *b["stability"], "--out", str(o / "stability"),
+                           "--json"),
+             "reach rate of the paper's controller against noise (paper §IV-C, Figs. 8-9)"),
+        Step("tune", ("tune", *b["tune"], "--out", ctrl, "--report", str(o / "tune"),
+                      "--quiet", "--json"),
+             "tune the v_t schedule and layout; export the winner as a controller file"),
+        Step("export", ("simulate", "--start", PLAN_START, "--deg", "--goal", PLAN_GOAL,
+                        "--controller", ctrl, *b["simulate"], "--plot",
+                        str(o / "export" / "closed_loop.png"), "--json"),
+             "the exported file loads (hash checked) and drives the simulator"),
+    ]
+    steps += [Step(f"twin-{s}", ("twin", "--scenario", s, "--controller", ctrl, "--out",
+                                 str(o / "twin"), "--json"),
+                   f"executor on the digital twin, scenario {s!r} (paper §V)")
+              for s in TWIN_SCENARIOS]
+    return steps
+
+
+def _dispatcher() -> Dispatcher:
+    from hybrid.cli import main
+
+    return main
+
+
+def _last_line(text: str) -> str:
+    lines = [ln.strip() for ln in text.replace("\r", "\n").splitlines() if ln.strip()]
+    return lines[-1] if lines else ""
+
+
+def _parse_json(text: str) -> dict[str, Any] | None:
+    start = text.find("{")
+    if start < 0:
+        return None
+    try:
+        value = json.loads(text[start:])
+    except json.JSONDecodeError:
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def run_step(step: Step, out: str | Path, index: int, *,
+             dispatcher: Dispatcher | None = None) -> StepResult:
+    """Run one command in this process, capturing its output into ``out/logs``.
+
+    Parameters
+    ----------
+    step : Step
+    out : str or Path
+        The demo folder.
+    index : int
+        Step number (names the log file).
+    dispatcher : callable, optional
+        ``main(argv) -> exit code`` (default :func:`hybrid.cli.main`).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Re-raised after the log is written when the command was interrupted.
+    """
+    main = dispatcher or _dispatcher()
+    rel = Path("logs") / f"{index:02d}_{step.name}.txt"
+    log_path = Path(out) / rel
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    stdout, stderr = io.StringIO(), io.StringIO()
+    handler = logging.FileHandler(log_path.with_suffix(".log"), encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(handler)
+    t0 = time.perf_counter()
+    code = 1
+    try:
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            code = _call(main, step.argv)
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        seconds = time.perf_counter() - t0
+        root.removeHandler(handler)
+        handler.close()
+        log_path.write_text(f"$ {step.command}\n# exit {code}, {seconds:.1f} s\n## stdout\n"
+                            f"{stdout.getvalue()}\n## stderr\n{stderr.getvalue()}",
+                            encoding="utf-8")
+    if code == 130:
+        raise KeyboardInterrupt
+    error = "" if code == 0 else _last_line(stderr.getvalue())
+    return StepResult(step, code, seconds, _parse_json(stdout.getvalue()), str(rel), error)
+
+
+def _call(main: Dispatcher, argv: Sequence[str]) -> int:
+    """Run the dispatcher; usage errors and unexpected exceptions become exit codes."""
+    try:
+        return main(list(argv))
+    except SystemExit as exc:  # argparse usage errors
+        return exc.code if isinstance(exc.code, int) else 2
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:  # a bug in a command: record it, keep the demo going
+        import traceback
+
+        traceback.print_exc()
+        print(f"softdubins {argv[0]}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+
+
+def _machine() -> dict[str, Any]:
+    try:
+        load = [round(x, 2) for x in os.getloadavg()]
+    except OSError:  # pragma: no cover - platforms without load averages
+        load = []
+    return {"cores": os.cpu_count(), "load_average_1_5_15": load,
+            "python": platform.python_version(), "platform": platform.platform()}
+
+
+def _export_check(result: StepResult, ctrl: Path, tune: StepResult | None) -> StepResult:
+    """Check the exported file with the bench's loader (hash from ``tune``); copy nothing."""
+    from hardware.executor import load_checked_controller
+
+    expected = (tune.result or {}).get("content_hash") if tune is not None and tune.ok else None
+    try:
+        loaded = load_checked_controller(ctrl, expected)
+    except (OSError, ValueError) as exc:
+        return StepResult(result.step, result.exit_code or 1, result.seconds, result.result,
+                          result.log, str(exc), "bench loader refused the file")
+    note = (f"bench loader accepted {ctrl.name} ({loaded.content_hash[:19]}...), "
+            f"{'hash matches tune' if expected else 'hash not compared (tune failed)'}")
+    return StepResult(result.step, result.exit_code, result.seconds, result.result,
+                      result.log, result.error, note)
+
+
+def _fallback_twin(step: Step) -> Step:
+    """The twin step without ``--controller`` (the default paper controller)."""
+    argv = list(step.argv)
+    i = argv.index("--controller")
+    del argv[i:i + 2]
+    return Step(step.name, tuple(argv), step.purpose + " (default controller: tuning failed)")
+
+
+def _announce(index: int, total: int, step: Step) -> None:
+    if sys.stderr.isatty():
+        print(f"[{index}/{total}] {step.name:<15} running ...", end="\r", file=sys.stderr,
+              flush=True)
+
+
+def default_progress(index: int, total: int, res: StepResult, elapsed: float) -> None:
+    """Print one line per finished step to stderr (the CLI's progress display)."""
+    print(f"[{index}/{total}] {res.step.name:<15} {res.status:<16} {res.seconds:7.1f} s   "
+          f"(total {elapsed:6.1f} s)" + (f"  {res.error}" if res.error else ""),
+          file=sys.stderr, flush=True)
+
+
+def run_demo(out_dir: str | Path, *, quick: bool = False,
+             progress: Callable[[int, int, StepResult, float], None] | None = default_progress,
+             dispatcher: Dispatcher | None = None) -> DemoResult:
+    """Run every step into ``out_dir`` and write the report.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The demo folder (created; existing files of the same names are replaced).
+    quick : bool, optional
+        Smaller studies (about a minute on an idle 2-core machine).
+    progress : callable, optional
+        ``progress(index, total, step_result, elapsed_s)`` after each step; None: silent.
+    dispatcher : callable, optional
+        ``main(argv) -> exit code`` (default :func:`hybrid.cli.main`).
+
+    Returns
+    -------
+    DemoResult
+        With ``steps`` in order; steps after a Ctrl-C are ``not run``.
+    """
+    out = Path(out_dir)
+    _refresh(out)
+    ctrl = out / "controller.toml"
+    machine = {**_machine(), "quick": quick}
+    steps = demo_steps(out, quick=quick)
+    results: list[StepResult] = []
+    t0 = time.perf_counter()
+    interrupted = False
+    for i, step in enumerate(steps, 1):
+        if interrupted:
+            results.append(StepResult(step, None, note="interrupted"))
+            continue
+        by_name = {r.step.name: r for r in results}
+        tune = by_name.get("tune")
+        if step.name.startswith("twin") and (tune is None or not tune.ok or not ctrl.exists()):
+            step = _fallback_twin(step)
+        if step.name == "export" and not ctrl.exists():
+            res = StepResult(step, 1, error=f"{ctrl} was not written (tune failed)")
+        else:
+            _announce(i, len(steps), step)
+            try:
+                res = run_step(step, out, i, dispatcher=dispatcher)
+            except KeyboardInterrupt:
+                interrupted = True
+                res = StepResult(step, 130, error="interrupted",
+                                 log=f"logs/{i:02d}_{step.name}.txt")
+            if step.name == "export" and res.ok:
+                res = _export_check(res, ctrl, tune)
+        _LOG.info("%s: %s in %.1f s", step.name, res.status, res.seconds)
+        results.append(res)
+        if progress is not None:
+            progress(i, len(steps), res, time.perf_counter() - t0)
+    machine["load_average_end"] = _machine()["load_average_1_5_15"]
+    seconds = time.perf_counter() - t0
+    draft = DemoResult(out, quick, tuple(results), seconds, machine)
+    return _write_outputs(draft)
+
+
+#: What the demo writes into its folder (removed before a new demo in the same folder).
+GENERATED = ("plan", "verify", "stability", "tune", "export", "twin", "logs")
+
+
+#: Marks a folder as written by the demo (so a later demo may replace its contents).
+MARKER = ".softdubins-demo"
+
+
+def _refresh(out: Path) -> None:
+    """Create the folder, or empty one an earlier demo wrote, so that the report never
+    links a stale file.
+
+    Raises
+    ------
+    ValueError
+        ``out`` exists, is not empty and was not written by the demo (nothing is touched).
+    """
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out_dir {str(out)!r} is a file, not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
+        raise ValueError(f"out_dir {str(out)!r} is not empty and was not written by the demo; "
+                         "choose a new folder")
+    out.mkdir(parents=True, exist_ok=True)
+    for name in GENERATED:
+        shutil.rmtree(out / name, ignore_errors=True)
+    for name in ("controller.toml", "report.md", "report.html", "summary.json"):
+        (out / name).unlink(missing_ok=True)
+    (out / MARKER).write_text("written by softdubins demo\n", encoding="utf-8")
+
+
+def _write_outputs(demo: DemoResult) -> DemoResult:
+    out = demo.out_dir
+    blocks = build_report(demo.to_dict(), out)
+    md = out / "report.md"
+    html = out / "report.html"
+    md.write_text(render_markdown(blocks), encoding="utf-8")
+    html.write_text(render_html(blocks, title="softdubins demo"), encoding="utf-8")
+    done = DemoResult(demo.out_dir, demo.quick, demo.steps, demo.seconds, demo.machine, md, html)
+    (out / "summary.json").write_text(json.dumps(done.to_dict(), indent=2, default=str),
+                                      encoding="utf-8")
+    return done

@@ -1,0 +1,296 @@
+"""The demo's one-page report: a list of blocks rendered as Markdown and as HTML.
+
+:func:`build_report` turns the demo summary (``DemoResult.to_dict()``) into blocks;
+:func:`render_markdown` and :func:`render_html` write them.  Links are relative
+to the demo folder, and only files that exist are linked.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["Block", "build_report", "render_html", "render_markdown"]
+
+#: A block: ("h1"|"h2"|"p"|"code", text), ("list", items), ("table", header, rows),
+#: ("img", alt, path).
+Block = tuple[Any, ...]
+
+
+def _num(x: Any, fmt: str = ".4g") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return format(x, fmt) if isinstance(x, int | float) else str(x)
+
+
+class _Links:
+    """Relative links to files inside the demo folder (only files that exist)."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out.resolve()
+
+    def rel(self, path: str | Path) -> str | None:
+        p = Path(path)
+        p = p if p.is_absolute() else Path.cwd() / p
+        try:
+            rel = p.resolve().relative_to(self.out)
+        except ValueError:
+            return None
+        return rel.as_posix() if (self.out / rel).is_file() else None
+
+    def link(self, path: str | Path, text: str | None = None) -> str:
+        rel = self.rel(path)
+        if rel is None:
+            return f"{text or Path(path).name} (missing)"
+        return f"[{text or rel}]({rel})"
+
+    def image(self, path: str | Path, alt: str) -> list[Block]:
+        rel = self.rel(path)
+        return [] if rel is None else [("img", alt, rel)]
+
+
+def _steps_table(steps: Sequence[dict[str, Any]], links: _Links) -> Block:
+    rows = [[s["name"], s["status"], f"{s['seconds']:.1f} s", f"`{s['command']}`",
+             links.link(links.out / s["log"], "log") if s["log"] else ""] for s in steps]
+    return ("table", ["step", "status", "time", "command", "output"], rows)
+
+
+def _plan(r: dict[str, Any], links: _Links) -> list[Block]:
+    segs = ", ".join(f"{s['mode']} {s['length']:.3f}" for s in r["segments"])
+    return [("p", f"Word **{r['word']}**, length {r['length']:.4f} R_min, duration "
+                  f"{r['duration']:.2f} s (segments: {segs})."),
+            *links.image(r.get("plot", ""), "planned path")]
+
+
+def _verify(r: dict[str, Any], out: Path, links: _Links) -> list[Block]:
+    blocks: list[Block] = [("p", f"{r['cases']} cases; restricted problems agree with the "
+                                 f"closed forms to {_num(r['restricted_max_rel_err'], '.2e')} "
+                                 f"(max relative error); {r['seconds']:.0f} s.")]
+    claims = r.get("unrestricted_not_optimal", []) + r.get("free_heading_not_optimal", [])
+    if claims:
+        rows = [[_num(c["alpha"], ".4f"), _num(c.get("beta"), ".4f"), _num(c["d"], "g"),
+                 c["closed_word"], _num(c["closed_length"], ".4f"), c["best_sequence"],
+                 _num(c["best_length"], ".4f")] for c in claims]
+        blocks += [("p", "Cases where the closed-form choice is not the global optimum of "
+                         "the three-mode robot (each re-checked by integration):"),
+                   ("table", ["α", "β", "d", "closed word", "length", "better sequence",
+                              "length"], rows)]
+    else:
+        blocks.append(("p", "No case where the closed-form choice is beaten."))
+    blocks.append(("p", "Files: " + ", ".join(links.link(out / "verify" / f) for f in
+                                             ("report.md", "report.json", "gap_map.png"))))
+    return blocks + links.image(out / "verify" / "gap_map.png", "verification gap map")
+
+
+def _rates_table(studies: Sequence[dict[str, Any]]) -> Block:
+    conditions = [(r["noise"], r["amplitude"]) for r in studies[0]["rates"]]
+    rows = []
+    for k, (noise, amp) in enumerate(conditions):
+        cells = [f"{noise} {amp:g}"]
+        for s in studies:
+            r = s["rates"][k]
+            cells.append(f"{r['reach_rate']:.3f} [{r['ci'][0]:.3f}, {r['ci'][1]:.3f}]")
+        rows.append(cells)
+    return ("table", ["noise", *[f"{s['layout']} (reach, 95% CI)" for s in studies]], rows)
+
+
+def _stability(r: dict[str, Any], links: _Links) -> list[Block]:
+    studies = r.get("studies", [r])
+    a = studies[0]["assumptions"]
+    blocks: list[Block] = [
+        ("p", f"Start {a['start']}, goal {a['goal']}, goal radius {a['goal_radius']} R_min, "
+              f"time limit {a['time_limit']:.0f} s, Δt {a['sample_time']:.4f} s, "
+              f"{a['integrator']} step, {studies[0]['rates'][0]['runs']} runs per condition; "
+              f"{a['noise_model']}."),
+        _rates_table(studies)]
+    files = [f for f in r.get("files", []) if f.endswith(".png")]
+    for f in files:
+        blocks += links.image(f, Path(f).stem)
+    return [*blocks, ("p", "Files: " + ", ".join(links.link(f) for f in r.get("files", [])))]
+
+
+def _tune(r: dict[str, Any], links: _Links) -> list[Block]:
+    p = r["parameters"]
+    params = ", ".join(f"{k} {_num(v)}" for k, v in p.items())
+    rows = [[row["case"], *[f"{row[n]['reach_rate']:.3f}" for n in ("paper", "tuned")]]
+            for row in r["table"]]
+    blocks: list[Block] = [
+        ("p", f"Tuned: {params}. {r['evaluations']} evaluations in {r['tuning_seconds']:.0f} s. "
+              f"Controller file {links.link(r['controller'])} ({r['content_hash']})."),
+        ("p", "Held-out reach rates, paper's controller against the tuned one:"),
+        ("table", ["case", "paper", "tuned"], rows)]
+    for f in r.get("files", []):
+        if f.endswith(".png"):
+            blocks += links.image(f, Path(f).stem)
+    return [*blocks, ("p", "Files: " + ", ".join(links.link(f) for f in r.get("files", [])))]
+
+
+def _export(r: dict[str, Any], out: Path, links: _Links, note: str) -> list[Block]:
+    lo, hi = r["reach_rate_ci"]
+    return [("p", f"{note}. `simulate` with it: reach rate {r['reach_rate']:.3f} "
+                  f"[{lo:.3f}, {hi:.3f}] over {r['runs']} runs (layout {r['layout']}, goal "
+                  f"radius {r['goal_radius']:g} R_min, time limit {r['time_limit']:.0f} s)."),
+            *links.image(out / "export" / "closed_loop.png", "closed loop with the tuned file")]
+
+
+def _twin(results: Sequence[dict[str, Any]], out: Path, links: _Links) -> list[Block]:
+    rows = []
+    images: list[Block] = []
+    for s in results:
+        r = s["result"]
+        if r is None:
+            rows.append([s["name"], s["status"], "", "", "", "", ""])
+            continue
+        logs = sorted((out / "twin").glob(f"{r['scenario']}_*.csv"))
+        rows.append([r["scenario"], "reached" if r["reached"] else "NOT reached",
+                     f"{r['time']:.1f} s", str(r["frames"]),
+                     _num(r["max_tracking_error_mm"], ".3g"),
+                     "OFF" if r.get("output_off") else "ON (!)",
+                     ", ".join(links.link(p, p.name) for p in logs)])
+        images += links.image(r.get("plot", out / "twin" / f"{r['scenario']}.png"),
+                              f"twin {r['scenario']}")
+    return [("table", ["scenario", "result", "time", "frames", "max tracking error (mm)",
+                       "output after", "frame logs (CSV)"], rows), *images]
+
+
+def _all_files(out: Path, links: _Links) -> Block:
+    skip = {"report.md", "report.html", ".softdubins-demo"}
+    files = sorted(p for p in out.rglob("*") if p.is_file() and p.name not in skip)
+    return ("list", [links.link(p) for p in files])
+
+
+def build_report(summary: dict[str, Any], out: Path) -> list[Block]:
+    """The report's blocks from a demo summary (``DemoResult.to_dict()``).
+
+    Parameters
+    ----------
+    summary : dict
+        The demo summary.
+    out : Path
+        The demo folder (links are relative to it).
+    """
+    links = _Links(out)
+    steps = summary["steps"]
+    failed = [s["name"] for s in steps if s["status"] != "ok"]
+    m = summary["machine"]
+    blocks: list[Block] = [
+        ("h1", "softdubins demo" + (" (quick)" if summary["quick"] else "")),
+        ("p", f"{'All steps succeeded' if not failed else 'FAILED steps: ' + ', '.join(failed)}."
+              f" Total {summary['seconds']:.0f} s on {m['cores']} cores (load average at start "
+              f"{m['load_average_1_5_15']}, at end {m.get('load_average_end')}), Python "
+              f"{m['python']}. Every step is the command shown; run it yourself to repeat it."),
+        _steps_table(steps, links),
+        ("p", "Summary of every step (commands, exit codes, parsed results): "
+              + links.link(out / "summary.json") + "; controller file: "
+              + links.link(out / "controller.toml") + "."),
+    ]
+    by_name = {s["name"]: s for s in steps}
+    sections = [("plan", "Plan (paper §III)"), ("verify", "Verify: closed forms against "
+                "numerical optimal control"), ("stability", "Stability (paper §IV-C, Figs. 8-9)"),
+                ("tune", "Tune and export"), ("export", "Exported controller")]
+    for name, title in sections:
+        s = by_name.get(name)
+        if s is None:
+            continue
+        blocks.append(("h2", title))
+        blocks.append(("p", f"`{s['command']}` — {s['status']}" + (f": {s['error']}"
+                                                                  if s["error"] else "")))
+        r = s["result"]
+        if r is None or (s["status"] != "ok" and name != "verify"):
+            continue
+        if name == "plan":
+            blocks += _plan(r, links)
+        elif name == "verify":
+            blocks += _verify(r, out, links)
+        elif name == "stability":
+            blocks += _stability(r, links)
+        elif name == "tune":
+            blocks += _tune(r, links)
+        else:
+            blocks += _export(r, out, links, s["note"])
+    twins = [s for s in steps if s["name"].startswith("twin")]
+    blocks += [("h2", "Digital twin (paper §V, Fig. 10)"),
+               ("p", "The unchanged executor runs on a simulated robot, a rendered camera and a "
+                     "simulated DG822; every frame is logged. Commands: "
+                     + "; ".join(f"`{s['command']}`" for s in twins) + "."),
+               *_twin(twins, out, links),
+               ("h2", "All files"), _all_files(out, links)]
+    return blocks
+
+
+_LINK = re.compile(r"\[([^\]]+)\]\(([^)\s]+)\)")
+_CODE = re.compile(r"`([^`]+)`")
+_BOLD = re.compile(r"\*\*([^*]+)\*\*")
+
+
+def _inline_html(text: str) -> str:
+    out = html.escape(text, quote=False)
+    out = _CODE.sub(lambda m: f"<code>{m.group(1)}</code>", out)
+    out = _BOLD.sub(lambda m: f"<b>{m.group(1)}</b>", out)
+    return _LINK.sub(lambda m: f'<a href="{html.escape(m.group(2))}">{m.group(1)}</a>', out)
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def render_markdown(blocks: Sequence[Block]) -> str:
+    """Markdown text of the blocks."""
+    parts: list[str] = []
+    for b in blocks:
+        kind = b[0]
+        if kind in ("h1", "h2"):
+            parts.append(("# " if kind == "h1" else "## ") + b[1])
+        elif kind == "p":
+            parts.append(b[1])
+        elif kind == "code":
+            parts.append(f"```text\n{b[1]}\n```")
+        elif kind == "list":
+            parts.append("\n".join(f"* {item}" for item in b[1]))
+        elif kind == "img":
+            parts.append(f"![{b[1]}]({b[2]})")
+        elif kind == "table":
+            header, rows = b[1], b[2]
+            lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+            lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in rows]
+            parts.append("\n".join(lines))
+        else:
+            raise ValueError(f"unknown block kind {kind!r}")
+    return "\n\n".join(parts) + "\n"
+
+
+_STYLE = ("body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em}"
+          "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px;"
+          "font-size:90%}img{max-width:48%;margin:4px;vertical-align:top}code{font-size:90%}")
+
+
+def render_html(blocks: Sequence[Block], *, title: str) -> str:
+    """A self-contained HTML page of the blocks (images linked, not embedded)."""
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
+             f"</title><style>{_STYLE}</style></head><body>"]
+    for b in blocks:
+        kind = b[0]
+        if kind in ("h1", "h2"):
+            parts.append(f"<{kind}>{_inline_html(b[1])}</{kind}>")
+        elif kind == "p":
+            parts.append(f"<p>{_inline_html(b[1])}</p>")
+        elif kind == "code":
+            parts.append(f"<pre>{html.escape(b[1])}</pre>")
+        elif kind == "list":
+            parts.append("<ul>" + "".join(f"<li>{_inline_html(i)}</li>" for i in b[1]) + "</ul>")
+        elif kind == "img":
+            src = html.escape(b[2])
+            parts.append(f'<a href="{src}"><img src="{src}" alt="{html.escape(b[1])}"></a>')
+        elif kind == "table":
+            head = "".join(f"<th>{_inline_html(h)}</th>" for h in b[1])
+            body = "".join("<tr>" + "".join(f"<td>{_inline_html(c)}</td>" for c in row) + "</tr>"
+                           for row in b[2])
+            parts.append(f"<table><tr>{head}</tr>{body}</table>")
+        else:
+            raise ValueError(f"unknown block kind {kind!r}")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
