@@ -123,7 +123,17 @@ _SQP_OPTIONS: dict[str, Any] = {
     "tol_du": 1e-7,
 }
 
-_SOLVER_OPTIONS = {"ipopt": _IPOPT_OPTIONS, "sqpmethod": _SQP_OPTIONS}
+#: IPOPT for the final polish of a solution: where a segment length is at a tangency
+#: (e.g. a straight of length 0 with the goal on a turning circle) the length error
+#: is the square root of the constraint violation, so the violation must be ~1e-15.
+_POLISH_OPTIONS: dict[str, Any] = {
+    **_IPOPT_OPTIONS,
+    "ipopt.tol": 1e-14,
+    "ipopt.constr_viol_tol": 1e-15,
+    "ipopt.max_iter": 100,
+}
+
+_SOLVER_OPTIONS = {"ipopt": _IPOPT_OPTIONS, "sqpmethod": _SQP_OPTIONS, "polish": _POLISH_OPTIONS}
 
 # --------------------------------------------------------------------------- problem
 
@@ -572,7 +582,8 @@ def _build(transcription: Transcription, velocities: tuple[tuple[float, float], 
         lb.append(0.0)
     x = ca.vertcat(dur, weights, *nodes, *extra_vars)
     objective = dur[0] if relaxed else ca.sum1(dur)
-    solver = ca.nlpsol("ocp", plugin, {"x": x, "f": objective, "g": ca.vertcat(*g), "p": p},
+    solver = ca.nlpsol("ocp", "ipopt" if plugin == "polish" else plugin,
+                       {"x": x, "f": objective, "g": ca.vertcat(*g), "p": p},
                        _SOLVER_OPTIONS[plugin])
     n_x = x.numel()
     lbx = np.full(n_x, -np.inf)
@@ -617,8 +628,11 @@ def _run(nlp: _Nlp, guess: NDArray[np.float64], problem: OcpProblem,
         _LOG.debug("IPOPT failed: %s", exc)
         return None
     stats = nlp.solver.stats()
+    # The caller checks every returned point by exact integration, so a stop at
+    # the limit of precision ("search direction too small") is acceptable too.
     if not stats.get("success", False) and stats.get("return_status") not in (
-            "Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            "Solve_Succeeded", "Solved_To_Acceptable_Level",
+            "Search_Direction_Becomes_Too_Small"):
         return None
     return np.asarray(res["x"]).ravel()
 
@@ -733,14 +747,16 @@ def solve_word(
                          "may have zero length")
     rng = np.random.default_rng(seed)
     index = tuple(LETTERS.index(x) for x in letters)
-    if solver not in _SOLVER_OPTIONS:
-        raise ValueError(f"solver must be one of {', '.join(_SOLVER_OPTIONS)}, got {solver!r}")
+    if solver not in ("ipopt", "sqpmethod"):
+        raise ValueError(f"solver must be 'ipopt' or 'sqpmethod', got {solver!r}")
     nlp = _build(transcription, problem.scaled_velocities(), index, 0, problem.free_heading,
                  solver)
     one_hot = np.eye(3)[list(index)]
     extra = [np.array([float(t) * problem.cost_rate(x) for x, t in zip(letters, gs, strict=True)])
              for gs in guesses]
     best: Solution | None = None
+    best_x = np.zeros(0)
+    best_target = 0.0
     r_rate = abs(problem.scaled_velocities()[2][1])
     for target in _turn_targets(problem, letters.count("R")):
         turn = None if problem.free_heading else problem.alpha - target
@@ -754,8 +770,26 @@ def solve_word(
                 continue
             sol = _solution(problem, letters, x[: len(letters)].tolist(), transcription.name)
             if sol.end_error <= transcription.tolerance and (best is None or sol.cost < best.cost):
-                best = sol
+                best, best_x, best_target = sol, x, target
+    if best is not None and solver == "ipopt" and isinstance(transcription, Shooting):
+        best = _polish(problem, letters, index, best, best_x, best_target, transcription)
     return best
+
+
+def _polish(problem: OcpProblem, letters: tuple[str, ...], index: tuple[int, ...],
+            sol: Solution, x: NDArray[np.float64], target: float,
+            transcription: Transcription) -> Solution:
+    """Re-solve from a solution with tight tolerances; keep the result if it is valid."""
+    nlp = _build(transcription, problem.scaled_velocities(), index, 0, problem.free_heading,
+                 "polish")
+    polished_x = _run(nlp, x, problem, target)
+    if polished_x is None:
+        return sol
+    polished = _solution(problem, letters, polished_x[: len(letters)].tolist(),
+                         transcription.name)
+    ok = (polished.end_error <= min(sol.end_error, transcription.tolerance) + 1e-15
+          and polished.cost <= sol.cost + 1e-9 * max(1.0, sol.cost))
+    return polished if ok else sol
 
 
 def _rescale_arcs(tau: NDArray[np.float64], word: tuple[str, ...],

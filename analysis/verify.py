@@ -451,6 +451,10 @@ class VerificationReport:
             free_words[c.best_sequence] = free_words.get(c.best_sequence, 0) + 1
         gaps = [c.bound_gap for c in self.prescribed if math.isfinite(c.bound_gap)]
         return {
+            "restricted_disagreements": [
+                {"alpha": c.alpha, "beta": c.beta, "d": c.d, "word": w, "rel_err": e}
+                for c in self.prescribed + self.free for w, e in c.restricted_rel_err.items()
+                if not e <= IMPROVEMENT_TOLERANCE],
             "pmp_family_disagreements": self.pmp_disagreements(),
             **self.summary(),
             "grid": self.grid,
