@@ -286,6 +286,11 @@ def _case(problem: OcpProblem, batches: dict[str, Any], settings: Settings) -> C
                                problem.modes)
     other, _ = enumerate_words(other_problem, max_segments=settings.other_max_segments,
                                starts=settings.word_starts, seed=settings.seed)
+    if best is not None and len(best.word) >= (2 if problem.free_heading else 3):
+        # the optimum of this objective is a candidate for the other one as well
+        same = solve_word(other_problem, best.word, starts=0, guesses=[best.durations])
+        if same is not None and (other is None or same.cost < other.cost):
+            other = same
     return CaseResult(
         alpha=problem.alpha,
         beta=problem.beta,
