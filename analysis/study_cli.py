@@ -195,7 +195,11 @@ def _tune(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(file=sys.stderr)
     draft = result.best.candidate.controller(name="tuned")
-    comparison = compare([("paper", paper_controller()), ("tuned", draft)],
+    # The paper's schedule under the rsminus layout separates the layout's effect from
+    # the schedule's.
+    comparison = compare([("paper", paper_controller()),
+                          ("paper-rsminus", paper_controller(layout="rsminus")),
+                          ("tuned", draft)],
                          runs=args.held_out_runs, robustness_runs=args.robustness_runs,
                          seed=args.seed, workers=args.workers)
     verification = verification_evidence(args.verify, args.workers) if args.verify else None

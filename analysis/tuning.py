@@ -608,13 +608,19 @@ class Comparison:
 
     def to_markdown(self) -> str:
         """The before/after table in markdown."""
-        head = "| case | " + " | ".join(f"{n} reach [95% CI]" for n in self.names) + " |"
+        head = "| case | " + " | ".join(f"{n} reach [95% CI] · time s · switches"
+                                        for n in self.names) + " |"
         lines = [head, "|---|" + "---|" * len(self.names)]
         for row in self.table():
             cells = [f"{row[n]['reach_rate']:.4f} [{row[n]['ci'][0]:.4f}, "
-                     f"{row[n]['ci'][1]:.4f}]" for n in self.names]
+                     f"{row[n]['ci'][1]:.4f}] · {_fmt(row[n]['mean_time'])} · "
+                     f"{_fmt(row[n]['mean_switches'])}" for n in self.names]
             lines.append(f"| {row['case']} | " + " | ".join(cells) + " |")
         return "\n".join(lines)
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f}"
 
 
 def _cell(row: RateRow) -> dict[str, Any]:
