@@ -19,7 +19,7 @@ import sys
 from collections.abc import Callable, Sequence
 from importlib import import_module
 from importlib.metadata import entry_points
-from typing import Any
+from typing import Any, NoReturn
 
 __all__ = [
     "UsageError",
@@ -107,11 +107,21 @@ def _load_layers() -> list[Callable[[Any], None]]:
     return registrars
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr (exit code 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full ``softdubins`` parser with every layer's sub-commands."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="softdubins",
         description="Design, verify and deploy the controller of a three-mode soft robot.",
+        epilog="examples:\n  softdubins demo --out out/demo\n"
+               "  softdubins plan --start 0,0,30 --goal 10,0 --deg --plot path.png\n"
+               "  softdubins COMMAND --help",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
