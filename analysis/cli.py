@@ -31,10 +31,11 @@ def _add(subparsers: argparse._SubParsersAction, name: str, help_text: str,
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Register the analysis commands."""
-    from analysis import simulate_cli, study_cli
+    from analysis import figures_cli, simulate_cli, study_cli
 
     simulate_cli.register(subparsers, _add)
     study_cli.register(subparsers, _add)
+    figures_cli.register(subparsers, _add)
     plan = _add(
         subparsers,
         "plan",

@@ -25,13 +25,18 @@ if TYPE_CHECKING:
     from hybrid.simulate import SimulationResult
 
 __all__ = [
+    "add_caption",
     "plot_before_after",
     "plot_closed_loop",
     "plot_critical",
     "plot_free_heading_optimum",
+    "plot_increase_map",
     "plot_path",
+    "plot_path_grid",
     "plot_reach_rates",
+    "plot_threshold_schedules",
     "plot_trajectory_domains",
+    "plot_twin_runs",
     "plot_two_segment_increase",
     "plot_verification_gap",
     "save",
@@ -388,4 +393,154 @@ def plot_before_after(comparison: Comparison) -> Figure:
     noise = comparison.robustness_noise
     ax.set_title(f"held-out seeds; robustness cases under {noise.noise} {noise.amplitude:g}",
                  fontsize=9)
+    return fig
+
+
+def add_caption(fig: Figure, text: str, *, width: int = 130) -> Figure:
+    """Write the assumptions of a figure below its axes (wrapped to ``width`` characters)."""
+    import textwrap
+
+    wrapped = "\n".join(textwrap.fill(p, width) for p in text.split("\n"))
+    fig.text(0.01, -0.01, wrapped, ha="left", va="top", fontsize=7.5, color="0.2",
+             transform=fig.transFigure)
+    return fig
+
+
+def plot_path_grid(paths: Sequence[Path], *, goals: Sequence[Sequence[float]],
+                   titles: Sequence[str], ncols: int = 2, suptitle: str = "") -> Figure:
+    """Several planned paths side by side (paper Figs. 2 and 3(c)–(j)).
+
+    Parameters
+    ----------
+    paths : sequence of hybrid.planner.Path
+        The paths, world frame.
+    goals : sequence of (x, y[, phi])
+        Goal of each path, world units and rad.
+    titles : sequence of str
+        Axes titles.
+    ncols : int, optional
+        Panels per row.
+    suptitle : str, optional
+        Figure title.
+    """
+    plt = _pyplot()
+    nrows = math.ceil(len(paths) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.6 * nrows), squeeze=False)
+    for ax, path, goal, title in zip(axes.ravel(), paths, goals, titles, strict=False):
+        plot_path(path, goal=goal, title=title, ax=ax)
+        ax.title.set_fontsize(9)
+    for ax in axes.ravel()[len(paths):]:
+        ax.set_visible(False)
+    if suptitle:
+        fig.suptitle(suptitle)
+    fig.tight_layout()
+    return fig
+
+
+def plot_threshold_schedules(schedules: Sequence[tuple[str, Any]], *,
+                             resolution: int = 1001) -> Figure:
+    """Paper Fig. 7(b): the threshold v_t against s/s0 for one or more schedules.
+
+    Parameters
+    ----------
+    schedules : sequence of (label, schedule)
+        ``schedule(s_ratio) -> v_t`` in rad (e.g. :class:`hybrid.guards.PowerSchedule`).
+    resolution : int, optional
+        Points on s/s0 in [0, 1].
+    """
+    plt = _pyplot()
+    r = np.linspace(0.0, 1.0, resolution)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for i, (label, schedule) in enumerate(schedules):
+        ax.plot(r, schedule(r), color=f"C{i}", lw=2.0 if i == 0 else 1.5, label=label)
+    ax.set_xlabel("normalised remaining distance s / s0")
+    ax.set_ylabel("threshold v_t (rad)")
+    ax.set_xlim(0.0, 1.0)
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    return fig
+
+
+def plot_increase_map(d_values: Sequence[float], *, n_alpha: int = 360,
+                      rule: str = "paper") -> Figure:
+    """Paper Fig. 5(a): extra length of the two-segment rule over L*, over (α, d).
+
+    Parameters
+    ----------
+    d_values : sequence of float
+        Normalised distances (increasing), the map's rows.
+    n_alpha : int, optional
+        α grid points on [0, 2π).
+    rule : {"paper", "best"}, optional
+        Which two-segment word (see :func:`analysis.landscape.two_segment_increase`).
+    """
+    from analysis.landscape import two_segment_increase
+
+    plt = _pyplot()
+    alpha = np.linspace(0.0, 2.0 * math.pi, n_alpha, endpoint=False)
+    d = np.asarray(d_values, dtype=float)
+    inc = two_segment_increase(alpha[None, :], d[:, None], rule)  # type: ignore[arg-type]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    mesh = ax.pcolormesh(np.degrees(alpha), d, np.where(np.isfinite(inc), inc, np.nan),
+                         shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="L_two-segment − L*  (R_min)")
+    ax.set_xlabel("start heading α (deg, planning frame)")
+    ax.set_ylabel("d = distance / R_min")
+    ax.set_title(f"rule: {rule} (white: the rule's word cannot reach the goal)", fontsize=9)
+    return fig
+
+
+def plot_twin_runs(runs: Sequence[dict[str, Any]], *, goal_radius_mm: float,
+                   deviation: Sequence[int] = (), suptitle: str = "") -> Figure:
+    """Twin version of paper Fig. 10: tracked trajectories, and v(t) for chosen runs.
+
+    Parameters
+    ----------
+    runs : sequence of dict
+        One per run: ``"title"`` (with its panel letter), and arrays ``"t"`` (s), ``"x_mm"``, ``"y_mm"`` (world
+        frame, mm), ``"v"``, ``"v_t"`` (rad), ``"goals_mm"`` (waypoints then destination).
+    goal_radius_mm : float
+        Reach radius, mm.
+    deviation : sequence of int, optional
+        Indices of runs whose deviation angle v(t) gets a panel of its own.
+    suptitle : str, optional
+        Figure title.
+    """
+    plt = _pyplot()
+    n = len(runs) + len(deviation)
+    ncols = min(4, n)
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.8 * ncols, 3.4 * nrows), squeeze=False)
+    flat = axes.ravel()
+    letters = "abcdefghijklmnopqrstuvwxyz"
+    for k, (ax, run) in enumerate(zip(flat, runs, strict=False)):
+        goals = np.asarray(run["goals_mm"], dtype=float).reshape(-1, 2)
+        ax.plot(run["x_mm"], run["y_mm"], color="tab:blue", lw=1.2)
+        ax.plot(run["x_mm"][0], run["y_mm"][0], "ko", ms=4)
+        if len(goals) > 1:
+            ax.plot(goals[:-1, 0], goals[:-1, 1], "o", color="gold", mec="k", ms=7)
+        ax.add_patch(plt.Circle(tuple(goals[-1]), goal_radius_mm, color="r", alpha=0.3))
+        ax.plot(goals[-1, 0], goals[-1, 1], "r*", ms=10)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        ax.set_title(run.get("title", f"({letters[k]})"), fontsize=9)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+    for j, idx in enumerate(deviation):
+        ax = flat[len(runs) + j]
+        run = runs[idx]
+        ax.plot(run["t"], np.degrees(run["v"]), color="tab:blue", lw=1.0, label="v")
+        ax.fill_between(run["t"], -np.degrees(run["v_t"]), np.degrees(run["v_t"]),
+                        color="0.8", label="|v| ≤ v_t")
+        ax.set_title(f"({letters[8 + j]}) v(t), {run.get('title', '')}", fontsize=9)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("deviation angle v (deg)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    if suptitle:
+        fig.suptitle(suptitle)
+    fig.tight_layout()
     return fig

@@ -1,0 +1,68 @@
+"""The ``figures`` command: the paper's figures from the toolkit's own computations.
+
+Kept apart from :mod:`analysis.cli` (which calls :func:`register`); the handler
+imports the numerical modules when it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from hybrid.cli import UsageError, add_json_flag, emit
+
+__all__ = ["register"]
+
+EXAMPLES = """
+softdubins figures
+softdubins figures --out paper_figs --runs 5000
+softdubins figures --out figs --controller tuned.toml --twin-logs out/demo/twin --json
+"""
+
+
+def register(subparsers: argparse._SubParsersAction,
+             add: Callable[..., argparse.ArgumentParser]) -> None:
+    """Add the ``figures`` sub-command (``add`` is analysis.cli's parser factory)."""
+    p = add(subparsers, "figures",
+            "regenerate the paper's Figs. 2-3, 5, 7(b), 8, 9 and a digital-twin Fig. 10 as PNG",
+            EXAMPLES)
+    p.add_argument("--out", default="figures", metavar="DIR",
+                   help="folder for the PNGs (default: figures)")
+    p.add_argument("--runs", type=int, default=1000,
+                   help="Monte Carlo runs per noise condition for Figs. 8-9 (default 1000; "
+                        "paper: 5000)")
+    p.add_argument("--seed", type=int, default=0, help="study seed of Figs. 8-9 (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--controller", metavar="FILE",
+                   help="controller file for Figs. 7(b)-10 (default: the paper's)")
+    p.add_argument("--twin-logs", metavar="DIR",
+                   help="folder of executor logs <scenario>_<k>.csv to draw Fig. 10 from; "
+                        "scenarios without logs are run into it with 'softdubins twin' "
+                        "(default: DIR/twin)")
+    add_json_flag(p)
+    p.set_defaults(func=_figures)
+
+
+def _figures(args: argparse.Namespace) -> int:
+    from analysis.paper_figures import make_figures
+    from hybrid.controller import load_controller
+
+    for name, value, low in (("--runs", args.runs, 1), ("--workers", args.workers, 1),
+                             ("--seed", args.seed, 0)):
+        if value < low:
+            raise UsageError(f"{name} must be an integer >= {low}, got {value}")
+    ctrl = load_controller(args.controller) if args.controller else None
+
+    def show(item: Any) -> None:
+        print(f"figures: {item.path}  ({item.paper})", file=sys.stderr, flush=True)
+
+    result = make_figures(args.out, runs=args.runs, seed=args.seed, workers=args.workers,
+                          controller=ctrl, controller_file=args.controller,
+                          twin_logs=args.twin_logs, progress=show)
+    lines = [f"{f.path}  {f.paper}" for f in result.files]
+    lines += [f"skipped: {note}" for note in result.skipped]
+    lines.append(f"{len(result.files)} figures in {result.seconds:.0f} s")
+    emit(result.to_dict(), args.json, "\n".join(lines))
+    return 0
