@@ -498,8 +498,9 @@ def plot_twin_runs(runs: Sequence[dict[str, Any]], *, goal_radius_mm: float,
     Parameters
     ----------
     runs : sequence of dict
-        One per run: ``"title"`` (with its panel letter), and arrays ``"t"`` (s), ``"x_mm"``, ``"y_mm"`` (world
-        frame, mm), ``"v"``, ``"v_t"`` (rad), ``"goals_mm"`` (waypoints then destination).
+        One per run: ``"title"`` (with its panel letter), and arrays ``"t"`` (s),
+        ``"x_mm"``, ``"y_mm"`` (world frame, mm), ``"v"``, ``"v_t"`` (rad) and
+        ``"goals_mm"`` (waypoints then destination).
     goal_radius_mm : float
         Reach radius, mm.
     deviation : sequence of int, optional
