@@ -13,7 +13,8 @@ Output folder::
     summary.json             every step: command, exit code, seconds, parsed result
     controller.toml          the tuned controller (written by ``tune``)
     plan/ verify/ stability/ tune/ export/ twin/   each command's own output
-    logs/                    captured output of every step
+    figures/                 the paper's figures (full demo only: ``softdubins figures``)
+    logs/                    captured stdout, stderr and log records of every step
 """
 
 from __future__ import annotations
@@ -198,6 +199,11 @@ def demo_steps(out: str | Path, *, quick: bool = False,
                                  str(o / "twin"), "--json"),
                    f"executor on the digital twin, scenario {s!r} (paper §V)")
               for s in TWIN_SCENARIOS]
+    if not quick:
+        steps.append(Step("figures", ("figures", "--runs", "300", "--twin-logs",
+                                      str(o / "twin"), "--out", str(o / "figures"), "--json"),
+                          "the paper's figures (paper's controller; Fig. 10 from the twin "
+                          "logs above)"))
     return steps
 
 
@@ -246,8 +252,8 @@ def run_step(step: Step, out: str | Path, index: int, *,
     rel = Path("logs") / f"{index:02d}_{step.name}.txt"
     log_path = Path(out) / rel
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    stdout, stderr = io.StringIO(), io.StringIO()
-    handler = logging.FileHandler(log_path.with_suffix(".log"), encoding="utf-8")
+    stdout, stderr, records = io.StringIO(), io.StringIO(), io.StringIO()
+    handler = logging.StreamHandler(records)
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     root = logging.getLogger()
     root.addHandler(handler)
@@ -263,8 +269,8 @@ def run_step(step: Step, out: str | Path, index: int, *,
         root.removeHandler(handler)
         handler.close()
         log_path.write_text(f"$ {step.command}\n# exit {code}, {seconds:.1f} s\n## stdout\n"
-                            f"{stdout.getvalue()}\n## stderr\n{stderr.getvalue()}",
-                            encoding="utf-8")
+                            f"{stdout.getvalue()}\n## stderr\n{stderr.getvalue()}\n"
+                            f"## log records\n{records.getvalue()}", encoding="utf-8")
     if code == 130:
         raise KeyboardInterrupt
     error = "" if code == 0 else _last_line(stderr.getvalue())
@@ -393,7 +399,7 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
 
 
 #: What the demo writes into its folder (removed before a new demo in the same folder).
-GENERATED = ("plan", "verify", "stability", "tune", "export", "twin", "logs")
+GENERATED = ("plan", "verify", "stability", "tune", "export", "twin", "figures", "logs")
 
 
 #: Marks a folder as written by the demo (so a later demo may replace its contents).
@@ -424,12 +430,12 @@ def _refresh(out: Path) -> None:
 
 def _write_outputs(demo: DemoResult) -> DemoResult:
     out = demo.out_dir
-    blocks = build_report(demo.to_dict(), out)
-    md = out / "report.md"
-    html = out / "report.html"
+    md, html = out / "report.md", out / "report.html"
+    done = DemoResult(demo.out_dir, demo.quick, demo.steps, demo.seconds, demo.machine, md, html)
+    summary = done.to_dict()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str),
+                                      encoding="utf-8")
+    blocks = build_report(summary, out)
     md.write_text(render_markdown(blocks), encoding="utf-8")
     html.write_text(render_html(blocks, title="softdubins demo"), encoding="utf-8")
-    done = DemoResult(demo.out_dir, demo.quick, demo.steps, demo.seconds, demo.machine, md, html)
-    (out / "summary.json").write_text(json.dumps(done.to_dict(), indent=2, default=str),
-                                      encoding="utf-8")
     return done

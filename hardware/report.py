@@ -7,10 +7,11 @@ to the demo folder, and only files that exist are linked.
 
 from __future__ import annotations
 
+import functools
 import html
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -107,8 +108,9 @@ def _stability(r: dict[str, Any], links: _Links) -> list[Block]:
               f"{a['integrator']} step, {studies[0]['rates'][0]['runs']} runs per condition; "
               f"{a['noise_model']}."),
         _rates_table(studies)]
-    files = [f for f in r.get("files", []) if f.endswith(".png")]
-    for f in files:
+    shown = [f for f in r.get("files", []) if Path(f).name == "fig9c.png"][:1]
+    shown += [f for f in r.get("files", []) if Path(f).name.startswith("fig8_")][:1]
+    for f in shown:
         blocks += links.image(f, Path(f).stem)
     return [*blocks, ("p", "Files: " + ", ".join(links.link(f) for f in r.get("files", [])))]
 
@@ -124,8 +126,8 @@ def _tune(r: dict[str, Any], links: _Links) -> list[Block]:
         ("p", "Held-out reach rates, paper's controller against the tuned one:"),
         ("table", ["case", "paper", "tuned"], rows)]
     for f in r.get("files", []):
-        if f.endswith(".png"):
-            blocks += links.image(f, Path(f).stem)
+        if Path(f).name == "before_after.png":
+            blocks += links.image(f, "before and after tuning")
     return [*blocks, ("p", "Files: " + ", ".join(links.link(f) for f in r.get("files", [])))]
 
 
@@ -157,10 +159,45 @@ def _twin(results: Sequence[dict[str, Any]], out: Path, links: _Links) -> list[B
                        "output after", "frame logs (CSV)"], rows), *images]
 
 
+def _figures(r: dict[str, Any], links: _Links) -> list[Block]:
+    items = [f"{links.link(f['path'], Path(f['path']).name)}: {f['paper']}" for f in r["files"]]
+    blocks: list[Block] = [("p", "Each PNG prints the assumptions it used under its axes."),
+                           ("list", items + [f"skipped: {n}" for n in r.get("skipped", [])])]
+    for f in r["files"]:
+        if f["name"] == "fig10_twin":
+            blocks += links.image(f["path"], "digital-twin Fig. 10")
+    return blocks
+
+
 def _all_files(out: Path, links: _Links) -> Block:
     skip = {"report.md", "report.html", ".softdubins-demo"}
     files = sorted(p for p in out.rglob("*") if p.is_file() and p.name not in skip)
-    return ("list", [links.link(p) for p in files])
+    groups: dict[str, list[str]] = {}
+    for p in files:
+        folder = p.parent.relative_to(out).as_posix()
+        groups.setdefault("." if folder == "." else folder + "/", []).append(
+            links.link(p, p.name))
+    return ("list", [f"{folder}: {', '.join(items)}" for folder, items in groups.items()])
+
+
+_SECTIONS: dict[str, Callable[[dict[str, Any], Path, _Links, dict[str, Any]], list[Block]]] = {
+    "plan": lambda r, out, links, s: _plan(r, links),
+    "verify": lambda r, out, links, s: _verify(r, out, links),
+    "stability": lambda r, out, links, s: _stability(r, links),
+    "tune": lambda r, out, links, s: _tune(r, links),
+    "export": lambda r, out, links, s: _export(r, out, links, s["note"]),
+    "figures": lambda r, out, links, s: _figures(r, links),
+}
+
+
+def _section(name: str, make: Callable[[], list[Block]], step: dict[str, Any],
+             links: _Links) -> list[Block]:
+    """A step's blocks; a result of an unexpected shape is reported, not fatal."""
+    try:
+        return make()
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        return [("p", f"The {name} result could not be summarised ({type(exc).__name__}: "
+                      f"{exc}); see {links.link(links.out / step['log'], 'its log')}.")]
 
 
 def build_report(summary: dict[str, Any], out: Path) -> list[Block]:
@@ -202,23 +239,22 @@ def build_report(summary: dict[str, Any], out: Path) -> list[Block]:
         r = s["result"]
         if r is None or (s["status"] != "ok" and name != "verify"):
             continue
-        if name == "plan":
-            blocks += _plan(r, links)
-        elif name == "verify":
-            blocks += _verify(r, out, links)
-        elif name == "stability":
-            blocks += _stability(r, links)
-        elif name == "tune":
-            blocks += _tune(r, links)
-        else:
-            blocks += _export(r, out, links, s["note"])
+        blocks += _section(name, functools.partial(_SECTIONS[name], r, out, links, s), s,
+                           links)
     twins = [s for s in steps if s["name"].startswith("twin")]
     blocks += [("h2", "Digital twin (paper §V, Fig. 10)"),
                ("p", "The unchanged executor runs on a simulated robot, a rendered camera and a "
                      "simulated DG822; every frame is logged. Commands: "
                      + "; ".join(f"`{s['command']}`" for s in twins) + "."),
-               *_twin(twins, out, links),
-               ("h2", "All files"), _all_files(out, links)]
+               *_section("twin", lambda: _twin(twins, out, links), twins[0], links)]
+    fig = by_name.get("figures")
+    if fig is not None:
+        blocks += [("h2", "The paper's figures"),
+                   ("p", f"`{fig['command']}` — {fig['status']}"
+                         + (f": {fig['error']}" if fig["error"] else ""))]
+        if fig["result"] is not None and fig["status"] == "ok":
+            blocks += _section("figures", lambda: _figures(fig["result"], links), fig, links)
+    blocks += [("h2", "All files"), _all_files(out, links)]
     return blocks
 
 
