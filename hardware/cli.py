@@ -103,8 +103,12 @@ def _register_demo(subparsers: argparse._SubParsersAction) -> None:
 def _demo(args: argparse.Namespace) -> int:
     import sys
 
-    from hardware.demo import run_demo
+    from hardware.demo import check_out_dir, run_demo
 
+    try:
+        check_out_dir(args.out)
+    except ValueError as exc:
+        raise UsageError(f"--out: {exc}") from None
     print(f"softdubins demo: writing {args.out}{' (quick)' if args.quick else ''}; each step "
           "is a softdubins command, its output in logs/", file=sys.stderr)
     result = run_demo(args.out, quick=args.quick)

@@ -36,7 +36,8 @@ from typing import Any
 
 from hardware.report import build_report, render_html, render_markdown
 
-__all__ = ["DemoResult", "Step", "StepResult", "demo_steps", "run_demo", "run_step"]
+__all__ = ["DemoResult", "Step", "StepResult", "check_out_dir", "demo_steps", "run_demo",
+           "run_step"]
 
 _LOG = logging.getLogger(__name__)
 
@@ -406,6 +407,23 @@ GENERATED = ("plan", "verify", "stability", "tune", "export", "twin", "figures",
 MARKER = ".softdubins-demo"
 
 
+def check_out_dir(out_dir: str | Path) -> Path:
+    """The demo folder, if the demo may write it: new, empty, or an earlier demo's.
+
+    Raises
+    ------
+    ValueError
+        ``out_dir`` is a file, or a non-empty folder the demo did not write.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out_dir {str(out)!r} is a file, not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
+        raise ValueError(f"out_dir {str(out)!r} is not empty and was not written by the demo; "
+                         "choose a new folder")
+    return out
+
+
 def _refresh(out: Path) -> None:
     """Create the folder, or empty one an earlier demo wrote, so that the report never
     links a stale file.
@@ -415,11 +433,7 @@ def _refresh(out: Path) -> None:
     ValueError
         ``out`` exists, is not empty and was not written by the demo (nothing is touched).
     """
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"out_dir {str(out)!r} is a file, not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
-        raise ValueError(f"out_dir {str(out)!r} is not empty and was not written by the demo; "
-                         "choose a new folder")
+    check_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     for name in GENERATED:
         shutil.rmtree(out / name, ignore_errors=True)
