@@ -153,8 +153,8 @@ def _budget(quick: bool) -> dict[str, list[str]]:
     """Arguments that set the size of each study (quick: well under 2 minutes)."""
     if quick:
         return {"stability": ["--runs", "200"],
-                "tune": ["--budget", "5", "--population", "5", "--runs", "8",
-                         "--held-out-runs", "50", "--robustness-runs", "20"],
+                "tune": ["--budget", "16", "--population", "8", "--runs", "4",
+                         "--held-out-runs", "40", "--robustness-runs", "20"],
                 "simulate": ["--runs", "100"]}
     return {"stability": ["--layout", "all", "--runs", "1000"],
             "tune": ["--budget", "40", "--population", "8", "--runs", "32",

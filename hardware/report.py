@@ -118,13 +118,14 @@ def _stability(r: dict[str, Any], links: _Links) -> list[Block]:
 def _tune(r: dict[str, Any], links: _Links) -> list[Block]:
     p = r["parameters"]
     params = ", ".join(f"{k} {_num(v)}" for k, v in p.items())
-    rows = [[row["case"], *[f"{row[n]['reach_rate']:.3f}" for n in ("paper", "tuned")]]
+    names = [k for k in r["table"][0] if isinstance(r["table"][0][k], dict)]
+    rows = [[row["case"], *[f"{row[n]['reach_rate']:.3f}" for n in names]]
             for row in r["table"]]
     blocks: list[Block] = [
         ("p", f"Tuned: {params}. {r['evaluations']} evaluations in {r['tuning_seconds']:.0f} s. "
               f"Controller file {links.link(r['controller'])} ({r['content_hash']})."),
-        ("p", "Held-out reach rates, paper's controller against the tuned one:"),
-        ("table", ["case", "paper", "tuned"], rows)]
+        ("p", "Held-out reach rates (noise conditions, then robustness cases):"),
+        ("table", ["case", *names], rows)]
     for f in r.get("files", []):
         if Path(f).name == "before_after.png":
             blocks += links.image(f, "before and after tuning")
