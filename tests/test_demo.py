@@ -195,3 +195,15 @@ def test_quick_demo_as_a_user_runs_it(tmp_path):
     for name in ("plan/path.png", "verify/gap_map.png", "stability/fig9c.png",
                  "tune/before_after.png", "export/closed_loop.png"):
         assert name in links
+
+
+def test_the_demo_and_the_figures_keep_the_layers_apart():
+    code = ("import sys, hardware.demo, hardware.report, hardware.cli; "
+            "a = [m for m in sys.modules if m.split('.')[0] == 'analysis']; "
+            "import analysis.paper_figures, analysis.figures_cli; "
+            "h = [m for m in sys.modules if m.split('.')[0] == 'hardware' and "
+            "m not in ('hardware', 'hardware.demo', 'hardware.report', 'hardware.cli')]; "
+            "print(a, h)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=60)
+    assert out.stdout.strip() == "[] []"
