@@ -172,11 +172,16 @@ def prescribed_word_lengths(
     dx = d + sb - sa
     dy = ca - cb
     p = np.hypot(dx, dy)
-    dtheta = np.where(p < _COINCIDENT, alpha, np.arctan2(dy, dx))
+    tangent = np.arctan2(dy, dx)
+    # Coincident circles: the straight has length 0 and any direction; choose it so
+    # that the first arc of each word is 0 and the last does all the turning.
+    coincident = p < _COINCIDENT
+    plus = np.where(coincident, alpha, tangent)
+    minus = np.where(coincident, alpha - math.pi, tangent)
     return {
-        "RS+R": _batch("RS+R", mod2pi(alpha - dtheta), p, mod2pi(dtheta - beta)),
+        "RS+R": _batch("RS+R", mod2pi(alpha - plus), p, mod2pi(plus - beta)),
         "RS-R": _batch(
-            "RS-R", mod2pi(alpha - math.pi - dtheta), p, mod2pi(math.pi + dtheta - beta)
+            "RS-R", mod2pi(alpha - math.pi - minus), p, mod2pi(math.pi + minus - beta)
         ),
     }
 

@@ -168,6 +168,15 @@ def test_d_zero_with_other_heading_turns_in_place_and_returns(phi):
     assert _pose_error(path, 0.0, 0.0, phi) == pytest.approx((0.0, 0.0), abs=1e-9)
 
 
+@pytest.mark.parametrize("word", PRESCRIBED_WORDS)
+def test_goal_on_start_circle_with_tangent_heading_is_one_arc(word):
+    # alpha = 30 deg, beta = 330 deg, d = 1: the goal circle is the start circle, so
+    # both words degenerate to a single 60 deg arc, without a needless extra loop.
+    path = plan(Pose(0.0, 0.0, math.pi / 6), 1.0, 0.0, -math.pi / 6, word=word)
+    assert path.length == pytest.approx(math.pi / 3, abs=1e-12)
+    assert _pose_error(path, 1.0, 0.0, -math.pi / 6) == pytest.approx((0.0, 0.0), abs=1e-12)
+
+
 def test_d_zero_free_heading_costs_nothing():
     path = plan(Pose(3.0, -1.0, 2.0), 3.0, -1.0, None)
     assert path.length == pytest.approx(0.0, abs=1e-12)
