@@ -10,33 +10,23 @@ import argparse
 import json
 import math
 import sys
-import textwrap
 from typing import Any
 
-from hybrid.cli import UsageError, add_json_flag, emit, parse_floats
+from hybrid.cli import UsageError, add_command, add_json_flag, emit, parse_floats
 
 __all__ = ["register"]
 
 
-def _add(subparsers: argparse._SubParsersAction, name: str, help_text: str,
-         examples: str) -> argparse.ArgumentParser:
-    return subparsers.add_parser(
-        name,
-        help=help_text,
-        description=help_text,
-        epilog="examples:\n" + textwrap.indent(textwrap.dedent(examples).strip(), "  "),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Register the analysis commands."""
     from analysis import figures_cli, simulate_cli, study_cli
 
-    simulate_cli.register(subparsers, _add)
-    study_cli.register(subparsers, _add)
-    figures_cli.register(subparsers, _add)
-    plan = _add(
+    simulate_cli.register(subparsers, add_command)
+    study_cli.register(subparsers, add_command)
+    figures_cli.register(subparsers, add_command)
+    plan = add_command(
         subparsers,
         "plan",
         "plan the shortest modified Dubins path between two poses",
@@ -62,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_json_flag(plan)
     plan.set_defaults(func=_plan)
 
-    critical = _add(
+    critical = add_command(
         subparsers,
         "critical",
         "critical goal headings where the shortest of RS+R / RS-R changes",
@@ -79,7 +69,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_json_flag(critical)
     critical.set_defaults(func=_critical)
 
-    increase = _add(
+    increase = add_command(
         subparsers,
         "increase",
         "extra length of two-segment paths over the free-heading optimum L* (paper Fig. 5)",
@@ -96,7 +86,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_json_flag(increase)
     increase.set_defaults(func=_increase)
 
-    verify = _add(
+    verify = add_command(
         subparsers,
         "verify",
         "check RS+R/RS-R and the two-segment words against numerical optimal control",

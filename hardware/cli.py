@@ -8,29 +8,19 @@ from __future__ import annotations
 
 import argparse
 import math
-import textwrap
 from pathlib import Path
 from typing import Any
 
-from hybrid.cli import UsageError, add_json_flag, emit, parse_floats
+from hybrid.cli import UsageError, add_command, add_json_flag, emit, parse_floats
 
 __all__ = ["register"]
 
 
-def _add(subparsers: argparse._SubParsersAction, name: str, help_text: str,
-         examples: str) -> argparse.ArgumentParser:
-    return subparsers.add_parser(
-        name,
-        help=help_text,
-        description=help_text,
-        epilog="examples:\n" + textwrap.indent(textwrap.dedent(examples).strip(), "  "),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Register the hardware commands."""
-    cal = _add(
+    cal = add_command(
         subparsers,
         "calibrate",
         "make a camera calibration file (pixel -> world mm homography) from reference points",
@@ -60,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _register_twin(subparsers: argparse._SubParsersAction) -> None:
-    twin = _add(
+    twin = add_command(
         subparsers,
         "twin",
         "run the executor on the digital twin (simulated robot, camera and DG822)",
@@ -82,7 +72,7 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _register_demo(subparsers: argparse._SubParsersAction) -> None:
-    demo = _add(
+    demo = add_command(
         subparsers,
         "demo",
         "the whole workflow in one folder: plan, verify, stability, tune, export, digital twin",
@@ -125,7 +115,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
-    dep = _add(
+    dep = add_command(
         subparsers,
         "deploy",
         "run a controller on the real bench (a dry run unless --arm)",

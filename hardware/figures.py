@@ -5,9 +5,12 @@ Matplotlib is imported lazily with the Agg backend; functions return a Figure.
 
 from __future__ import annotations
 
+import csv
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 __all__ = ["plot_runs", "save"]
 
@@ -35,15 +38,13 @@ def plot_runs(logs: Sequence[str | Path], goals_mm: Sequence[tuple[float, float]
         Reach radius, mm (drawn around the destination).
     title : str, optional
     """
-    import pandas as pd
-
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 5))
     for k, path in enumerate(logs):
-        df = pd.read_csv(path)
-        ax.plot(df["x_mm"], df["y_mm"], lw=1.2, label=f"run {k}")
-        if len(df):
-            ax.plot(df["x_mm"].iloc[0], df["y_mm"].iloc[0], "ko", ms=4)
+        x, y = _logged_positions(path)
+        ax.plot(x, y, lw=1.2, label=f"run {k}")
+        if x.size:
+            ax.plot(x[0], y[0], "ko", ms=4)
     gx, gy = zip(*goals_mm, strict=True)
     ax.plot(gx[:-1], gy[:-1], "s", color="gold", mec="k", label="waypoints")
     ax.add_patch(plt.Circle(goals_mm[-1], goal_radius_mm, color="r", alpha=0.3))
@@ -55,6 +56,15 @@ def plot_runs(logs: Sequence[str | Path], goals_mm: Sequence[tuple[float, float]
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def _logged_positions(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Filtered positions (mm) of an executor log; frames without tracking are NaN."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    xy = np.array([[float(r["x_mm"] or "nan"), float(r["y_mm"] or "nan")] for r in rows])
+    xy = xy.reshape(-1, 2)
+    return xy[:, 0], xy[:, 1]
 
 
 def save(fig: Any, filename: str | Path) -> Path:

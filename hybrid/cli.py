@@ -16,6 +16,7 @@ import json
 import logging
 import math
 import sys
+import textwrap
 from collections.abc import Callable, Sequence
 from importlib import import_module
 from importlib.metadata import entry_points
@@ -23,6 +24,7 @@ from typing import Any, NoReturn
 
 __all__ = [
     "UsageError",
+    "add_command",
     "add_json_flag",
     "build_parser",
     "emit",
@@ -77,6 +79,28 @@ def parse_floats(text: str, *, name: str, counts: Sequence[int], degrees: bool =
     if degrees and angle_index is not None and angle_index < len(values):
         values[angle_index] = math.radians(values[angle_index])
     return values
+
+
+def add_command(subparsers: argparse._SubParsersAction, name: str, help_text: str,
+                examples: str) -> argparse.ArgumentParser:
+    """Add a sub-command whose ``--help`` ends with an ``examples:`` section.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        What ``register(subparsers)`` received.
+    name, help_text : str
+        Command name and its one-line description.
+    examples : str
+        Example command lines, one per line (dedented and indented here).
+    """
+    return subparsers.add_parser(
+        name,
+        help=help_text,
+        description=help_text,
+        epilog="examples:\n" + textwrap.indent(textwrap.dedent(examples).strip(), "  "),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 def add_json_flag(parser: argparse.ArgumentParser) -> None:
