@@ -111,8 +111,9 @@ def simulate_groups(controller: Controller, start: ArrayLike, goal: ArrayLike,
     ----------
     controller : Controller
         Law, plant modes, sample time and goal radius.
-    start : array_like, (3,)
-        Start pose, world frame, R_min units, rad.
+    start : array_like, (3,) or (G, 3)
+        Start pose, world frame, R_min units, rad: one for every group, or one row
+        per group (so campaigns from several starts share one loop).
     goal : array_like, (2,)
         Goal position, world frame, R_min units.
     groups : sequence of NoiseGroup
@@ -144,9 +145,10 @@ def simulate_groups(controller: Controller, start: ArrayLike, goal: ArrayLike,
     limit = float(check_finite("time_limit", time_limit))
     if limit <= 0.0:
         raise ValueError(f"time_limit must be > 0 s, got {time_limit!r}")
-    start_arr = check_finite("start", start).reshape(3)
+    start_arr = _group_starts(check_finite("start", start), len(groups))
     goal_arr = check_finite("goal", goal).reshape(2)
-    loop = _Loop(controller, start_arr, goal_arr, len(groups) * runs, latency, integrator)
+    loop = _Loop(controller, np.repeat(start_arr, runs, axis=0), goal_arr, len(groups) * runs,
+                 latency, integrator)
     keys = [stream_key(g.seed) for g in groups]
     dt = controller.sample_time
     n_steps = math.ceil(limit / dt - 1e-9)
@@ -164,6 +166,15 @@ def simulate_groups(controller: Controller, start: ArrayLike, goal: ArrayLike,
         loop.advance(live, code[live], eps, [kk for s, kk in kick_steps if s == k])
     return [loop.result(g, key, i, runs, k, limit, kicks)
             for i, (g, key) in enumerate(zip(groups, keys, strict=True))]
+
+
+def _group_starts(start: NDArray[np.float64], n_groups: int) -> NDArray[np.float64]:
+    """Start poses as an array (G, 3): one pose broadcast, or one row per group."""
+    if start.shape == (3,):
+        return np.broadcast_to(start, (n_groups, 3)).copy()
+    if start.shape != (n_groups, 3):
+        raise ValueError(f"start must have shape (3,) or ({n_groups}, 3), got {start.shape}")
+    return start
 
 
 def _noise(groups: Sequence[NoiseGroup], keys: Sequence[int], live: NDArray[np.intp],
@@ -191,7 +202,7 @@ class _Loop:
         self.start = start
         self.integrator = integrator
         self.pose = np.broadcast_to(start, (n, 3)).copy()
-        self.s0 = np.full(n, float(np.hypot(*(goal - start[:2]))))
+        self.s0 = np.hypot(goal[0] - self.pose[:, 0], goal[1] - self.pose[:, 1])
         self.history = [self.pose.copy() for _ in range(latency)]
         self.active = np.ones(n, dtype=bool)
         self.previous = np.full(n, -1, dtype=np.intp)
@@ -241,6 +252,11 @@ class _Loop:
             self.history.pop(0)
         self.pose[live] = new
 
+    def pose_start(self, index: int) -> list[float]:
+        """Start pose of run ``index``."""
+        start = self.start if self.start.ndim == 1 else self.start[index]
+        return [float(v) for v in start]
+
     def result(self, group: NoiseGroup, key: int, i: int, runs: int, steps: int, limit: float,
                kicks: Sequence[Kick]) -> SimulationResult:
         """The SimulationResult of group i."""
@@ -253,7 +269,7 @@ class _Loop:
                   "time_limit": limit, "dt": ctrl.sample_time, "integrator": self.integrator,
                   "noise": group.noise, "amplitude": group.amplitude, "seed": int(group.seed),
                   "noise_key": key, "latency": len(self.history),
-                  "start": self.start.tolist(), "goals": [self.goal.tolist()],
+                  "start": self.pose_start(i * runs), "goals": [self.goal.tolist()],
                   "kicks": [kk.to_dict() for kk in kicks]}
         return SimulationResult(reached=reached, time_to_reach=ttr,
                                 path_length=self.path_length[sl].copy(),

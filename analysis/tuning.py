@@ -6,17 +6,29 @@
 margin and the guard layout (an integer index into ``layouts``).  The paper's
 controller is the point (0.1, 0.2, 0.9, ln2/ln10, 0, "paper").
 
+**Training scenarios** (:data:`TRAINING_SCENARIOS`).  The paper's start (0, 0, π/6)
+has the goal (10, 0) on the robot's right, where the literal ``paper`` layout works;
+from a start with the goal on its left that layout backs up to v = -v_t and then
+chatters S+/S- on a line (:mod:`hybrid.guards`).  So candidates are scored from
+five starts towards the same goal: the paper's, and headings 45°, 135°, 225° and
+315° at the origin, one in each quadrant relative to the goal bearing (the goal is
+on the right for 45° and 135°, on the left for 225° and 315°; the twin's
+``quadrants`` scenario).  All share the goal, the integrator and the time limit, so
+the 5 × C campaigns run in one time loop.  The training runs per noise condition
+are split across the starts (``ceil(runs / 5)`` each), so a candidate costs about
+what one start with ``runs`` runs did.
+
 **Objective** (lexicographic, as a scalar that respects the order).  A candidate is
-scored on C noise conditions (default: the paper's Gaussian 0.01–0.05 and uniform
-0.01) with n runs each and the same seeds for every candidate (common random
-numbers).  With k reaching runs in total, R = k / (C n) the mean reach rate over
-the conditions, T the mean over conditions of the mean time to reach (the time
-limit for a condition where no run reaches), divided by the time limit, and S the
-mean over conditions of the mean number of mode switches,
+scored on G = (starts × noise conditions) campaigns (default noise: the paper's
+Gaussian 0.01–0.05 and uniform 0.01) with n runs each and the same seeds for every
+candidate (common random numbers).  With k reaching runs in total, R = k / (G n) the
+reach rate over all training runs, T the mean over campaigns of the mean time to
+reach (the time limit for a campaign where no run reaches), divided by the time
+limit, and S the mean over campaigns of the mean number of mode switches,
 
-    J = (1 - R) + (T + 10⁻³ · S / (1 + S)) / (2 C n).
+    J = (1 - R) + (T + 10⁻³ · S / (1 + S)) / (2 G n).
 
-The second term is below half of one run's worth of reach rate, 1 / (C n), so a
+The second term is below half of one run's worth of reach rate, 1 / (G n), so a
 candidate that reaches with more runs always has the smaller J (exactly
 lexicographic in R); among equal R, J orders by T, and S breaks ties among times
 that differ by less than 10⁻³ of the time limit (0.18 s for the paper scenario).
@@ -29,12 +41,14 @@ The budget is the number of candidate evaluations: population P (default 16) ×
 (generations + 1).
 
 **Purity**: :func:`evaluate_candidate` is a pure function of (parameters, spec),
-where the spec holds the scenario, conditions, runs and integer seeds; the
+where the spec holds the scenarios, conditions, runs and integer seeds; the
 optimiser maps it over a process pool (``workers``), and could map it over any
 distributed engine.
 
 **Held-out evaluation**: the final comparison (:func:`compare`) uses different
-seeds (role :data:`analysis.stability.HELD_OUT`) and more runs than the search.
+seeds (role :data:`analysis.stability.HELD_OUT`) and more runs than the search; it
+adds one row per quadrant start (:data:`QUADRANT_SCENARIOS`, under the robustness
+noise, seed role :data:`QUADRANT_ROLE`).
 """
 
 from __future__ import annotations
@@ -79,6 +93,8 @@ from hybrid.guards import LAYOUTS, PAPER_EXPONENT, PowerSchedule
 __all__ = [
     "DEFAULT_BUDGET",
     "PAPER_CANDIDATE",
+    "QUADRANT_SCENARIOS",
+    "TRAINING_SCENARIOS",
     "Candidate",
     "Comparison",
     "EvaluationSpec",
@@ -91,6 +107,7 @@ __all__ = [
     "export_controller",
     "objective_value",
     "package_versions",
+    "runs_per_start",
     "tune",
     "tuned_controller",
 ]
@@ -101,6 +118,16 @@ _LOG = logging.getLogger(__name__)
 DEFAULT_BUDGET: Final = 128
 #: Weight of the switch term inside the secondary term of J.
 SWITCH_WEIGHT: Final = 1e-3
+#: Start headings of the quadrant scenarios, degrees CCW from the goal bearing (+x).
+QUADRANT_HEADINGS: Final = (45.0, 135.0, 225.0, 315.0)
+#: One start in each quadrant relative to the goal bearing, towards the paper's goal.
+QUADRANT_SCENARIOS: Final = tuple(
+    Scenario(start=(0.0, 0.0, math.radians(h)), goal=PAPER_SCENARIO.goal)
+    for h in QUADRANT_HEADINGS)
+#: The training starts of :func:`tune`: the paper's and the four quadrant starts.
+TRAINING_SCENARIOS: Final = (PAPER_SCENARIO, *QUADRANT_SCENARIOS)
+#: Seed role of the held-out quadrant rows (see :func:`analysis.stability.condition_seed`).
+QUADRANT_ROLE: Final = 4
 
 
 @dataclass(frozen=True)
@@ -216,45 +243,84 @@ class SearchSpace:
 class EvaluationSpec:
     """Everything a candidate's score depends on besides its parameters.
 
+    Campaign g = i·C + j is start i under noise condition j.
+
     Parameters
     ----------
-    scenario : Scenario
-        Start, goal, integrator, time limit.
+    scenarios : tuple of Scenario
+        Starts; all share the goal, the integrator and the time limit.
     conditions : tuple of NoiseCondition
-        Noise conditions.
+        Noise conditions (C of them).
     runs : int
-        Runs per condition.
+        Runs per campaign (start × condition).
     seeds : tuple of int
-        One integer seed per condition (the same for every candidate: CRN).
+        One integer seed per campaign (the same for every candidate: CRN).
     """
 
-    scenario: Scenario
+    scenarios: tuple[Scenario, ...]
     conditions: tuple[NoiseCondition, ...]
     runs: int
     seeds: tuple[int, ...]
 
     def __post_init__(self) -> None:
+        if isinstance(self.scenarios, Scenario):
+            object.__setattr__(self, "scenarios", (self.scenarios,))
+        object.__setattr__(self, "scenarios", tuple(self.scenarios))
         object.__setattr__(self, "conditions", tuple(self.conditions))
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
-        if not self.conditions or len(self.seeds) != len(self.conditions):
-            raise ValueError(f"need one seed per condition, got {len(self.seeds)} seeds for "
+        if not self.scenarios or any(not isinstance(s, Scenario) for s in self.scenarios):
+            raise TypeError(f"scenarios must be a non-empty sequence of Scenario, got "
+                            f"{self.scenarios!r}")
+        first = self.scenarios[0]
+        if any((s.goal, s.integrator, s.limit) != (first.goal, first.integrator, first.limit)
+               for s in self.scenarios):
+            raise ValueError("training scenarios must share the goal, integrator and time "
+                             f"limit, got {[s.to_dict() for s in self.scenarios]}")
+        if not self.conditions or len(self.seeds) != self.campaigns:
+            raise ValueError(f"need one seed per (scenario, condition), got {len(self.seeds)} "
+                             f"seeds for {len(self.scenarios)} scenarios x "
                              f"{len(self.conditions)} conditions")
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
             raise ValueError(f"runs must be an integer >= 1, got {self.runs!r}")
 
+    @property
+    def scenario(self) -> Scenario:
+        """The first scenario (the paper's start in the default training set)."""
+        return self.scenarios[0]
+
+    @property
+    def campaigns(self) -> int:
+        """Number of campaigns G = scenarios × conditions."""
+        return len(self.scenarios) * len(self.conditions)
+
     @classmethod
     def make(cls, seed: int, *, runs: int, role: int = TRAIN,
-             scenario: Scenario = PAPER_SCENARIO,
+             scenarios: Scenario | Sequence[Scenario] = TRAINING_SCENARIOS,
              conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS) -> EvaluationSpec:
-        """Spec whose condition i uses ``condition_seed(seed, role, i)``."""
-        return cls(scenario, tuple(conditions), runs,
-                   tuple(condition_seed(seed, role, i) for i in range(len(conditions))))
+        """Spec whose campaign g uses ``condition_seed(seed, role, g)``.
+
+        ``runs`` is per campaign; the first scenario's campaigns get the seeds a
+        one-scenario spec would.
+        """
+        scen = (scenarios,) if isinstance(scenarios, Scenario) else tuple(scenarios)
+        n = len(scen) * len(conditions)
+        return cls(scen, tuple(conditions), runs,
+                   tuple(condition_seed(seed, role, g) for g in range(n)))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description."""
-        return {"scenario": self.scenario.to_dict(),
+        return {"scenarios": [s.to_dict() for s in self.scenarios],
                 "conditions": [c.to_dict() for c in self.conditions], "runs": self.runs,
                 "seeds": list(self.seeds)}
+
+    def campaign_conditions(self) -> list[NoiseCondition]:
+        """The noise condition of every campaign, in campaign order."""
+        return [c for _ in self.scenarios for c in self.conditions]
+
+    def groups(self) -> list[NoiseGroup]:
+        """The noise group of every campaign, in campaign order."""
+        return [NoiseGroup(c.noise, c.amplitude, s) for c, s in
+                zip(self.campaign_conditions(), self.seeds, strict=True)]
 
 
 def objective_value(reached: Sequence[int], runs: int, mean_times: Sequence[float],
@@ -298,7 +364,7 @@ class Score:
     candidate : Candidate
         The parameters.
     rows : tuple of RateRow
-        One per condition.
+        One per campaign (start i, condition j at i·C + j).
     objective : float
         J (lower is better).
     """
@@ -309,18 +375,18 @@ class Score:
 
     @property
     def reach_rate(self) -> float:
-        """Mean reach rate over the conditions."""
+        """Reach rate over all training runs."""
         return sum(r.reached for r in self.rows) / sum(r.runs for r in self.rows)
 
     @property
     def mean_time(self) -> float:
-        """Mean over conditions of the mean time to reach, s (NaN if none reached)."""
+        """Mean over campaigns of the mean time to reach, s (NaN if none reached)."""
         times = [r.mean_time for r in self.rows if math.isfinite(r.mean_time)]
         return sum(times) / len(times) if times else math.nan
 
     @property
     def mean_switches(self) -> float:
-        """Mean over conditions of the mean number of switches (NaN if none reached)."""
+        """Mean over campaigns of the mean number of switches (NaN if none reached)."""
         sw = [r.mean_switches for r in self.rows if math.isfinite(r.mean_switches)]
         return sum(sw) / len(sw) if sw else math.nan
 
@@ -336,34 +402,32 @@ class Score:
 @functools.lru_cache(maxsize=2)
 def _noise_of(spec: EvaluationSpec, dt: float) -> np.ndarray:
     """The noise table of a spec (a memo of a pure function: identical for every candidate)."""
-    groups = [NoiseGroup(c.noise, c.amplitude, s) for c, s in
-              zip(spec.conditions, spec.seeds, strict=True)]
     steps = math.ceil(spec.scenario.limit / dt - 1e-9)
-    return noise_table(groups, spec.runs, steps)
+    return noise_table(spec.groups(), spec.runs, steps)
 
 
 def evaluate_candidate(candidate: Candidate, spec: EvaluationSpec) -> Score:
     """Score one candidate: a pure function of (candidate, spec).
 
-    All conditions run in one loop (:func:`analysis.batchsim.simulate_groups`, which
-    reproduces :func:`hybrid.simulate.simulate` run by run).
+    All campaigns (every start under every condition) run in one loop
+    (:func:`analysis.batchsim.simulate_groups`, which reproduces
+    :func:`hybrid.simulate.simulate` run by run).
 
     Parameters
     ----------
     candidate : Candidate
         The parameters.
     spec : EvaluationSpec
-        Scenario, conditions, runs and seeds.
+        Scenarios, conditions, runs and seeds.
     """
     ctrl = candidate.controller(name="candidate")
-    groups = [NoiseGroup(c.noise, c.amplitude, s) for c, s in
-              zip(spec.conditions, spec.seeds, strict=True)]
     scen = spec.scenario
-    results = simulate_groups(ctrl, scen.start, scen.goal, groups, runs=spec.runs,
+    starts = [s.start for s in spec.scenarios for _ in spec.conditions]
+    results = simulate_groups(ctrl, starts, scen.goal, spec.groups(), runs=spec.runs,
                               time_limit=scen.limit, integrator=scen.integrator,
                               table=_noise_of(spec, ctrl.sample_time))
     rows = [rate_row(r, c, s) for r, c, s in
-            zip(results, spec.conditions, spec.seeds, strict=True)]
+            zip(results, spec.campaign_conditions(), spec.seeds, strict=True)]
     j = objective_value([r.reached for r in rows], spec.runs, [r.mean_time for r in rows],
                         [r.mean_switches for r in rows], spec.scenario.limit)
     return Score(candidate, tuple(rows), j)
@@ -391,7 +455,7 @@ class TuningProgress:
     best_objective : float
         Best J so far.
     best_reach_rate : float
-        Mean training reach rate of the best candidate (exact, from J).
+        Training reach rate (all runs) of the best candidate (exact, from J).
     best : Candidate
         The best candidate so far.
     elapsed : float
@@ -415,7 +479,7 @@ class TuningProgress:
 
 
 def _rate_from_objective(j: float, spec: EvaluationSpec) -> float:
-    total = len(spec.conditions) * spec.runs
+    total = spec.campaigns * spec.runs
     return math.ceil((1.0 - j) * total - 1e-9) / total
 
 
@@ -480,8 +544,17 @@ def _initial_population(space: SearchSpace, size: int, rng: np.random.Generator)
     return pop
 
 
+def runs_per_start(runs: int, starts: int) -> int:
+    """Training runs per (start, condition) campaign: ``ceil(runs / starts)``, at least 1."""
+    for name, value in (("runs", runs), ("starts", starts)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return -(-runs // starts)
+
+
 def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
-         space: SearchSpace = SearchSpace(), scenario: Scenario = PAPER_SCENARIO,
+         space: SearchSpace = SearchSpace(),
+         scenarios: Scenario | Sequence[Scenario] = TRAINING_SCENARIOS,
          conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS, population: int = 16,
          workers: int = 1, progress: Callable[[TuningProgress], None] | None = None
          ) -> TuningResult:
@@ -494,11 +567,15 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
     seed : int, optional
         Seeds the optimiser and the training noise (role :data:`TRAIN`).
     runs : int, optional
-        Runs per condition per candidate.
+        Training runs per noise condition per candidate, split across the starts
+        (:func:`runs_per_start` runs per start and condition).
     space : SearchSpace, optional
         Bounds and layouts.
-    scenario, conditions : optional
-        Scenario and noise conditions of the objective.
+    scenarios : Scenario or sequence of Scenario, optional
+        Training starts (default :data:`TRAINING_SCENARIOS`: the paper's start and one
+        start per quadrant); they must share goal, integrator and time limit.
+    conditions : optional
+        Noise conditions of the objective.
     population : int, optional
         Population size P ≥ 5 (contains the paper's schedule under every layout).
     workers : int, optional
@@ -517,8 +594,9 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
         raise ValueError(f"population must be an integer >= 5, got {population!r}")
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < population:
         raise ValueError(f"budget must be an integer >= population ({population}), got {budget!r}")
-    spec = EvaluationSpec.make(seed, runs=runs, role=TRAIN, scenario=scenario,
-                               conditions=conditions)
+    scen = (scenarios,) if isinstance(scenarios, Scenario) else tuple(scenarios)
+    spec = EvaluationSpec.make(seed, runs=runs_per_start(runs, max(len(scen), 1)), role=TRAIN,
+                               scenarios=scen, conditions=conditions)
     rng = np.random.default_rng([seed, 7])
     init = _initial_population(space, population, rng)
     generations = budget // population - 1
@@ -573,6 +651,12 @@ class Comparison:
         Held-out J of each controller (on the noise study).
     seconds : float
         Wall time, s.
+    robustness_noise : NoiseCondition
+        Base noise of the robustness cases and of the quadrant rows.
+    quadrants : tuple of tuple of RateRow
+        ``quadrants[i][j]``: controller i from start j of :attr:`quadrant_scenarios`.
+    quadrant_scenarios : tuple of Scenario
+        The quadrant starts.
     """
 
     names: tuple[str, ...]
@@ -582,6 +666,18 @@ class Comparison:
     objectives: tuple[float, ...]
     seconds: float
     robustness_noise: NoiseCondition = field(default=ROBUSTNESS_NOISE)
+    quadrants: tuple[tuple[RateRow, ...], ...] = ()
+    quadrant_scenarios: tuple[Scenario, ...] = ()
+
+    def quadrant_label(self, j: int) -> str:
+        """Row label of quadrant start j, e.g. ``"start 225° (gauss 0.02)"``."""
+        heading = math.degrees(self.quadrant_scenarios[j].start[2]) % 360.0
+        return f"start {heading:.0f}° ({self.robustness_noise.label})"
+
+    def worst_quadrant(self, i: int) -> RateRow | None:
+        """Controller i's quadrant row with the lowest reach rate (None without quadrants)."""
+        rows = self.quadrants[i] if self.quadrants else ()
+        return min(rows, key=lambda r: r.reach_rate) if rows else None
 
     def table(self) -> list[dict[str, Any]]:
         """One row per noise condition and robustness case: each controller's rate and CI."""
@@ -594,6 +690,10 @@ class Comparison:
             out.append({"case": case.name, "group": "robustness",
                         **{n: _cell(r[j]) for n, r in zip(self.names, self.robustness,
                                                           strict=True)}})
+        for j in range(len(self.quadrant_scenarios)):
+            out.append({"case": self.quadrant_label(j), "group": "quadrant",
+                        **{n: _cell(q[j]) for n, q in zip(self.names, self.quadrants,
+                                                          strict=True)}})
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -604,6 +704,8 @@ class Comparison:
                 "cases": [c.to_dict() for c in self.cases],
                 "stability": [s.to_dict(domains=False) for s in self.stability],
                 "robustness": [[r.to_dict() for r in rows] for rows in self.robustness],
+                "quadrant_scenarios": [s.to_dict() for s in self.quadrant_scenarios],
+                "quadrants": [[r.to_dict() for r in rows] for rows in self.quadrants],
                 "seconds": self.seconds}
 
     def to_markdown(self) -> str:
@@ -634,19 +736,26 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
             cases: Sequence[RobustnessCase] = ROBUSTNESS_CASES,
             scenario: Scenario = PAPER_SCENARIO,
             conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS,
+            quadrants: Sequence[Scenario] = QUADRANT_SCENARIOS,
             workers: int = 1) -> Comparison:
-    """Held-out noise study and robustness cases of several controllers (same seeds).
+    """Held-out noise study, robustness cases and quadrant starts of several controllers.
+
+    Every controller sees the same seeds.
 
     Parameters
     ----------
     controllers : sequence of (str, Controller)
         Labelled controllers.
     runs, robustness_runs : int, optional
-        Runs per noise condition and per robustness case.
+        Runs per noise condition; per robustness case and per quadrant start.
     seed : int, optional
-        Held-out seed (noise study: role :data:`HELD_OUT`; robustness: its own role).
+        Held-out seed (noise study: role :data:`HELD_OUT`; robustness and quadrant
+        starts: their own roles).
     cases, scenario, conditions : optional
         Robustness cases, scenario, noise conditions.
+    quadrants : sequence of Scenario, optional
+        Extra starts, each run under the robustness noise (default
+        :data:`QUADRANT_SCENARIOS`; empty for none).
     workers : int, optional
         Processes.
     """
@@ -656,13 +765,24 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
                     for _, c in controllers)
     robust = run_robustness([c for _, c in controllers], cases=cases, runs=robustness_runs,
                             seed=seed, scenario=scenario, workers=workers)
+    quad = tuple(tuple(_quadrant_row(c, q, robustness_runs, seed, workers) for q in quadrants)
+                 for _, c in controllers)
     objectives = tuple(objective_value([r.reached for r in s.rows], runs,
                                        [r.mean_time for r in s.rows],
                                        [r.mean_switches for r in s.rows], scenario.limit)
                        for s in studies)
     return Comparison(tuple(n for n, _ in controllers), studies,
                       tuple(tuple(r) for r in robust), tuple(cases), objectives,
-                      time.perf_counter() - start)
+                      time.perf_counter() - start, quadrants=quad,
+                      quadrant_scenarios=tuple(quadrants))
+
+
+def _quadrant_row(ctrl: Controller, scenario: Scenario, runs: int, seed: int,
+                  workers: int) -> RateRow:
+    """Reach rate of ``ctrl`` from one quadrant start under the robustness noise."""
+    study = run_stability(ctrl, scenario=scenario, conditions=(ROBUSTNESS_NOISE,), runs=runs,
+                          seed=seed, role=QUADRANT_ROLE, workers=workers)
+    return study.rows[0]
 
 
 # ------------------------------------------------------------------- export
@@ -730,6 +850,12 @@ def tuned_controller(result: TuningResult, comparison: Comparison | None = None,
                        "train_reach_rate": result.best.reach_rate,
                        "paper_train_reach_rate": result.paper.reach_rate,
                        "train_seeds": ",".join(str(s) for s in result.spec.seeds),
+                       "train_runs_per_start": float(result.spec.runs),
+                       "train_starts": _starts_text(result.spec.scenarios),
+                       "train_goal": ",".join(f"{v:g}" for v in scen.goal),
+                       "train_integrator": scen.integrator,
+                       "train_time_limit": scen.limit,
+                       "train_conditions": ",".join(c.label for c in result.spec.conditions),
                        **versions}}]
     if comparison is not None:
         others = {f"objective_{n}": j for n, j in zip(comparison.names, comparison.objectives,
@@ -747,6 +873,12 @@ def tuned_controller(result: TuningResult, comparison: Comparison | None = None,
             evidence.append(_rate_evidence(row, source, {
                 "role": "robustness", "case": case.name, "kind": case.kind,
                 "case_value": case.value}))
+        if comparison.quadrants:
+            for q, row in zip(comparison.quadrant_scenarios, comparison.quadrants[index],
+                              strict=True):
+                evidence.append(_rate_evidence(row, source, {
+                    "role": "quadrant", "start": list(q.start), "goal": list(q.goal),
+                    "time_limit": q.limit, "integrator": q.integrator}))
     evidence.append(verification or verification_evidence(None))
     best = result.best.candidate
     return best.controller(name="tuned", description=(
@@ -754,6 +886,12 @@ def tuned_controller(result: TuningResult, comparison: Comparison | None = None,
         f"{result.seed}): layout {best.layout}, power schedule far={best.far:.4f} "
         f"near={best.near:.4f} knee={best.knee:.4f} exponent={best.exponent:.4f}, "
         f"hysteresis {best.hysteresis:.4f} rad."), evidence=tuple(evidence))
+
+
+def _starts_text(scenarios: Sequence[Scenario]) -> str:
+    """Starts as ``"x,y,theta_deg;..."`` (R_min units, degrees CCW)."""
+    return ";".join(f"{s.start[0]:g},{s.start[1]:g},{math.degrees(s.start[2]):g}"
+                    for s in scenarios)
 
 
 def _rate_evidence(row: RateRow, source: str, extra: dict[str, Any]) -> dict[str, Any]:

@@ -11,11 +11,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from analysis.batchsim import NoiseGroup, simulate_groups
 from analysis.parallel import mapper
 from analysis.robustness import RobustnessCase
-from analysis.stability import PAPER_SCENARIO, NoiseCondition
+from analysis.stability import PAPER_SCENARIO, NoiseCondition, Scenario
 from analysis.tuning import (
     PAPER_CANDIDATE,
+    QUADRANT_SCENARIOS,
+    TRAINING_SCENARIOS,
     Candidate,
     EvaluationSpec,
     SearchSpace,
@@ -23,6 +26,7 @@ from analysis.tuning import (
     evaluate_candidate,
     export_controller,
     objective_value,
+    runs_per_start,
     tune,
     tuned_controller,
 )
@@ -51,6 +55,86 @@ def small_comparison(small_tuning):
              RobustnessCase("speed x0.8", "speed", 0.8))
     return compare([("paper", paper_controller()), ("tuned", tuned)], runs=150,
                    robustness_runs=40, seed=11, cases=cases, conditions=CONDITIONS)
+
+
+#: The paper's schedule under the reversing layout of the RS- word.
+PAPER_RSMINUS = Candidate("rsminus", PAPER_CANDIDATE.far, PAPER_CANDIDATE.near,
+                          PAPER_CANDIDATE.knee, PAPER_CANDIDATE.exponent, 0.0)
+
+
+def _goal_on_left(scenario: Scenario) -> bool:
+    """Whether the goal starts to the robot's left (bearing minus heading in (0, pi))."""
+    x, y, theta = scenario.start
+    gx, gy = scenario.goal
+    rel = (math.atan2(gy - y, gx - x) - theta) % (2 * math.pi)
+    return 0.0 < rel < math.pi
+
+
+def test_training_starts_cover_the_goal_on_both_sides():
+    assert TRAINING_SCENARIOS[0] == PAPER_SCENARIO
+    sides = [_goal_on_left(s) for s in TRAINING_SCENARIOS]
+    assert sum(sides) >= 2 and sides.count(False) >= 2
+    # one start per quadrant of heading relative to the goal bearing
+    quadrants = set()
+    for s in QUADRANT_SCENARIOS:
+        rel = (s.start[2] - math.atan2(s.goal[1] - s.start[1], s.goal[0] - s.start[0]))
+        quadrants.add(int((rel % (2 * math.pi)) // (math.pi / 2)))
+    assert quadrants == {0, 1, 2, 3}
+
+
+def test_paper_layout_cannot_reach_left_goals_and_scores_worse():
+    # noise-free: the literal paper law chatters S+/S- from every left-goal start
+    quiet = EvaluationSpec.make(0, runs=1, conditions=(NoiseCondition("none", 0.0),))
+    paper = evaluate_candidate(PAPER_CANDIDATE, quiet)
+    rsminus = evaluate_candidate(PAPER_RSMINUS, quiet)
+    for scen, p_row, r_row in zip(quiet.scenarios, paper.rows, rsminus.rows, strict=True):
+        assert r_row.reached == 1
+        if _goal_on_left(scen):
+            assert p_row.reached == 0
+    # with the training noise the paper layout loses on the reach rate itself
+    spec = _spec(5, runs=8)
+    assert evaluate_candidate(PAPER_CANDIDATE, spec).reach_rate < \
+        evaluate_candidate(PAPER_RSMINUS, spec).reach_rate
+
+
+def test_small_tuning_never_returns_the_paper_layout(small_tuning):
+    assert small_tuning.best.candidate.layout != "paper"
+    assert small_tuning.best.reach_rate > small_tuning.paper.reach_rate
+    other = tune(budget=10, population=5, runs=10, seed=9, conditions=CONDITIONS[:1],
+                 space=SearchSpace(layouts=("paper", "rsminus")))
+    assert other.best.candidate.layout != "paper"
+
+
+def test_runs_are_split_across_starts():
+    assert runs_per_start(128, 5) == 26 and runs_per_start(4, 5) == 1
+    assert runs_per_start(10, 5) == 2
+    with pytest.raises(ValueError):
+        runs_per_start(0, 5)
+
+
+def test_spec_campaign_seeds_and_scenario_checks():
+    one = EvaluationSpec.make(3, runs=4, scenarios=PAPER_SCENARIO, conditions=CONDITIONS)
+    all_ = EvaluationSpec.make(3, runs=4, conditions=CONDITIONS)
+    assert all_.campaigns == len(TRAINING_SCENARIOS) * len(CONDITIONS)
+    assert len(set(all_.seeds)) == all_.campaigns
+    assert all_.seeds[:len(CONDITIONS)] == one.seeds  # the paper start keeps its seeds
+    with pytest.raises(ValueError):
+        EvaluationSpec.make(0, runs=4, scenarios=(PAPER_SCENARIO, Scenario(goal=(6.0, 0.0))))
+
+
+def test_stacked_starts_match_separate_loops():
+    ctrl = PAPER_RSMINUS.controller()
+    starts = [s.start for s in TRAINING_SCENARIOS[:3]]
+    groups = [NoiseGroup("gauss", 0.03, 11 + i) for i in range(3)]
+    limit = PAPER_SCENARIO.limit
+    stacked = simulate_groups(ctrl, starts, PAPER_SCENARIO.goal, groups, runs=6, time_limit=limit)
+    for start, group, res in zip(starts, groups, stacked, strict=True):
+        alone = simulate_groups(ctrl, start, PAPER_SCENARIO.goal, [group], runs=6,
+                                time_limit=limit)[0]
+        assert res.reached.tolist() == alone.reached.tolist()
+        assert res.time_to_reach.tolist() == pytest.approx(alone.time_to_reach.tolist(),
+                                                           nan_ok=True)
+        assert res.config["start"] == pytest.approx(list(start))
 
 
 def test_paper_candidate_is_the_paper_controller():
@@ -145,8 +229,14 @@ def test_tuned_not_worse_than_paper_on_held_out_seeds(small_tuning, small_compar
     # held-out seeds differ from the training seeds
     assert {r.seed for r in cmp.stability[1].rows}.isdisjoint(small_tuning.spec.seeds)
     table = cmp.table()
-    assert [r["case"] for r in table] == ["gauss 0.01", "gauss 0.05", "uniform 0.01",
-                                          "latency 2", "speed x0.8"]
+    assert [r["case"] for r in table][:5] == ["gauss 0.01", "gauss 0.05", "uniform 0.01",
+                                              "latency 2", "speed x0.8"]
+    quadrant = [r for r in table if r["group"] == "quadrant"]
+    assert len(quadrant) == 4 and "225" in quadrant[2]["case"]
+    # the literal paper layout is the one that fails from the left-goal starts
+    worst_paper, worst_tuned = cmp.worst_quadrant(0), cmp.worst_quadrant(1)
+    assert worst_paper is not None and worst_tuned is not None
+    assert worst_paper.reach_rate < worst_tuned.reach_rate
 
 
 def test_exported_file_loads_unchanged_and_drives_simulate(tmp_path, small_tuning,
@@ -157,11 +247,16 @@ def test_exported_file_loads_unchanged_and_drives_simulate(tmp_path, small_tunin
     assert loaded.to_dict() == ctrl.to_dict()
     assert loaded.content_hash == digest
     metrics = [e["metric"] for e in loaded.evidence]
-    assert metrics.count("reach_rate") == 5
+    assert metrics.count("reach_rate") == 5 + 4
     assert "tuning_objective_train" in metrics and "tuning_objective_held_out" in metrics
     assert metrics[-1].startswith("verification")
     train = loaded.evidence[0]["conditions"]
     assert train["numpy"] and train["scipy"]
+    starts = [[float(v) for v in s.split(",")] for s in train["train_starts"].split(";")]
+    assert len(starts) == len(TRAINING_SCENARIOS)
+    assert [round(s[2]) for s in starts] == [30, 45, 135, 225, 315]
+    roles = [e["conditions"].get("role") for e in loaded.evidence if e["metric"] == "reach_rate"]
+    assert roles.count("quadrant") == 4
     out = io.StringIO()
     with redirect_stdout(out):
         code = main(["simulate", "--start", "0,0,0.5236", "--goal", "10,0", "--controller",
