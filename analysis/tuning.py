@@ -765,7 +765,7 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
                     for _, c in controllers)
     robust = run_robustness([c for _, c in controllers], cases=cases, runs=robustness_runs,
                             seed=seed, scenario=scenario, workers=workers)
-    quad = tuple(tuple(_quadrant_row(c, q, robustness_runs, seed, workers) for q in quadrants)
+    quad = tuple(_quadrant_rows(c, tuple(quadrants), robustness_runs, seed)
                  for _, c in controllers)
     objectives = tuple(objective_value([r.reached for r in s.rows], runs,
                                        [r.mean_time for r in s.rows],
@@ -777,12 +777,22 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
                       quadrant_scenarios=tuple(quadrants))
 
 
-def _quadrant_row(ctrl: Controller, scenario: Scenario, runs: int, seed: int,
-                  workers: int) -> RateRow:
-    """Reach rate of ``ctrl`` from one quadrant start under the robustness noise."""
-    study = run_stability(ctrl, scenario=scenario, conditions=(ROBUSTNESS_NOISE,), runs=runs,
-                          seed=seed, role=QUADRANT_ROLE, workers=workers)
-    return study.rows[0]
+def _quadrant_rows(ctrl: Controller, scenarios: tuple[Scenario, ...], runs: int,
+                   seed: int) -> tuple[RateRow, ...]:
+    """Reach rates of ``ctrl`` from each start under the robustness noise (one time loop).
+
+    Start j uses seed ``condition_seed(seed, QUADRANT_ROLE, j)``; the starts must share
+    goal, integrator and time limit (checked by :class:`EvaluationSpec`).
+    """
+    if not scenarios:
+        return ()
+    spec = EvaluationSpec.make(seed, runs=runs, role=QUADRANT_ROLE, scenarios=scenarios,
+                               conditions=(ROBUSTNESS_NOISE,))
+    scen = spec.scenario
+    results = simulate_groups(ctrl, [s.start for s in scenarios], scen.goal, spec.groups(),
+                              runs=runs, time_limit=scen.limit, integrator=scen.integrator)
+    return tuple(rate_row(r, ROBUSTNESS_NOISE, s) for r, s in
+                 zip(results, spec.seeds, strict=True))
 
 
 # ------------------------------------------------------------------- export
