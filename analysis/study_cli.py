@@ -58,7 +58,8 @@ def register(subparsers: argparse._SubParsersAction,
     t.add_argument("--budget", type=int, help="candidate evaluations (default 128)")
     t.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
     t.add_argument("--runs", type=int, default=128,
-                   help="training runs per noise condition per candidate (default 128)")
+                   help="training runs per noise condition per candidate, split across the "
+                        "paper's start and the four quadrant starts (default 128)")
     t.add_argument("--population", type=int, default=16, help="population size (default 16)")
     t.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     t.add_argument("--held-out-runs", type=int, default=2000,
