@@ -30,7 +30,7 @@ def _baseline(cand: Candidate, spec: EvaluationSpec) -> list[int]:
 
 
 def main(runs: int = 128) -> None:
-    spec = EvaluationSpec.make(0, runs=runs)
+    spec = EvaluationSpec.make(0, runs=runs, scenarios=PAPER_SCENARIO)
     evaluate_candidate(PAPER_CANDIDATE, spec)  # builds the cached noise table
     for cand in (PAPER_CANDIDATE, Candidate("rsminus", 0.1, 0.2, 0.9, 0.30103, 0.0)):
         t0 = time.process_time()
