@@ -124,7 +124,8 @@ def _tune(r: dict[str, Any], links: _Links) -> list[Block]:
     blocks: list[Block] = [
         ("p", f"Tuned: {params}. {r['evaluations']} evaluations in {r['tuning_seconds']:.0f} s. "
               f"Controller file {links.link(r['controller'])} ({r['content_hash']})."),
-        ("p", "Held-out reach rates (noise conditions, then robustness cases):"),
+        ("p", "Held-out reach rates (noise conditions, robustness cases, then the "
+              "four quadrant starts):"),
         ("table", ["case", *names], rows)]
     for f in r.get("files", []):
         if Path(f).name == "before_after.png":
