@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -71,7 +72,11 @@ def test_errors_are_one_line_with_exit_codes(args, code, message):
 
 
 def test_console_script_help_lists_commands():
-    result = subprocess.run(["softdubins", "--help"], capture_output=True, text=True, check=False)
+    # The installed console script sits beside the interpreter (the venv's bin/),
+    # whether or not that folder is on PATH.
+    script = Path(sys.executable).with_name("softdubins")
+    assert script.exists(), f"the softdubins console script is not installed at {script}"
+    result = subprocess.run([str(script), "--help"], capture_output=True, text=True, check=False)
     assert result.returncode == 0
     assert "plan" in result.stdout and "critical" in result.stdout
 
