@@ -65,7 +65,8 @@ def register(subparsers: argparse._SubParsersAction,
     t.add_argument("--held-out-runs", type=int, default=2000,
                    help="runs per noise condition on the held-out seeds (default 2000)")
     t.add_argument("--robustness-runs", type=int, default=1000,
-                   help="runs per robustness case (default 1000)")
+                   help="runs per robustness case and per quadrant start; 0 skips them "
+                        "(default 1000)")
     t.add_argument("--verify", metavar="GRID",
                    help="run the planner verification on this grid (small, default, fine) "
                         "and store its summary in the controller's evidence")
@@ -173,8 +174,10 @@ def _progress_line(quiet: bool) -> Callable[[Any], None] | None:
 
 
 def _tune(args: argparse.Namespace) -> int:
+    from analysis.robustness import ROBUSTNESS_CASES
     from analysis.tuning import (
         DEFAULT_BUDGET,
+        QUADRANT_SCENARIOS,
         compare,
         export_controller,
         tune,
@@ -188,7 +191,7 @@ def _tune(args: argparse.Namespace) -> int:
                              ("--population", args.population, 5),
                              ("--workers", args.workers, 1), ("--seed", args.seed, 0),
                              ("--held-out-runs", args.held_out_runs, 1),
-                             ("--robustness-runs", args.robustness_runs, 1)):
+                             ("--robustness-runs", args.robustness_runs, 0)):
         _positive(name, value, low)
     start = time.perf_counter()
     result = tune(budget=budget, seed=args.seed, runs=args.runs, population=args.population,
@@ -198,11 +201,14 @@ def _tune(args: argparse.Namespace) -> int:
     draft = result.best.candidate.controller(name="tuned")
     # The paper's schedule under the rsminus layout separates the layout's effect from
     # the schedule's.
+    skip_robustness = args.robustness_runs == 0  # the noise study only (quick checks)
     comparison = compare([("paper", paper_controller()),
                           ("paper-rsminus", paper_controller(layout="rsminus")),
                           ("tuned", draft)],
-                         runs=args.held_out_runs, robustness_runs=args.robustness_runs,
-                         seed=args.seed, workers=args.workers)
+                         runs=args.held_out_runs, robustness_runs=max(1, args.robustness_runs),
+                         seed=args.seed, workers=args.workers,
+                         cases=() if skip_robustness else ROBUSTNESS_CASES,
+                         quadrants=() if skip_robustness else QUADRANT_SCENARIOS)
     verification = verification_evidence(args.verify, args.workers) if args.verify else None
     source = (f"softdubins tune --budget {budget} --seed {args.seed} --runs {args.runs} "
               f"--held-out-runs {args.held_out_runs}")

@@ -154,7 +154,7 @@ def _budget(quick: bool) -> dict[str, list[str]]:
     if quick:
         return {"stability": ["--runs", "200"],
                 "tune": ["--budget", "16", "--population", "8", "--runs", "4",
-                         "--held-out-runs", "40", "--robustness-runs", "20"],
+                         "--held-out-runs", "40", "--robustness-runs", "0"],
                 "simulate": ["--runs", "100"]}
     return {"stability": ["--layout", "all", "--runs", "1000"],
             "tune": ["--budget", "40", "--population", "8", "--runs", "32",
