@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from hybrid.controller import Controller
 from hybrid.geometry import check_finite
 from hybrid.modes import propagate
-from hybrid.simulate import Kick, SimulationResult, state_noise, stream_key
+from hybrid.simulate import Kick, SimulationResult, check_noise, state_noise, stream_key
 
 __all__ = ["NoiseGroup", "noise_table", "simulate_groups"]
 
@@ -55,11 +55,7 @@ class NoiseGroup:
     seed: int
 
     def __post_init__(self) -> None:
-        if self.noise not in ("none", "gauss", "uniform"):
-            raise ValueError(f"noise must be 'none', 'gauss' or 'uniform', got {self.noise!r}")
-        a = float(check_finite("amplitude", self.amplitude))
-        if a < 0.0:
-            raise ValueError(f"amplitude must be >= 0, got {self.amplitude!r}")
+        a = check_noise(self.noise, self.amplitude)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         object.__setattr__(self, "amplitude", a)

@@ -46,7 +46,13 @@ from analysis.parallel import check_workers, mapper
 from hybrid.automaton import Mission
 from hybrid.controller import Controller, controller_from_dict, paper_controller
 from hybrid.geometry import check_finite
-from hybrid.simulate import SimulationResult, default_time_limit, simulate, wilson_interval
+from hybrid.simulate import (
+    SimulationResult,
+    check_noise,
+    default_time_limit,
+    simulate,
+    wilson_interval,
+)
 
 __all__ = [
     "PAPER_CONDITIONS",
@@ -162,11 +168,7 @@ class NoiseCondition:
     amplitude: float
 
     def __post_init__(self) -> None:
-        if self.noise not in ("none", "gauss", "uniform"):
-            raise ValueError(f"noise must be 'none', 'gauss' or 'uniform', got {self.noise!r}")
-        a = float(check_finite("amplitude", self.amplitude))
-        if a < 0.0:
-            raise ValueError(f"amplitude must be >= 0, got {self.amplitude!r}")
+        a = check_noise(self.noise, self.amplitude)
         object.__setattr__(self, "amplitude", a)
 
     @property

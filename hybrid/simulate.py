@@ -44,6 +44,7 @@ __all__ = [
     "NOISE_KINDS",
     "Kick",
     "SimulationResult",
+    "check_noise",
     "default_time_limit",
     "simulate",
     "state_noise",
@@ -389,17 +390,30 @@ def _step(pose: NDArray[np.float64], u1: NDArray[np.float64], u2: NDArray[np.flo
     return out
 
 
-def _check_options(noise: str, amplitude: float, integrator: str, runs: int) -> float:
+def check_noise(noise: str, amplitude: float) -> float:
+    """Validate a noise model of eq. (20); returns the amplitude as a float.
+
+    Parameters
+    ----------
+    noise : {"none", "gauss", "uniform"}
+        Noise kind.
+    amplitude : float
+        a ≥ 0 (R_min units on x, y; rad on θ).
+    """
     if noise not in NOISE_KINDS:
         raise ValueError(f"noise must be one of {NOISE_KINDS}, got {noise!r}")
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
-        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
     a = float(check_finite("amplitude", amplitude))
     if a < 0.0:
         raise ValueError(f"amplitude must be >= 0, got {amplitude!r}")
     return a
+
+
+def _check_options(noise: str, amplitude: float, integrator: str, runs: int) -> float:
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
+        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    return check_noise(noise, amplitude)
 
 
 def _goals(goal: ArrayLike, waypoints: ArrayLike | None) -> Mission:
