@@ -27,11 +27,12 @@ import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from analysis.ocp import (
+    Objective,
     OcpProblem,
     Solution,
     enumerate_words,
@@ -63,8 +64,6 @@ __all__ = [
 ]
 
 _LOG = logging.getLogger(__name__)
-
-Objective = Literal["length", "time"]
 
 #: A claimed better sequence must end this close to the goal pose (normalised, rad).
 RECHECK_TOLERANCE = 1e-6
