@@ -30,15 +30,12 @@ v_t, mode, command, frequency, output state, tracking quality and latency.
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 import math
-import os
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +48,8 @@ from numpy.typing import ArrayLike, NDArray
 from hardware.calibration import Calibration, normalise_pose
 from hardware.camera import Frame, FrameSource
 from hardware.generator import DG822, GeneratorError
+from hardware.runlog import LOG_COLUMNS
+from hardware.runlog import CsvLog as _CsvLog
 from hardware.tracker import Detection, Tracker
 from hybrid.controller import Controller, load_controller
 from hybrid.geometry import check_finite, check_positive, wrap_pi
@@ -66,15 +65,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 DONE, SAFE = "DONE", "SAFE"
-
-#: Columns of the per-frame CSV log.
-LOG_COLUMNS = (
-    "frame_id", "t", "wall_time", "latency_ms",
-    "raw_x_mm", "raw_y_mm", "raw_theta",
-    "x_mm", "y_mm", "theta",
-    "goal_index", "goal_x_mm", "goal_y_mm", "s", "s_ratio", "v", "v_t",
-    "mode", "command", "frequency_hz", "output_on", "quality", "search", "foot_distance_mm",
-)
 
 
 class _Stop(Exception):  # noqa: N818 - internal control flow, not an error
@@ -196,51 +186,6 @@ def load_checked_controller(path: str | Path, expected_hash: str | None = None) 
         raise ValueError(f"controller {str(path)!r} has hash {ctrl.content_hash}, expected "
                          f"{expected_hash}")
     return ctrl
-
-
-class _CsvLog:
-    """Append-only CSV log: each row is formatted first, then written with a single
-    ``os.write`` (so a killed process leaves only whole rows), header first."""
-
-    def __init__(self, path: Path | None, fsync: bool) -> None:
-        self.path = path
-        self.fsync = fsync
-        self._fd: int | None = None
-
-    def open(self) -> None:
-        if self.path is None:
-            return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
-        self._emit(LOG_COLUMNS)
-
-    def write(self, row: dict[str, Any]) -> None:
-        if self._fd is not None:
-            self._emit([_cell(row.get(c)) for c in LOG_COLUMNS])
-
-    def _emit(self, cells: Sequence[Any]) -> None:
-        assert self._fd is not None
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow(cells)
-        data = buf.getvalue().encode("utf-8")
-        written = os.write(self._fd, data)
-        if written != len(data):  # pragma: no cover - regular files write whole buffers
-            os.write(self._fd, data[written:])
-        if self.fsync:
-            os.fsync(self._fd)
-
-    def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
-
-
-def _cell(value: Any) -> Any:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return "" if math.isnan(value) else f"{value:.6g}"
-    return value
 
 
 @dataclass
