@@ -18,8 +18,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from analysis.comparison import Comparison
     from analysis.stability import StabilityResult, TrajectoryDomain
-    from analysis.tuning import Comparison
     from analysis.verify import VerificationReport
     from hybrid.planner import Path
     from hybrid.simulate import SimulationResult

@@ -409,13 +409,30 @@ class Controller:
 
     def replace(self, **changes: Any) -> Controller:
         """A copy with some constructor fields changed (``layout`` may be a name)."""
-        fields = {k: getattr(self, k) for k in ("modes", "layout", "schedule", "goal_radius",
-                                                 "sample_time", "rmin_mm", "hysteresis", "name",
-                                                 "description", "evidence")}
+        fields = self._fields()
         fields.update(changes)
         if isinstance(fields["layout"], str):
             fields["layout"] = _named_layout(fields["layout"])
         return Controller(**fields)
+
+    def _fields(self) -> dict[str, Any]:
+        """The constructor fields (``modes`` as a plain dict)."""
+        fields = {k: getattr(self, k) for k in ("layout", "schedule", "goal_radius",
+                                                 "sample_time", "rmin_mm", "hysteresis", "name",
+                                                 "description", "evidence")}
+        return {"modes": dict(self.modes), **fields}
+
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        """Pickle as the constructor fields (a read-only ``modes`` proxy does not pickle).
+
+        The copy is rebuilt by the constructor: validated, with the same content hash.
+        """
+        return _controller_of, (self._fields(),)
+
+
+def _controller_of(fields: dict[str, Any]) -> Controller:
+    """Rebuild a pickled :class:`Controller` from its constructor fields."""
+    return Controller(**fields)
 
 
 def _hash(content: Mapping[str, Any]) -> str:

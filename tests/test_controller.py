@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
+import pickle
 import re
 import tomllib
 from pathlib import Path
@@ -106,6 +108,19 @@ def test_round_trip_preserves_everything(tmp_path: Path) -> None:
     assert back.content_hash == ctrl.content_hash
     assert back.layout == ctrl.layout and back.schedule == ctrl.schedule
     assert tomllib.loads(path.read_text())["content_hash"] == ctrl.content_hash
+
+
+def test_pickle_keeps_everything() -> None:
+    # controllers travel to worker processes as they are
+    ctrl = paper_controller(layout="rsminus", evidence=_evidence(), hysteresis=0.05,
+                            schedule=KnotSchedule((0.0, 0.5), (0.3, 0.1)))
+    back = pickle.loads(pickle.dumps(ctrl))
+    assert back.to_dict() == ctrl.to_dict()
+    assert back.content_hash == ctrl.content_hash
+    assert list(back.modes) == list(ctrl.modes)
+    with pytest.raises(TypeError):
+        back.modes["S+"] = back.modes["R"]  # type: ignore[index]
+    assert copy.deepcopy(ctrl).content_hash == ctrl.content_hash
 
 
 schedules = st.one_of(

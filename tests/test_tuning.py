@@ -12,23 +12,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from analysis.batchsim import NoiseGroup, simulate_groups
+from analysis.comparison import compare
+from analysis.evidence import export_controller, tuned_controller
 from analysis.parallel import mapper
 from analysis.robustness import RobustnessCase
 from analysis.stability import PAPER_SCENARIO, NoiseCondition, Scenario
-from analysis.tuning import (
-    PAPER_CANDIDATE,
+from analysis.tuning import runs_per_start, tune
+from analysis.tuning_space import (
     QUADRANT_SCENARIOS,
     TRAINING_SCENARIOS,
     Candidate,
     EvaluationSpec,
     SearchSpace,
-    compare,
-    evaluate_candidate,
-    export_controller,
+    evaluate_controller,
     objective_value,
-    runs_per_start,
-    tune,
-    tuned_controller,
 )
 from hybrid.cli import main
 from hybrid.controller import load_controller, paper_controller
@@ -50,16 +47,17 @@ def small_tuning():
 
 @pytest.fixture(scope="module")
 def small_comparison(small_tuning):
-    tuned = small_tuning.best.candidate.controller(name="tuned")
+    tuned = small_tuning.best.controller
     cases = (RobustnessCase("latency 2", "latency", 2),
              RobustnessCase("speed x0.8", "speed", 0.8))
     return compare([("paper", paper_controller()), ("tuned", tuned)], runs=150,
                    robustness_runs=40, seed=11, cases=cases, conditions=CONDITIONS)
 
 
+#: The paper's controller.
+PAPER = paper_controller()
 #: The paper's schedule under the reversing layout of the RS- word.
-PAPER_RSMINUS = Candidate("rsminus", PAPER_CANDIDATE.far, PAPER_CANDIDATE.near,
-                          PAPER_CANDIDATE.knee, PAPER_CANDIDATE.exponent, 0.0)
+PAPER_RSMINUS = paper_controller(layout="rsminus")
 
 
 def _goal_on_left(scenario: Scenario) -> bool:
@@ -85,16 +83,16 @@ def test_training_starts_cover_the_goal_on_both_sides():
 def test_paper_layout_cannot_reach_left_goals_and_scores_worse():
     # noise-free: the literal paper law chatters S+/S- from every left-goal start
     quiet = EvaluationSpec.make(0, runs=1, conditions=(NoiseCondition("none", 0.0),))
-    paper = evaluate_candidate(PAPER_CANDIDATE, quiet)
-    rsminus = evaluate_candidate(PAPER_RSMINUS, quiet)
+    paper = evaluate_controller(PAPER, quiet)
+    rsminus = evaluate_controller(PAPER_RSMINUS, quiet)
     for scen, p_row, r_row in zip(quiet.scenarios, paper.rows, rsminus.rows, strict=True):
         assert r_row.reached == 1
         if _goal_on_left(scen):
             assert p_row.reached == 0
     # with the training noise the paper layout loses on the reach rate itself
     spec = _spec(5, runs=8)
-    assert evaluate_candidate(PAPER_CANDIDATE, spec).reach_rate < \
-        evaluate_candidate(PAPER_RSMINUS, spec).reach_rate
+    assert evaluate_controller(PAPER, spec).reach_rate < \
+        evaluate_controller(PAPER_RSMINUS, spec).reach_rate
 
 
 def test_small_tuning_never_returns_the_paper_layout(small_tuning):
@@ -123,7 +121,7 @@ def test_spec_campaign_seeds_and_scenario_checks():
 
 
 def test_stacked_starts_match_separate_loops():
-    ctrl = PAPER_RSMINUS.controller()
+    ctrl = PAPER_RSMINUS
     starts = [s.start for s in TRAINING_SCENARIOS[:3]]
     groups = [NoiseGroup("gauss", 0.03, 11 + i) for i in range(3)]
     limit = PAPER_SCENARIO.limit
@@ -137,12 +135,15 @@ def test_stacked_starts_match_separate_loops():
         assert res.config["start"] == pytest.approx(list(start))
 
 
-def test_paper_candidate_is_the_paper_controller():
-    ctrl = PAPER_CANDIDATE.controller()
-    paper = paper_controller()
+def test_the_paper_point_decodes_to_the_paper_controller():
+    space = SearchSpace()
+    ctrl = space.decode(space.encode(PAPER), name="paper")
     assert ctrl.schedule == PAPER_SCHEDULE
-    assert ctrl.layout == paper.layout and ctrl.hysteresis == paper.hysteresis
-    assert ctrl.content() == paper.content()
+    assert ctrl.layout == PAPER.layout and ctrl.hysteresis == PAPER.hysteresis
+    assert ctrl.content() == PAPER.content()
+    cand = Candidate.of(PAPER)
+    assert cand == Candidate("paper", PAPER_SCHEDULE, 0.0)
+    assert cand.controller().content() == PAPER.content()
 
 
 @given(st.floats(0.02, 0.8), st.floats(0.02, 0.8), st.floats(0.05, 0.95), st.floats(0.0, 3.0),
@@ -150,9 +151,12 @@ def test_paper_candidate_is_the_paper_controller():
 @settings(max_examples=60, deadline=None)
 def test_encode_decode_round_trip(far, near, knee, exponent, hyst, layout):
     space = SearchSpace()
-    cand = space.decode([far, near, knee, exponent, hyst, layout])
-    assert cand.layout == space.layouts[layout]
-    assert space.encode(cand) == pytest.approx([far, near, knee, exponent, hyst, layout])
+    ctrl = space.decode([far, near, knee, exponent, hyst, layout])
+    assert ctrl.layout.name == space.layouts[layout]
+    assert space.encode(ctrl) == pytest.approx([far, near, knee, exponent, hyst, layout])
+    assert Candidate.of(ctrl).to_dict() == pytest.approx(
+        {"layout": space.layouts[layout], "far": far, "near": near, "knee": knee,
+         "exponent": exponent, "hysteresis": hyst})
 
 
 outcome = st.tuples(st.lists(st.integers(0, 50), min_size=3, max_size=3),
@@ -189,27 +193,28 @@ def test_objective_treats_unreached_condition_as_time_limit():
 
 
 def test_identical_candidates_score_identically_and_seeds_matter():
-    cand = Candidate("rsminus", 0.15, 0.3, 0.6, 1.0, 0.05)
-    twin = Candidate("rsminus", 0.15, 0.3, 0.6, 1.0, 0.05)
-    a = evaluate_candidate(cand, _spec(1))
-    b = evaluate_candidate(twin, _spec(1))
-    c = evaluate_candidate(cand, _spec(2))
+    x = [0.15, 0.3, 0.6, 1.0, 0.05, 1]
+    cand, twin = SearchSpace().decode(x), SearchSpace().decode(x)
+    a = evaluate_controller(cand, _spec(1))
+    b = evaluate_controller(twin, _spec(1))
+    c = evaluate_controller(cand, _spec(2))
     assert a.objective == b.objective and a.rows == b.rows
     assert c.objective != a.objective
 
 
 def test_evaluation_is_pure_across_processes():
-    cands = [PAPER_CANDIDATE, Candidate("forward", 0.3, 0.25, 0.5, 0.7, 0.1)]
+    # the controllers themselves travel to the workers (they pickle)
+    ctrls = [PAPER, SearchSpace().decode([0.3, 0.25, 0.5, 0.7, 0.1, 2])]
     spec = _spec(3)
-    local = [evaluate_candidate(c, spec).objective for c in cands]
+    local = [evaluate_controller(c, spec).objective for c in ctrls]
     with mapper(2) as pmap:
-        remote = pmap(_objective, [(c, spec) for c in cands])
+        remote = pmap(_objective, [(c, spec) for c in ctrls])
     assert remote == local
 
 
 def _objective(job):
-    cand, spec = job
-    return evaluate_candidate(cand, spec).objective
+    ctrl, spec = job
+    return evaluate_controller(ctrl, spec).objective
 
 
 def test_small_budget_tuning_never_loses_to_the_paper_on_training_seeds(small_tuning):
@@ -218,8 +223,10 @@ def test_small_budget_tuning_never_loses_to_the_paper_on_training_seeds(small_tu
     assert len(res.history) == 1
     assert res.best.objective <= res.paper.objective
     # the paper's score is exactly its own evaluation on the training seeds (CRN)
-    assert res.paper.objective == evaluate_candidate(PAPER_CANDIDATE, res.spec).objective
-    assert res.best.objective == evaluate_candidate(res.best.candidate, res.spec).objective
+    assert res.paper.objective == evaluate_controller(PAPER, res.spec).objective
+    assert res.best.objective == evaluate_controller(res.best.controller, res.spec).objective
+    assert res.best.controller.name == "tuned"
+    assert res.history[-1].best == res.best.candidate
 
 
 def test_tuned_not_worse_than_paper_on_held_out_seeds(small_tuning, small_comparison):
@@ -242,6 +249,9 @@ def test_tuned_not_worse_than_paper_on_held_out_seeds(small_tuning, small_compar
 def test_exported_file_loads_unchanged_and_drives_simulate(tmp_path, small_tuning,
                                                            small_comparison):
     ctrl = tuned_controller(small_tuning, small_comparison, source="test")
+    best = small_tuning.best.controller
+    assert ctrl.name == "tuned" and ctrl.schedule == best.schedule
+    assert (ctrl.layout, ctrl.hysteresis, ctrl.modes) == (best.layout, best.hysteresis, best.modes)
     path, digest = export_controller(ctrl, tmp_path / "tuned.toml")
     loaded = load_controller(path)
     assert loaded.to_dict() == ctrl.to_dict()
@@ -283,7 +293,9 @@ def test_bad_tuning_arguments():
     with pytest.raises(ValueError):
         tune(budget=10, population=4)
     with pytest.raises(ValueError):
-        Candidate("sideways", 0.1, 0.2, 0.9, 0.3)
+        Candidate("sideways", PAPER_SCHEDULE)
+    with pytest.raises(ValueError):
+        SearchSpace(layouts=("rsminus",)).encode(PAPER)
     with pytest.raises(ValueError):
         SearchSpace().decode([0.1, 0.2, math.nan, 0.3, 0.0, 0])
 

@@ -1,7 +1,7 @@
 """Benchmark: one tuning candidate, batched conditions vs one simulate call per condition.
 
 Prints the CPU time of scoring a candidate on the paper's six noise conditions with
-:func:`analysis.tuning.evaluate_candidate` (all conditions in one loop, noise table
+:func:`analysis.tuning_space.evaluate_controller` (all conditions in one loop, noise table
 cached) against the baseline of six :func:`hybrid.simulate.simulate` calls, measured
 in the same process, and checks that both give the same reach counts.
 
@@ -14,12 +14,13 @@ import sys
 import time
 
 from analysis.stability import PAPER_SCENARIO, rate_row
-from analysis.tuning import PAPER_CANDIDATE, Candidate, EvaluationSpec, evaluate_candidate
+from analysis.tuning_space import EvaluationSpec, evaluate_controller
+from hybrid.controller import Controller, paper_controller
+from hybrid.guards import PowerSchedule
 from hybrid.simulate import simulate
 
 
-def _baseline(cand: Candidate, spec: EvaluationSpec) -> list[int]:
-    ctrl = cand.controller()
+def _baseline(ctrl: Controller, spec: EvaluationSpec) -> list[int]:
     out = []
     for cond, seed in zip(spec.conditions, spec.seeds, strict=True):
         res = simulate(ctrl, PAPER_SCENARIO.start, PAPER_SCENARIO.goal, runs=spec.runs,
@@ -31,15 +32,17 @@ def _baseline(cand: Candidate, spec: EvaluationSpec) -> list[int]:
 
 def main(runs: int = 128) -> None:
     spec = EvaluationSpec.make(0, runs=runs, scenarios=PAPER_SCENARIO)
-    evaluate_candidate(PAPER_CANDIDATE, spec)  # builds the cached noise table
-    for cand in (PAPER_CANDIDATE, Candidate("rsminus", 0.1, 0.2, 0.9, 0.30103, 0.0)):
+    paper = paper_controller()
+    evaluate_controller(paper, spec)  # builds the cached noise table
+    rsminus = paper_controller(layout="rsminus", schedule=PowerSchedule(0.1, 0.2, 0.9, 0.30103))
+    for ctrl in (paper, rsminus):
         t0 = time.process_time()
-        base = _baseline(cand, spec)
+        base = _baseline(ctrl, spec)
         t1 = time.process_time()
-        fast = [r.reached for r in evaluate_candidate(cand, spec).rows]
+        fast = [r.reached for r in evaluate_controller(ctrl, spec).rows]
         t2 = time.process_time()
         assert base == fast, (base, fast)
-        print(f"{cand.layout:8s} runs/condition {runs}: simulate x6 {t1 - t0:.2f} s CPU, "
+        print(f"{ctrl.layout.name:8s} runs/condition {runs}: simulate x6 {t1 - t0:.2f} s CPU, "
               f"batched {t2 - t1:.2f} s CPU, speed-up {(t1 - t0) / (t2 - t1):.2f}x")
 
 

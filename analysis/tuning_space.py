@@ -1,0 +1,444 @@
+"""What the tuner searches and how it scores: search space, training starts, objective.
+
+**Search space** (:class:`SearchSpace`): the power family of
+:class:`hybrid.guards.PowerSchedule` — ``far`` (v_t for s/s0 > knee), ``near``
+(v_t at the goal), ``knee`` and ``exponent`` — plus the controller's hysteresis
+margin and the guard layout (an integer index into ``layouts``).  The paper's
+controller is the point (0.1, 0.2, 0.9, ln2/ln10, 0, "paper").
+:meth:`SearchSpace.decode` turns the optimiser's vector into a
+:class:`hybrid.controller.Controller` on the paper's modes in one construction;
+:class:`Candidate` is the reporting view of such a controller (its parameters).
+
+**Training scenarios** (:data:`TRAINING_SCENARIOS`).  The paper's start (0, 0, π/6)
+has the goal (10, 0) on the robot's right, where the literal ``paper`` layout works;
+from a start with the goal on its left that layout backs up to v = -v_t and then
+chatters S+/S- on a line (:mod:`hybrid.guards`).  So candidates are scored from
+five starts towards the same goal: the paper's, and headings 45°, 135°, 225° and
+315° at the origin, one in each quadrant relative to the goal bearing (the goal is
+on the right for 45° and 135°, on the left for 225° and 315°; the twin's
+``quadrants`` scenario).  All share the goal, the integrator and the time limit, so
+the 5 × C campaigns run in one time loop.  The training runs per noise condition
+are split across the starts (``ceil(runs / 5)`` each), so a candidate costs about
+what one start with ``runs`` runs did.
+
+**Objective** (lexicographic, as a scalar that respects the order).  A candidate is
+scored on G = (starts × noise conditions) campaigns (default noise: the paper's
+Gaussian 0.01–0.05 and uniform 0.01) with n runs each and the same seeds for every
+candidate (common random numbers).  With k reaching runs in total, R = k / (G n) the
+reach rate over all training runs, T the mean over campaigns of the mean time to
+reach (the time limit for a campaign where no run reaches), divided by the time
+limit, and S the mean over campaigns of the mean number of mode switches,
+
+    J = (1 - R) + (T + 10⁻³ · S / (1 + S)) / (2 G n).
+
+The second term is below half of one run's worth of reach rate, 1 / (G n), so a
+candidate that reaches with more runs always has the smaller J (exactly
+lexicographic in R); among equal R, J orders by T, and S breaks ties among times
+that differ by less than 10⁻³ of the time limit (0.18 s for the paper scenario).
+
+**Purity**: :func:`evaluate_controller` is a pure function of (controller, spec),
+where the spec holds the scenarios, conditions, runs and integer seeds; controllers
+pickle, so the evaluation can be mapped over a process pool or any distributed
+engine.
+
+**Simulation**: :func:`campaign_rows` is the only place the tuner (and the held-out
+quadrant rows of :mod:`analysis.comparison`) calls :mod:`analysis.batchsim`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Final
+
+import numpy as np
+
+from analysis.batchsim import NoiseGroup, noise_table, simulate_groups
+from analysis.stability import (
+    PAPER_CONDITIONS,
+    PAPER_SCENARIO,
+    TRAIN,
+    NoiseCondition,
+    RateRow,
+    Scenario,
+    condition_seed,
+    rate_row,
+)
+from hybrid.controller import Controller, paper_controller
+from hybrid.guards import LAYOUTS, PowerSchedule
+
+__all__ = [
+    "QUADRANT_SCENARIOS",
+    "TRAINING_SCENARIOS",
+    "Candidate",
+    "EvaluationSpec",
+    "Score",
+    "SearchSpace",
+    "campaign_rows",
+    "evaluate_controller",
+    "objective_value",
+]
+
+#: Weight of the switch term inside the secondary term of J.
+SWITCH_WEIGHT: Final = 1e-3
+#: Start headings of the quadrant scenarios, degrees CCW from the goal bearing (+x).
+QUADRANT_HEADINGS: Final = (45.0, 135.0, 225.0, 315.0)
+#: One start in each quadrant relative to the goal bearing, towards the paper's goal.
+QUADRANT_SCENARIOS: Final = tuple(
+    Scenario(start=(0.0, 0.0, math.radians(h)), goal=PAPER_SCENARIO.goal)
+    for h in QUADRANT_HEADINGS)
+#: The training starts of :func:`analysis.tuning.tune`: the paper's and the four quadrant starts.
+TRAINING_SCENARIOS: Final = (PAPER_SCENARIO, *QUADRANT_SCENARIOS)
+
+
+@functools.cache
+def _paper_base(layout: str) -> Controller:
+    """The paper's controller under a built-in layout: the modes every candidate runs on."""
+    return paper_controller(layout=layout)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """The parameters of a controller in the search space, for reports and progress.
+
+    Parameters
+    ----------
+    layout : str
+        Name of a built-in layout (:data:`hybrid.guards.LAYOUTS`).
+    schedule : PowerSchedule
+        The threshold schedule.
+    hysteresis : float
+        Guard widening of the previous mode, rad, in [0, π/2).
+    """
+
+    layout: str
+    schedule: PowerSchedule
+    hysteresis: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {sorted(LAYOUTS)}, got {self.layout!r}")
+        if not isinstance(self.schedule, PowerSchedule):
+            raise TypeError(f"schedule must be a PowerSchedule, got {self.schedule!r}")
+        if not (math.isfinite(self.hysteresis) and 0.0 <= self.hysteresis < math.pi / 2):
+            raise ValueError(f"hysteresis must be in [0, pi/2) rad, got {self.hysteresis!r}")
+
+    @classmethod
+    def of(cls, controller: Controller) -> Candidate:
+        """The parameters of ``controller`` (a power schedule under a built-in layout)."""
+        schedule = controller.schedule
+        if not isinstance(schedule, PowerSchedule):
+            raise ValueError(f"controller {controller.name!r} has a {schedule.kind!r} schedule; "
+                             "the search space holds power schedules")
+        return cls(controller.layout.name, schedule, controller.hysteresis)
+
+    def controller(self, base: Controller | None = None, **fields: Any) -> Controller:
+        """A controller with this law on ``base``'s modes (default: the paper's), built once."""
+        ctrl = base if base is not None else _paper_base(self.layout)
+        return ctrl.replace(layout=self.layout, schedule=self.schedule,
+                            hysteresis=self.hysteresis, **fields)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the parameters: layout, far, near, knee, exponent, hysteresis."""
+        s = self.schedule
+        return {"layout": self.layout, "far": s.far, "near": s.near, "knee": s.knee,
+                "exponent": s.exponent, "hysteresis": self.hysteresis}
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    """Box bounds of the continuous parameters and the layouts searched.
+
+    Parameters
+    ----------
+    far, near : tuple of float
+        Bounds of the far/near thresholds, rad, within [0, π/2).
+    knee : tuple of float
+        Bounds of the knee, within (0, 1).
+    exponent : tuple of float
+        Bounds of the exponent, ≥ 0.
+    hysteresis : tuple of float
+        Bounds of the hysteresis, rad.
+    layouts : tuple of str
+        Layout names; the optimiser sees their index.
+    """
+
+    far: tuple[float, float] = (0.02, 0.8)
+    near: tuple[float, float] = (0.02, 0.8)
+    knee: tuple[float, float] = (0.05, 0.95)
+    exponent: tuple[float, float] = (0.0, 3.0)
+    hysteresis: tuple[float, float] = (0.0, 0.3)
+    layouts: tuple[str, ...] = ("paper", "rsminus", "forward")
+
+    def __post_init__(self) -> None:
+        for name in ("far", "near", "knee", "exponent", "hysteresis"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"{name} bounds must be finite with low <= high, got {(lo, hi)}")
+        if not self.layouts or any(n not in LAYOUTS for n in self.layouts):
+            raise ValueError(f"layouts must be names among {sorted(LAYOUTS)}, got {self.layouts}")
+
+    @property
+    def bounds(self) -> list[tuple[float, float]]:
+        """Bounds of the vector (far, near, knee, exponent, hysteresis, layout index)."""
+        return [self.far, self.near, self.knee, self.exponent, self.hysteresis,
+                (0.0, float(len(self.layouts) - 1))]
+
+    @property
+    def integrality(self) -> list[bool]:
+        """Which vector entries are integers (the layout index)."""
+        return [False] * 5 + [True]
+
+    def decode(self, x: Sequence[float], *, name: str = "candidate") -> Controller:
+        """The controller of a parameter vector (values clipped into the bounds).
+
+        Parameters
+        ----------
+        x : sequence of float
+            (far, near, knee, exponent, hysteresis, layout index).
+        name : str, optional
+            Name of the controller.
+        """
+        vec = np.asarray(x, dtype=float).ravel()
+        if vec.shape != (6,) or not np.isfinite(vec).all():
+            raise ValueError(f"x must be 6 finite numbers, got {x!r}")
+        lo, hi = np.array(self.bounds).T
+        vec = np.clip(vec, lo, hi)
+        far, near, knee, exponent, hysteresis = (float(v) for v in vec[:5])
+        base = _paper_base(self.layouts[round(float(vec[5]))])
+        return base.replace(schedule=PowerSchedule(far, near, knee, exponent),
+                            hysteresis=hysteresis, name=name)
+
+    def encode(self, controller: Controller) -> list[float]:
+        """The parameter vector of a controller: a power schedule under one of :attr:`layouts`."""
+        p = Candidate.of(controller).to_dict()
+        if p["layout"] not in self.layouts:
+            raise ValueError(f"controller layout must be one of {self.layouts}, got "
+                             f"{p['layout']!r}")
+        return [p["far"], p["near"], p["knee"], p["exponent"], p["hysteresis"],
+                float(self.layouts.index(p["layout"]))]
+
+
+@dataclass(frozen=True)
+class EvaluationSpec:
+    """Everything a candidate's score depends on besides its controller.
+
+    Campaign g = i·C + j is start i under noise condition j.
+
+    Parameters
+    ----------
+    scenarios : tuple of Scenario
+        Starts; all share the goal, the integrator and the time limit.
+    conditions : tuple of NoiseCondition
+        Noise conditions (C of them).
+    runs : int
+        Runs per campaign (start × condition).
+    seeds : tuple of int
+        One integer seed per campaign (the same for every candidate: CRN).
+    """
+
+    scenarios: tuple[Scenario, ...]
+    conditions: tuple[NoiseCondition, ...]
+    runs: int
+    seeds: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if isinstance(self.scenarios, Scenario):
+            object.__setattr__(self, "scenarios", (self.scenarios,))
+        object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        object.__setattr__(self, "conditions", tuple(self.conditions))
+        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        if not self.scenarios or any(not isinstance(s, Scenario) for s in self.scenarios):
+            raise TypeError(f"scenarios must be a non-empty sequence of Scenario, got "
+                            f"{self.scenarios!r}")
+        first = self.scenarios[0]
+        if any((s.goal, s.integrator, s.limit) != (first.goal, first.integrator, first.limit)
+               for s in self.scenarios):
+            raise ValueError("training scenarios must share the goal, integrator and time "
+                             f"limit, got {[s.to_dict() for s in self.scenarios]}")
+        if not self.conditions or len(self.seeds) != self.campaigns:
+            raise ValueError(f"need one seed per (scenario, condition), got {len(self.seeds)} "
+                             f"seeds for {len(self.scenarios)} scenarios x "
+                             f"{len(self.conditions)} conditions")
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+            raise ValueError(f"runs must be an integer >= 1, got {self.runs!r}")
+
+    @property
+    def scenario(self) -> Scenario:
+        """The first scenario (the paper's start in the default training set)."""
+        return self.scenarios[0]
+
+    @property
+    def campaigns(self) -> int:
+        """Number of campaigns G = scenarios × conditions."""
+        return len(self.scenarios) * len(self.conditions)
+
+    @classmethod
+    def make(cls, seed: int, *, runs: int, role: int = TRAIN,
+             scenarios: Scenario | Sequence[Scenario] = TRAINING_SCENARIOS,
+             conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS) -> EvaluationSpec:
+        """Spec whose campaign g uses ``condition_seed(seed, role, g)``.
+
+        ``runs`` is per campaign; the first scenario's campaigns get the seeds a
+        one-scenario spec would.
+        """
+        scen = (scenarios,) if isinstance(scenarios, Scenario) else tuple(scenarios)
+        n = len(scen) * len(conditions)
+        return cls(scen, tuple(conditions), runs,
+                   tuple(condition_seed(seed, role, g) for g in range(n)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description."""
+        return {"scenarios": [s.to_dict() for s in self.scenarios],
+                "conditions": [c.to_dict() for c in self.conditions], "runs": self.runs,
+                "seeds": list(self.seeds)}
+
+    def campaign_conditions(self) -> list[NoiseCondition]:
+        """The noise condition of every campaign, in campaign order."""
+        return [c for _ in self.scenarios for c in self.conditions]
+
+
+def objective_value(reached: Sequence[int], runs: int, mean_times: Sequence[float],
+                    mean_switches: Sequence[float], time_limit: float) -> float:
+    """The scalarised lexicographic objective J (see the module docstring); lower is better.
+
+    Parameters
+    ----------
+    reached : sequence of int
+        Reaching runs per condition.
+    runs : int
+        Runs per condition.
+    mean_times : sequence of float
+        Mean time to reach per condition, s (NaN where none reached).
+    mean_switches : sequence of float
+        Mean mode switches per condition (NaN where none reached).
+    time_limit : float
+        s, > 0.
+    """
+    c = len(reached)
+    if c == 0 or len(mean_times) != c or len(mean_switches) != c:
+        raise ValueError("reached, mean_times and mean_switches must have the same non-zero length")
+    if runs < 1 or any(not 0 <= k <= runs for k in reached) or not time_limit > 0:
+        raise ValueError(f"need runs >= 1, 0 <= reached <= runs, time_limit > 0; got "
+                         f"{runs!r}, {list(reached)!r}, {time_limit!r}")
+    rate = sum(reached) / (c * runs)
+    times = [min(t, time_limit) if math.isfinite(t) else time_limit for t in mean_times]
+    t_norm = sum(times) / (c * time_limit)
+    sw = [s for s in mean_switches if math.isfinite(s)]
+    s_mean = sum(sw) / len(sw) if sw else 0.0
+    secondary = t_norm + SWITCH_WEIGHT * s_mean / (1.0 + s_mean)
+    return (1.0 - rate) + secondary / (2.0 * c * runs)
+
+
+@dataclass(frozen=True)
+class Score:
+    """A controller's evaluation on an :class:`EvaluationSpec`.
+
+    Attributes
+    ----------
+    controller : Controller
+        The controller scored.
+    rows : tuple of RateRow
+        One per campaign (start i, condition j at i·C + j).
+    objective : float
+        J (lower is better).
+    """
+
+    controller: Controller
+    rows: tuple[RateRow, ...]
+    objective: float
+
+    @property
+    def candidate(self) -> Candidate:
+        """The controller's parameters in the search space."""
+        return Candidate.of(self.controller)
+
+    @property
+    def reach_rate(self) -> float:
+        """Reach rate over all training runs."""
+        return sum(r.reached for r in self.rows) / sum(r.runs for r in self.rows)
+
+    @property
+    def mean_time(self) -> float:
+        """Mean over campaigns of the mean time to reach, s (NaN if none reached)."""
+        times = [r.mean_time for r in self.rows if math.isfinite(r.mean_time)]
+        return sum(times) / len(times) if times else math.nan
+
+    @property
+    def mean_switches(self) -> float:
+        """Mean over campaigns of the mean number of switches (NaN if none reached)."""
+        sw = [r.mean_switches for r in self.rows if math.isfinite(r.mean_switches)]
+        return sum(sw) / len(sw) if sw else math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {"candidate": self.candidate.to_dict(), "objective": self.objective,
+                "reach_rate": self.reach_rate,
+                "mean_time": self.mean_time if math.isfinite(self.mean_time) else None,
+                "mean_switches": self.mean_switches if math.isfinite(self.mean_switches) else None,
+                "rows": [r.to_dict() for r in self.rows]}
+
+
+def evaluate_controller(controller: Controller, spec: EvaluationSpec) -> Score:
+    """Score one controller: a pure function of (controller, spec).
+
+    All campaigns (every start under every condition) run in one loop
+    (:func:`campaign_rows`), on a noise table computed once per spec.
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller (e.g. from :meth:`SearchSpace.decode`).
+    spec : EvaluationSpec
+        Scenarios, conditions, runs and seeds.
+    """
+    rows = campaign_rows(controller, spec, reuse_noise=True)
+    j = objective_value([r.reached for r in rows], spec.runs, [r.mean_time for r in rows],
+                        [r.mean_switches for r in rows], spec.scenario.limit)
+    return Score(controller, rows, j)
+
+
+# ------------------------------------------ simulation (the only calls into batchsim)
+
+
+def _noise_groups(spec: EvaluationSpec) -> list[NoiseGroup]:
+    """The noise group of every campaign, in campaign order."""
+    return [NoiseGroup(c.noise, c.amplitude, s) for c, s in
+            zip(spec.campaign_conditions(), spec.seeds, strict=True)]
+
+
+@functools.lru_cache(maxsize=2)
+def _noise_of(spec: EvaluationSpec, dt: float) -> np.ndarray:
+    """The noise table of a spec (a memo of a pure function: identical for every candidate)."""
+    steps = math.ceil(spec.scenario.limit / dt - 1e-9)
+    return noise_table(_noise_groups(spec), spec.runs, steps)
+
+
+def campaign_rows(controller: Controller, spec: EvaluationSpec, *,
+                  reuse_noise: bool = False) -> tuple[RateRow, ...]:
+    """Reach rates of ``controller`` on every campaign of ``spec``, in one time loop.
+
+    :func:`analysis.batchsim.simulate_groups` reproduces :func:`hybrid.simulate.simulate`
+    run by run; the starts must share goal, integrator and time limit (checked by
+    :class:`EvaluationSpec`).
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller.
+    spec : EvaluationSpec
+        Scenarios, conditions, runs and seeds.
+    reuse_noise : bool, optional
+        Take the noise from a table memoised per spec (worth it when many
+        controllers are scored on the same spec) instead of drawing it in the loop.
+    """
+    scen = spec.scenario
+    starts = [s.start for s in spec.scenarios for _ in spec.conditions]
+    table = _noise_of(spec, controller.sample_time) if reuse_noise else None
+    results = simulate_groups(controller, starts, scen.goal, _noise_groups(spec),
+                              runs=spec.runs, time_limit=scen.limit,
+                              integrator=scen.integrator, table=table)
+    return tuple(rate_row(r, c, s) for r, c, s in
+                 zip(results, spec.campaign_conditions(), spec.seeds, strict=True))
