@@ -12,20 +12,18 @@ import math
 import sys
 from typing import Any
 
-from hybrid.cli import UsageError, add_command, add_json_flag, emit, parse_floats
+from hybrid.cli import CommandResult, UsageError, add_command, parse_floats, status
 
 __all__ = ["register"]
-
-
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Register the analysis commands."""
     from analysis import figures_cli, simulate_cli, study_cli
 
-    simulate_cli.register(subparsers, add_command)
-    study_cli.register(subparsers, add_command)
-    figures_cli.register(subparsers, add_command)
+    simulate_cli.register(subparsers)
+    study_cli.register(subparsers)
+    figures_cli.register(subparsers)
     plan = add_command(
         subparsers,
         "plan",
@@ -35,6 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         softdubins plan --start 0,0,210 --goal 100,0 --rmin 10 --deg --plot path.png
         softdubins plan --start 0,0,0 --goal 5,5 --rule paper --json
         """,
+        _plan,
     )
     plan.add_argument("--start", required=True, metavar="X,Y,THETA",
                       help="start pose (world units, heading CCW from +x)")
@@ -49,8 +48,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                            "paper's rule (RS+ for 0<=alpha<pi, else RS-)")
     plan.add_argument("--deg", action="store_true", help="angles in degrees")
     plan.add_argument("--plot", metavar="FILE", help="write a picture of the path")
-    add_json_flag(plan)
-    plan.set_defaults(func=_plan)
 
     critical = add_command(
         subparsers,
@@ -60,14 +57,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         softdubins critical --alpha 0.5236 --d 10
         softdubins critical --alpha 210 --d 10 --deg --json
         """,
+        _critical,
     )
     critical.add_argument("--alpha", required=True, type=float,
                           help="start heading in the planning frame")
     critical.add_argument("--d", required=True, type=float, help="distance / R_min")
     critical.add_argument("--deg", action="store_true", help="angles in degrees")
     critical.add_argument("--plot", metavar="FILE", help="write L(beta) of both words")
-    add_json_flag(critical)
-    critical.set_defaults(func=_critical)
 
     increase = add_command(
         subparsers,
@@ -77,14 +73,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         softdubins increase
         softdubins increase --d 1,2,5,10,20 --rule best --json
         """,
+        _increase,
     )
     increase.add_argument("--d", default="1,2,5,10,20", metavar="D1,D2,...",
                           help="normalised distances d = distance / R_min")
     increase.add_argument("--rule", choices=["paper", "best"], default="paper",
                           help="the paper's RS+/RS- rule, or the best of the four words")
     increase.add_argument("--n-alpha", type=int, default=360, help="alpha grid points")
-    add_json_flag(increase)
-    increase.set_defaults(func=_increase)
 
     verify = add_command(
         subparsers,
@@ -95,6 +90,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         softdubins verify --grid default --objective length --out verify/ --json
         softdubins verify --grid small --objective time
         """,
+        _verify,
     )
     verify.add_argument("--grid", choices=["small", "default", "fine"], default="default",
                         help="small: 4x4 angles, d in {1,5}; default: 12x12, d in "
@@ -104,11 +100,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     verify.add_argument("--out", metavar="DIR",
                         help="write report.json, report.md and gap_map.png into DIR")
     verify.add_argument("--processes", type=int, default=2, help="worker processes (default 2)")
-    add_json_flag(verify)
-    verify.set_defaults(func=_verify)
 
 
-def _plan(args: argparse.Namespace) -> int:
+def _plan(args: argparse.Namespace) -> CommandResult:
     from hybrid.geometry import Pose
     from hybrid.planner import plan
 
@@ -123,8 +117,7 @@ def _plan(args: argparse.Namespace) -> int:
         from analysis.figures import plot_path, save
 
         result["plot"] = str(save(plot_path(path, goal=goal), args.plot))
-    emit(result, args.json, _plan_text(result, args.deg))
-    return 0
+    return CommandResult(result, _plan_text(result, args.deg))
 
 
 def _plan_text(result: dict[str, Any], degrees: bool) -> str:
@@ -142,7 +135,7 @@ def _plan_text(result: dict[str, Any], degrees: bool) -> str:
     return "\n".join(lines)
 
 
-def _critical(args: argparse.Namespace) -> int:
+def _critical(args: argparse.Namespace) -> CommandResult:
     from analysis.landscape import critical_angles
 
     alpha = math.radians(args.alpha) if args.deg else args.alpha
@@ -157,11 +150,10 @@ def _critical(args: argparse.Namespace) -> int:
         result["plot"] = str(save(plot_critical(alpha, args.d), args.plot))
     shown = [math.degrees(b) if args.deg else b for b in angles]
     text = "beta_c " + ", ".join(f"{b:.6f}" for b in shown) + (" deg" if args.deg else " rad")
-    emit(result, args.json, text)
-    return 0
+    return CommandResult(result, text)
 
 
-def _increase(args: argparse.Namespace) -> int:
+def _increase(args: argparse.Namespace) -> CommandResult:
     from analysis.landscape import increase_summary
 
     ds = parse_floats(args.d, name="--d", counts=range(1, 100), angle_index=None)
@@ -175,11 +167,10 @@ def _increase(args: argparse.Namespace) -> int:
     lines += [f"{r['d']:6g} {r['max_increase']:13.4f} {r['argmax_alpha']:9.4f} "
               f"{r['relative_max']:8.2%} {r['mean_increase']:8.4f} {r['infeasible_fraction']:8.1%}"
               for r in rows]
-    emit({"rule": args.rule, "rows": rows}, args.json, "\n".join(lines))
-    return 0
+    return CommandResult({"rule": args.rule, "rows": rows}, "\n".join(lines))
 
 
-def _verify(args: argparse.Namespace) -> int:
+def _verify(args: argparse.Namespace) -> CommandResult:
     import os
 
     # One thread per worker: the solvers' linear algebra gains nothing from threads
@@ -191,7 +182,7 @@ def _verify(args: argparse.Namespace) -> int:
         raise UsageError(f"--processes must be >= 1, got {args.processes}")
     report = run_verification(args.grid, Settings(objective=args.objective),
                               processes=args.processes, progress=_progress_line())
-    print(file=sys.stderr)
+    status("")
     summary = _finite(report.summary())
     if args.out:
         from pathlib import Path
@@ -204,12 +195,10 @@ def _verify(args: argparse.Namespace) -> int:
         (out / "report.md").write_text(report.to_markdown())
         save(plot_verification_gap(report), out / "gap_map.png")
     text = "\n".join([report.to_markdown().split("\n## ")[0].strip(), *format_claims(report)])
-    emit(summary, args.json, text)
     if report.recheck_failures:
-        print(f"softdubins verify: error: {len(report.recheck_failures)} claimed sequences do "
-              "not reach their goal when integrated", file=sys.stderr)
-        return 1
-    return 0
+        return CommandResult(summary, text, 1, f"{len(report.recheck_failures)} claimed "
+                             "sequences do not reach their goal when integrated")
+    return CommandResult(summary, text)
 
 
 def _progress_line() -> Any:
@@ -219,9 +208,9 @@ def _progress_line() -> Any:
 
     def progress(done: int, total: int) -> None:
         if tty:
-            print(f"\rverify: {done}/{total} cases", end="", file=sys.stderr, flush=True)
+            status(f"\rverify: {done}/{total} cases", end="")
         elif done / total >= step["next"] or done == total:
-            print(f"verify: {done}/{total} cases", file=sys.stderr, flush=True)
+            status(f"verify: {done}/{total} cases")
             step["next"] += 0.1
 
     return progress

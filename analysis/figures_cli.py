@@ -7,11 +7,9 @@ imports the numerical modules when it runs.
 from __future__ import annotations
 
 import argparse
-import sys
-from collections.abc import Callable
 from typing import Any
 
-from hybrid.cli import UsageError, add_json_flag, emit
+from hybrid.cli import CommandResult, UsageError, add_command, status
 
 __all__ = ["register"]
 
@@ -22,12 +20,11 @@ softdubins figures --out figs --controller tuned.toml --twin-logs out/demo/twin 
 """
 
 
-def register(subparsers: argparse._SubParsersAction,
-             add: Callable[..., argparse.ArgumentParser]) -> None:
-    """Add the ``figures`` sub-command (``add`` is analysis.cli's parser factory)."""
-    p = add(subparsers, "figures",
-            "regenerate the paper's Figs. 2-3, 5, 7(b), 8, 9 and a digital-twin Fig. 10 as PNG",
-            EXAMPLES)
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``figures`` sub-command."""
+    p = add_command(subparsers, "figures",
+                    "regenerate the paper's Figs. 2-3, 5, 7(b), 8, 9 and a digital-twin Fig. 10 "
+                    "as PNG", EXAMPLES, _figures)
     p.add_argument("--out", default="figures", metavar="DIR",
                    help="folder for the PNGs (default: figures)")
     p.add_argument("--runs", type=int, default=1000,
@@ -41,11 +38,9 @@ def register(subparsers: argparse._SubParsersAction,
                    help="folder of executor logs <scenario>_<k>.csv to draw Fig. 10 from; "
                         "scenarios without logs are run into it with 'softdubins twin' "
                         "(default: DIR/twin)")
-    add_json_flag(p)
-    p.set_defaults(func=_figures)
 
 
-def _figures(args: argparse.Namespace) -> int:
+def _figures(args: argparse.Namespace) -> CommandResult:
     from analysis.paper_figures import make_figures
     from hybrid.controller import load_controller
 
@@ -56,7 +51,7 @@ def _figures(args: argparse.Namespace) -> int:
     ctrl = load_controller(args.controller) if args.controller else None
 
     def show(item: Any) -> None:
-        print(f"figures: {item.path}  ({item.paper})", file=sys.stderr, flush=True)
+        status(f"figures: {item.path}  ({item.paper})")
 
     result = make_figures(args.out, runs=args.runs, seed=args.seed, workers=args.workers,
                           controller=ctrl, controller_file=args.controller,
@@ -64,5 +59,4 @@ def _figures(args: argparse.Namespace) -> int:
     lines = [f"{f.path}  {f.paper}" for f in result.files]
     lines += [f"skipped: {note}" for note in result.skipped]
     lines.append(f"{len(result.files)} figures in {result.seconds:.0f} s")
-    emit(result.to_dict(), args.json, "\n".join(lines))
-    return 0
+    return CommandResult(result.to_dict(), "\n".join(lines))

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Callable
 from typing import Any
 
-from hybrid.cli import UsageError, add_json_flag, emit, parse_floats
+from hybrid.cli import CommandResult, UsageError, add_command, parse_floats
 
 __all__ = ["JSON_KEYS", "LAYOUT_NAMES", "register"]
 
@@ -35,11 +34,11 @@ softdubins simulate --start 0,0,0.5236 --goal 10,0 --controller ctrl.toml --seed
 """
 
 
-def register(subparsers: argparse._SubParsersAction,
-             add: Callable[..., argparse.ArgumentParser]) -> None:
-    """Add the ``simulate`` sub-command (``add`` is analysis.cli's parser factory)."""
-    p = add(subparsers, "simulate",
-            "Monte Carlo of the sampled-data closed loop under state noise", EXAMPLES)
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``simulate`` sub-command."""
+    p = add_command(subparsers, "simulate",
+                    "Monte Carlo of the sampled-data closed loop under state noise", EXAMPLES,
+                    _simulate)
     p.add_argument("--start", required=True, metavar="X,Y,THETA",
                    help="start pose, R_min units, heading CCW from +x (rad, or deg with --deg)")
     p.add_argument("--goal", required=True, metavar="X,Y", help="goal position, R_min units")
@@ -64,8 +63,6 @@ def register(subparsers: argparse._SubParsersAction,
     p.add_argument("--deg", action="store_true", help="start heading in degrees")
     p.add_argument("--plot", metavar="FILE",
                    help="draw nominal, typical noisy and swept region (paper Fig. 8)")
-    add_json_flag(p)
-    p.set_defaults(func=_simulate)
 
 
 def _waypoints(text: str | None) -> list[list[float]] | None:
@@ -101,7 +98,7 @@ def _check(args: argparse.Namespace) -> None:
         raise UsageError(f"--time-limit must be a finite number > 0, got {args.time_limit}")
 
 
-def _simulate(args: argparse.Namespace) -> int:
+def _simulate(args: argparse.Namespace) -> CommandResult:
     from hybrid.simulate import simulate
 
     _check(args)
@@ -123,8 +120,7 @@ def _simulate(args: argparse.Namespace) -> int:
         nominal = simulate(ctrl, start, goal, record_every=1, record_runs=1, **common)
         path = save(plot_closed_loop(nominal, result, goal=goal, waypoints=waypoints), args.plot)
         lines.append(f"plot          {path}")
-    emit(out, args.json, "\n".join(lines))
-    return 0
+    return CommandResult(out, "\n".join(lines))
 
 
 def _text(out: dict[str, Any], result: Any) -> list[str]:

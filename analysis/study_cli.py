@@ -9,13 +9,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hybrid.cli import UsageError, add_json_flag, emit
+from hybrid.cli import CommandResult, UsageError, add_command, status
 
 __all__ = ["register"]
 
@@ -35,12 +34,11 @@ softdubins tune --workers 2 --held-out-runs 5000 --report results/tune
 DOMAIN_RUNS = 1000
 
 
-def register(subparsers: argparse._SubParsersAction,
-             add: Callable[..., argparse.ArgumentParser]) -> None:
-    """Add the ``stability`` and ``tune`` sub-commands (``add``: analysis.cli's factory)."""
-    p = add(subparsers, "stability",
-            "reach rate against noise type and amplitude, with 95%% CIs (paper IV-C, "
-            "Figs. 8-9)", STABILITY_EXAMPLES)
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``stability`` and ``tune`` sub-commands."""
+    p = add_command(subparsers, "stability",
+                    "reach rate against noise type and amplitude, with 95%% CIs (paper IV-C, "
+                    "Figs. 8-9)", STABILITY_EXAMPLES, _stability)
     p.add_argument("--layout", help="guard layout with the paper's schedule: paper, rsminus, "
                                     "forward, or all (default: paper, or the controller's)")
     p.add_argument("--controller", metavar="FILE", help="controller TOML file to study")
@@ -49,12 +47,10 @@ def register(subparsers: argparse._SubParsersAction,
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     p.add_argument("--out", metavar="DIR",
                    help="write fig8/fig9 PNGs and stability.json (every number) here")
-    add_json_flag(p)
-    p.set_defaults(func=_stability)
 
-    t = add(subparsers, "tune",
-            "tune the v_t schedule, hysteresis and guard layout by differential evolution",
-            TUNE_EXAMPLES)
+    t = add_command(subparsers, "tune",
+                    "tune the v_t schedule, hysteresis and guard layout by differential "
+                    "evolution", TUNE_EXAMPLES, _tune)
     t.add_argument("--budget", type=int, help="candidate evaluations (default 128)")
     t.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
     t.add_argument("--runs", type=int, default=128,
@@ -75,8 +71,6 @@ def register(subparsers: argparse._SubParsersAction,
     t.add_argument("--report", metavar="DIR",
                    help="also write tune.json, the before/after table and figures here")
     t.add_argument("--quiet", action="store_true", help="no progress line on stderr")
-    add_json_flag(t)
-    t.set_defaults(func=_tune)
 
 
 def _positive(name: str, value: int | None, low: int = 1) -> None:
@@ -84,7 +78,7 @@ def _positive(name: str, value: int | None, low: int = 1) -> None:
         raise UsageError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
-def _stability(args: argparse.Namespace) -> int:
+def _stability(args: argparse.Namespace) -> CommandResult:
     from analysis.stability import PAPER_SCENARIO, run_stability
     from hybrid.controller import load_controller, paper_controller
     from hybrid.guards import LAYOUTS
@@ -108,8 +102,7 @@ def _stability(args: argparse.Namespace) -> int:
     result: dict[str, Any] = results[0] if len(results) == 1 else {"studies": results}
     if args.out:
         result["files"] = _write_study(Path(args.out), studies, PAPER_SCENARIO.goal)
-    emit(result, args.json, _stability_text(studies))
-    return 0
+    return CommandResult(result, _stability_text(studies))
 
 
 def _study_summary(study: Any) -> dict[str, Any]:
@@ -166,14 +159,14 @@ def _progress_line(quiet: bool) -> Callable[[Any], None] | None:
         return None
 
     def show(p: Any) -> None:
-        print(f"\rtune: generation {p.generation}, {p.evaluations}/{p.budget} evaluations, "
-              f"best J {p.best_objective:.6f} (train reach {p.best_reach_rate:.4f}, "
-              f"{p.best.layout}), {p.elapsed:.0f} s", end="", file=sys.stderr, flush=True)
+        status(f"\rtune: generation {p.generation}, {p.evaluations}/{p.budget} evaluations, "
+               f"best J {p.best_objective:.6f} (train reach {p.best_reach_rate:.4f}, "
+               f"{p.best.layout}), {p.elapsed:.0f} s", end="")
 
     return show
 
 
-def _tune(args: argparse.Namespace) -> int:
+def _tune(args: argparse.Namespace) -> CommandResult:
     from analysis.robustness import ROBUSTNESS_CASES
     from analysis.tuning import (
         DEFAULT_BUDGET,
@@ -197,7 +190,7 @@ def _tune(args: argparse.Namespace) -> int:
     result = tune(budget=budget, seed=args.seed, runs=args.runs, population=args.population,
                   workers=args.workers, progress=_progress_line(args.quiet))
     if not args.quiet:
-        print(file=sys.stderr)
+        status("")
     draft = result.best.candidate.controller(name="tuned")
     # The paper's schedule under the rsminus layout separates the layout's effect from
     # the schedule's.
@@ -228,8 +221,7 @@ def _tune(args: argparse.Namespace) -> int:
            "verification": ctrl.evidence[-1]}
     if args.report:
         out["files"] = _write_tune_report(Path(args.report), result, comparison)
-    emit(out, args.json, _tune_text(out, comparison))
-    return 0
+    return CommandResult(out, _tune_text(out, comparison))
 
 
 def _write_tune_report(out: Path, result: Any, comparison: Any) -> list[str]:

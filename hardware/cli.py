@@ -1,4 +1,5 @@
-"""Command-line commands of the hardware layer: ``calibrate``, ``twin``, ``deploy``.
+"""Command-line commands of the hardware layer: ``calibrate``, ``twin``, ``runlog``,
+``deploy`` and ``demo``.
 
 Handlers import OpenCV and the bench modules when they run, so that ``softdubins``
 starts fast; :func:`register` itself imports nothing heavy.
@@ -11,11 +12,16 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hybrid.cli import UsageError, add_command, add_json_flag, emit, parse_floats
+from hybrid.cli import (
+    CommandResult,
+    LazyChoices,
+    UsageError,
+    add_command,
+    parse_floats,
+    status,
+)
 
 __all__ = ["register"]
-
-
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -30,6 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         softdubins calibrate --image floor.png --points refs.csv --out cal.json \\
             --intrinsics 2400,2400,1224,1024 --dist -0.12,0.05,0,0 --json
         """,
+        _calibrate,
     )
     cal.add_argument("--image", required=True, help="an image of the floor from the camera")
     cal.add_argument("--points", required=True, metavar="U,V,X,Y;...|FILE.csv",
@@ -42,9 +49,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="OpenCV distortion coefficients (with --intrinsics)")
     cal.add_argument("--max-residual", type=float, default=5.0,
                      help="refuse the fit if a reference is off by more than this, mm")
-    add_json_flag(cal)
-    cal.set_defaults(func=_calibrate)
     _register_twin(subparsers)
+    _register_runlog(subparsers)
     _register_deploy(subparsers)
     _register_demo(subparsers)
 
@@ -59,16 +65,40 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
         softdubins twin --scenario maze --out runs/maze
         softdubins twin --scenario wind --controller tuned.toml --seed 3
         """,
+        _twin,
     )
-    twin.add_argument("--scenario", required=True, choices=["quadrants", "maze", "wind"],
-                      help="paper §V: one goal from four headings, waypoints, wind kicks")
+    twin.add_argument("--scenario", required=True, metavar="NAME",
+                      choices=LazyChoices(_scenario_names),
+                      help="a scenario of paper §V: %(choices)s (one goal from four headings, "
+                           "waypoints, wind kicks)")
     twin.add_argument("--controller", metavar="FILE",
                       help="controller file (default: the paper's modes and threshold schedule "
                            "with the 'rsminus' guard layout)")
     twin.add_argument("--out", metavar="DIR", help="write the run logs and a trajectory plot here")
     twin.add_argument("--seed", type=int, default=0, help="seed of the motion and image noise")
-    add_json_flag(twin)
-    twin.set_defaults(func=_twin)
+
+
+def _scenario_names() -> list[str]:
+    from hardware.twin import SCENARIOS
+
+    return list(SCENARIOS)
+
+
+def _register_runlog(subparsers: argparse._SubParsersAction) -> None:
+    runlog = add_command(
+        subparsers,
+        "runlog",
+        "read executor frame logs (bench or twin): frames, time, goals, modes, columns",
+        """
+        softdubins runlog out/demo/twin/maze_0.csv
+        softdubins runlog out/demo/twin/quadrants_*.csv --columns t,x_mm,y_mm,v --json
+        """,
+        _runlog,
+    )
+    runlog.add_argument("logs", nargs="+", metavar="FILE.csv",
+                        help="CSV logs written by 'softdubins twin' or 'softdubins deploy'")
+    runlog.add_argument("--columns", metavar="NAME,...",
+                        help="also give these columns, one value per frame (null: empty cell)")
 
 
 def _register_demo(subparsers: argparse._SubParsersAction) -> None:
@@ -80,17 +110,16 @@ def _register_demo(subparsers: argparse._SubParsersAction) -> None:
         softdubins demo --out out/demo
         softdubins demo --quick --out /tmp/demo --json
         """,
+        _demo,
     )
     demo.add_argument("--out", default="demo", metavar="DIR",
                       help="folder for the report, figures, controller file and logs "
                            "(default: demo); must be new, empty or an earlier demo's")
     demo.add_argument("--quick", action="store_true",
                       help="smaller studies (about a minute on an idle 2-core machine)")
-    add_json_flag(demo)
-    demo.set_defaults(func=_demo)
 
 
-def _demo(args: argparse.Namespace) -> int:
+def _demo(args: argparse.Namespace) -> CommandResult:
     import sys
 
     from hardware.demo import check_out_dir, run_demo
@@ -99,19 +128,28 @@ def _demo(args: argparse.Namespace) -> int:
         check_out_dir(args.out)
     except ValueError as exc:
         raise UsageError(f"--out: {exc}") from None
-    print(f"softdubins demo: writing {args.out}{' (quick)' if args.quick else ''}; each step "
-          "is a softdubins command, its output in logs/", file=sys.stderr)
-    result = run_demo(args.out, quick=args.quick)
+    status(f"softdubins demo: writing {args.out}{' (quick)' if args.quick else ''}; each step "
+           "is a softdubins command, its output in logs/")
+
+    def announce(index: int, total: int, step: Any) -> None:
+        if sys.stderr.isatty():
+            status(f"[{index}/{total}] {step.name:<15} running ...", end="\r")
+
+    def progress(index: int, total: int, res: Any, elapsed: float) -> None:
+        status(f"[{index}/{total}] {res.step.name:<15} {res.status:<16} {res.seconds:7.1f} s   "
+               f"(total {elapsed:6.1f} s)" + (f"  {res.error}" if res.error else ""))
+
+    result = run_demo(args.out, quick=args.quick, announce=announce, progress=progress)
     summary = result.to_dict()
     failed = [s["name"] for s in summary["steps"] if s["status"] != "ok"]
     text = (f"{'all steps ok' if not failed else 'FAILED: ' + ', '.join(failed)}; "
             f"{result.seconds:.0f} s; report {result.report_md}")
-    emit({k: v for k, v in summary.items() if k != "steps"} | {
+    data = {k: v for k, v in summary.items() if k != "steps"} | {
         "steps": [{k: s[k] for k in ("name", "status", "seconds", "command")}
-                  for s in summary["steps"]]}, args.json, text)
+                  for s in summary["steps"]]}
     if any(s["exit_code"] == 130 for s in summary["steps"]):
-        return 130
-    return 0 if result.ok else 1
+        return CommandResult(data, text, 130)
+    return CommandResult(data, text, 0 if result.ok else 1)
 
 
 def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
@@ -125,6 +163,7 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
         softdubins deploy --controller tuned.toml --camera genicam:/opt/mvs.cti \
             --calibration cal.toml --generator USB0::...::INSTR --goal 100,0;300,150 --arm
         """,
+        _deploy,
     )
     dep.add_argument("--controller", required=True, metavar="FILE", help="controller file")
     dep.add_argument("--camera", required=True, metavar="SOURCE",
@@ -150,8 +189,6 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
     dep.add_argument("--no-guardian", action="store_true",
                      help="do not start the process that turns the output off if this one "
                           "is killed (kill -9)")
-    add_json_flag(dep)
-    dep.set_defaults(func=_deploy)
 
 
 #: Exit codes of runs ended by a signal (128 + signal number).
@@ -168,7 +205,7 @@ def _twin_controller(path: str | None) -> Any:
     return load_checked_controller(path)
 
 
-def _twin(args: argparse.Namespace) -> int:
+def _twin(args: argparse.Namespace) -> CommandResult:
     from hardware.twin import SCENARIOS, run_scenario
 
     ctrl = _twin_controller(args.controller)
@@ -181,11 +218,12 @@ def _twin(args: argparse.Namespace) -> int:
     summary["output_off"] = not full["output_on_after"]
     if out is not None:
         from hardware.figures import plot_runs, save
+        from hardware.runlog import read_log
 
         scenario = SCENARIOS[args.scenario]
         r = ctrl.rmin_mm
-        logs = [out / f"{args.scenario}_{k}.csv" for k in range(len(result.runs))]
-        fig = plot_runs(logs, [(x * r, y * r) for x, y in scenario.goals],
+        logs = [run.result.log_path for run in result.runs if run.result.log_path]
+        fig = plot_runs([read_log(p) for p in logs], [(x * r, y * r) for x, y in scenario.goals],
                         ctrl.goal_radius * r, title=f"twin: {args.scenario}")
         summary["plot"] = str(save(fig, out / f"{args.scenario}.png"))
     text = (f"{args.scenario}: {'reached' if summary['reached'] else 'NOT reached'} "
@@ -193,14 +231,43 @@ def _twin(args: argparse.Namespace) -> int:
             f"{summary['frames']} frames, max tracking error "
             f"{summary['max_tracking_error_mm']:.3g} mm, output "
             f"{'OFF' if summary['output_off'] else 'ON (!)'}")
-    emit(summary, args.json, text)
     for reason in summary["reasons"]:
         if reason in _SIGNAL_EXIT:
-            return _SIGNAL_EXIT[reason]
-    return 0 if summary["reached"] else 1
+            return CommandResult(summary, text, _SIGNAL_EXIT[reason])
+    return CommandResult(summary, text, 0 if summary["reached"] else 1)
 
 
-def _deploy(args: argparse.Namespace) -> int:
+def _runlog(args: argparse.Namespace) -> CommandResult:
+    import numpy as np
+
+    from hardware.runlog import LOG_COLUMNS, read_log
+
+    wanted = [c.strip() for c in (args.columns or "").split(",") if c.strip()]
+    unknown = [c for c in wanted if c not in LOG_COLUMNS]
+    if unknown:
+        raise UsageError(f"--columns: {', '.join(unknown)} not among {', '.join(LOG_COLUMNS)}")
+    entries, lines = [], []
+    for path in args.logs:
+        log = read_log(path)
+        t, modes = log["t"], log["mode"]
+        entry: dict[str, Any] = {
+            "path": str(path), "frames": log.frames,
+            "duration_s": float(t[-1] - t[0]) if log.frames else 0.0,
+            "goals_mm": log.goals_mm.tolist(),
+            "last_mode": str(modes[-1]) if log.frames else None,
+            "output_on_frames": int(np.nansum(log["output_on"])),
+        }
+        if wanted:
+            entry["columns"] = {c: [None if isinstance(v, float) and math.isnan(v) else v
+                                    for v in log[c].tolist()] for c in wanted}
+        entries.append(entry)
+        lines.append(f"{path}: {entry['frames']} frames, {entry['duration_s']:.1f} s, "
+                     f"{len(entry['goals_mm'])} goal(s), output on in "
+                     f"{entry['output_on_frames']} frames, last mode {entry['last_mode']}")
+    return CommandResult({"logs": entries}, "\n".join(lines))
+
+
+def _deploy(args: argparse.Namespace) -> CommandResult:
     import time
 
     from hardware.calibration import load_calibration
@@ -247,10 +314,9 @@ def _deploy(args: argparse.Namespace) -> int:
             f"{result['frames']} frames, {result['time_s']:.1f} s, reached "
             f"{result['reached']}, output {'OFF' if result['output_off'] else 'NOT CONFIRMED OFF'}"
             f"; log {result['log_path']}")
-    emit(result, args.json, text)
     if result["reason"] in _SIGNAL_EXIT:
-        return _SIGNAL_EXIT[result["reason"]]
-    return 0 if result["reached"] else 1
+        return CommandResult(result, text, _SIGNAL_EXIT[result["reason"]])
+    return CommandResult(result, text, 0 if result["reached"] else 1)
 
 
 def _reference_points(spec: str) -> list[list[float]]:
@@ -270,7 +336,7 @@ def _reference_points(spec: str) -> list[list[float]]:
     return points
 
 
-def _calibrate(args: argparse.Namespace) -> int:
+def _calibrate(args: argparse.Namespace) -> CommandResult:
     import cv2
     import numpy as np
 
@@ -311,5 +377,4 @@ def _calibrate(args: argparse.Namespace) -> int:
     text = (f"wrote {out}: {len(points)} references, max residual "
             f"{result['max_residual_mm']:.3g} mm, {result['mm_per_pixel']:.4g} mm/px at the "
             f"image centre")
-    emit(result, args.json, text)
-    return 0
+    return CommandResult(result, text)

@@ -1,11 +1,13 @@
 """The end-to-end demo: plan, verify, study, tune, export, then the digital twin.
 
-Every step is a ``softdubins`` command run through the dispatcher
-(:func:`hybrid.cli.main`) with the argument list a user would type, so the report
-can quote the exact commands and this layer never imports ``analysis``.  Each
-step's printed JSON is captured and parsed; its stdout, stderr and log records go
-to ``logs/NN_<step>.txt``.  A failing step is recorded and the demo carries on
+Every step is a ``softdubins`` command run in this process through the dispatcher
+(:func:`hybrid.cli.run_command`) with the argument list a user would type, so the
+report can quote the exact commands and this layer never imports ``analysis``.
+The dispatcher hands back each step's result; its stdout, stderr and log records
+go to ``logs/NN_<step>.txt``.  A failing step is recorded and the demo carries on
 where it can (the twin falls back to the default controller when tuning failed).
+Ctrl-C (and a twin run ended by SIGINT) stops the demo after the running step's
+log is written; the steps not run are marked so, and the report is still written.
 
 Output folder::
 
@@ -27,7 +29,6 @@ import os
 import platform
 import shlex
 import shutil
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -41,10 +42,8 @@ __all__ = ["DemoResult", "Step", "StepResult", "check_out_dir", "demo_steps", "r
 
 _LOG = logging.getLogger(__name__)
 
-Dispatcher = Callable[[Sequence[str]], int]
-
-#: The twin scenarios of paper §V, in the order they run.
-TWIN_SCENARIOS = ("quadrants", "maze", "wind")
+#: ``dispatch(argv) -> (exit code, result)``, as :func:`hybrid.cli.run_command`.
+Dispatcher = Callable[[Sequence[str]], tuple[int, dict[str, Any] | None]]
 
 #: Start and goal of the demo's planning and export checks (R_min units, deg).
 PLAN_START, PLAN_GOAL = "0,0,30", "10,0"
@@ -86,7 +85,7 @@ class StepResult:
     seconds : float
         Wall time, s.
     result : dict or None
-        The command's ``--json`` output.
+        The command's result, as the dispatcher returned it (what ``--json`` prints).
     log : str
         Log file, relative to the demo folder.
     error : str
@@ -176,6 +175,8 @@ def demo_steps(out: str | Path, *, quick: bool = False,
         Controller file for the export check and the twin (default ``out/controller.toml``,
         written by the tune step).
     """
+    from hardware.twin import SCENARIOS
+
     o = Path(out)
     ctrl = str(controller or o / "controller.toml")
     b = _budget(quick)
@@ -199,7 +200,7 @@ def demo_steps(out: str | Path, *, quick: bool = False,
     steps += [Step(f"twin-{s}", ("twin", "--scenario", s, "--controller", ctrl, "--out",
                                  str(o / "twin"), "--json"),
                    f"executor on the digital twin, scenario {s!r} (paper §V)")
-              for s in TWIN_SCENARIOS]
+              for s in SCENARIOS]
     if not quick:
         steps.append(Step("figures", ("figures", "--runs", "300", "--twin-logs",
                                       str(o / "twin"), "--out", str(o / "figures"), "--json"),
@@ -209,25 +210,14 @@ def demo_steps(out: str | Path, *, quick: bool = False,
 
 
 def _dispatcher() -> Dispatcher:
-    from hybrid.cli import main
+    from hybrid.cli import run_command
 
-    return main
+    return run_command
 
 
 def _last_line(text: str) -> str:
     lines = [ln.strip() for ln in text.replace("\r", "\n").splitlines() if ln.strip()]
     return lines[-1] if lines else ""
-
-
-def _parse_json(text: str) -> dict[str, Any] | None:
-    start = text.find("{")
-    if start < 0:
-        return None
-    try:
-        value = json.loads(text[start:])
-    except json.JSONDecodeError:
-        return None
-    return value if isinstance(value, dict) else None
 
 
 def run_step(step: Step, out: str | Path, index: int, *,
@@ -242,14 +232,14 @@ def run_step(step: Step, out: str | Path, index: int, *,
     index : int
         Step number (names the log file).
     dispatcher : callable, optional
-        ``main(argv) -> exit code`` (default :func:`hybrid.cli.main`).
+        ``dispatch(argv) -> (exit code, result)`` (default :func:`hybrid.cli.run_command`).
 
     Raises
     ------
     KeyboardInterrupt
         Re-raised after the log is written when the command was interrupted.
     """
-    main = dispatcher or _dispatcher()
+    dispatch = dispatcher or _dispatcher()
     rel = Path("logs") / f"{index:02d}_{step.name}.txt"
     log_path = Path(out) / rel
     log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -259,10 +249,10 @@ def run_step(step: Step, out: str | Path, index: int, *,
     root = logging.getLogger()
     root.addHandler(handler)
     t0 = time.perf_counter()
-    code = 1
+    code, result = 1, None
     try:
         with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
-            code = _call(main, step.argv)
+            code, result = _call(dispatch, step.argv, stderr)
     except KeyboardInterrupt:
         code = 130
     finally:
@@ -275,23 +265,23 @@ def run_step(step: Step, out: str | Path, index: int, *,
     if code == 130:
         raise KeyboardInterrupt
     error = "" if code == 0 else _last_line(stderr.getvalue())
-    return StepResult(step, code, seconds, _parse_json(stdout.getvalue()), str(rel), error)
+    return StepResult(step, code, seconds, result, str(rel), error)
 
 
-def _call(main: Dispatcher, argv: Sequence[str]) -> int:
-    """Run the dispatcher; usage errors and unexpected exceptions become exit codes."""
+def _call(dispatch: Dispatcher, argv: Sequence[str],
+          stderr: io.StringIO) -> tuple[int, dict[str, Any] | None]:
+    """Run the dispatcher; an unexpected exception (a bug in a command) becomes exit
+    code 1, its traceback and a one-line error recorded in the step's ``stderr``."""
     try:
-        return main(list(argv))
-    except SystemExit as exc:  # argparse usage errors
-        return exc.code if isinstance(exc.code, int) else 2
+        return dispatch(list(argv))
     except KeyboardInterrupt:
         raise
-    except Exception as exc:  # a bug in a command: record it, keep the demo going
+    except Exception as exc:  # record it, keep the demo going
         import traceback
 
-        traceback.print_exc()
-        print(f"softdubins {argv[0]}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 1
+        stderr.write(traceback.format_exc())
+        stderr.write(f"softdubins {argv[0]}: error: {type(exc).__name__}: {exc}\n")
+        return 1, None
 
 
 def _machine() -> dict[str, Any]:
@@ -327,21 +317,9 @@ def _fallback_twin(step: Step) -> Step:
     return Step(step.name, tuple(argv), step.purpose + " (default controller: tuning failed)")
 
 
-def _announce(index: int, total: int, step: Step) -> None:
-    if sys.stderr.isatty():
-        print(f"[{index}/{total}] {step.name:<15} running ...", end="\r", file=sys.stderr,
-              flush=True)
-
-
-def default_progress(index: int, total: int, res: StepResult, elapsed: float) -> None:
-    """Print one line per finished step to stderr (the CLI's progress display)."""
-    print(f"[{index}/{total}] {res.step.name:<15} {res.status:<16} {res.seconds:7.1f} s   "
-          f"(total {elapsed:6.1f} s)" + (f"  {res.error}" if res.error else ""),
-          file=sys.stderr, flush=True)
-
-
 def run_demo(out_dir: str | Path, *, quick: bool = False,
-             progress: Callable[[int, int, StepResult, float], None] | None = default_progress,
+             progress: Callable[[int, int, StepResult, float], None] | None = None,
+             announce: Callable[[int, int, Step], None] | None = None,
              dispatcher: Dispatcher | None = None) -> DemoResult:
     """Run every step into ``out_dir`` and write the report.
 
@@ -352,9 +330,11 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
     quick : bool, optional
         Smaller studies (about a minute on an idle 2-core machine).
     progress : callable, optional
-        ``progress(index, total, step_result, elapsed_s)`` after each step; None: silent.
+        ``progress(index, total, step_result, elapsed_s)`` after each step.
+    announce : callable, optional
+        ``announce(index, total, step)`` before each step that runs.
     dispatcher : callable, optional
-        ``main(argv) -> exit code`` (default :func:`hybrid.cli.main`).
+        ``dispatch(argv) -> (exit code, result)`` (default :func:`hybrid.cli.run_command`).
 
     Returns
     -------
@@ -380,7 +360,8 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
         if step.name == "export" and not ctrl.exists():
             res = StepResult(step, 1, error=f"{ctrl} was not written (tune failed)")
         else:
-            _announce(i, len(steps), step)
+            if announce is not None:
+                announce(i, len(steps), step)
             try:
                 res = run_step(step, out, i, dispatcher=dispatcher)
             except KeyboardInterrupt:

@@ -5,12 +5,11 @@ Matplotlib is imported lazily with the Agg backend; functions return a Figure.
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from hardware.runlog import RunLog
 
 __all__ = ["plot_runs", "save"]
 
@@ -24,14 +23,15 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_runs(logs: Sequence[str | Path], goals_mm: Sequence[tuple[float, float]],
+def plot_runs(logs: Sequence[RunLog], goals_mm: Sequence[tuple[float, float]],
               goal_radius_mm: float, title: str = "") -> Any:
     """Tracked trajectories of executor logs (world frame, mm) with the goals.
 
     Parameters
     ----------
-    logs : sequence of path
-        CSV logs written by :class:`hardware.executor.Executor`.
+    logs : sequence of RunLog
+        Executor logs (:func:`hardware.runlog.read_log`); frames without tracking are
+        gaps.
     goals_mm : sequence of (x, y)
         Waypoints and destination, mm.
     goal_radius_mm : float
@@ -40,8 +40,8 @@ def plot_runs(logs: Sequence[str | Path], goals_mm: Sequence[tuple[float, float]
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 5))
-    for k, path in enumerate(logs):
-        x, y = _logged_positions(path)
+    for k, run in enumerate(logs):
+        x, y = run["x_mm"], run["y_mm"]
         ax.plot(x, y, lw=1.2, label=f"run {k}")
         if x.size:
             ax.plot(x[0], y[0], "ko", ms=4)
@@ -56,15 +56,6 @@ def plot_runs(logs: Sequence[str | Path], goals_mm: Sequence[tuple[float, float]
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
-
-
-def _logged_positions(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Filtered positions (mm) of an executor log; frames without tracking are NaN."""
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    xy = np.array([[float(r["x_mm"] or "nan"), float(r["y_mm"] or "nan")] for r in rows])
-    xy = xy.reshape(-1, 2)
-    return xy[:, 0], xy[:, 1]
 
 
 def save(fig: Any, filename: str | Path) -> Path:

@@ -2,11 +2,20 @@
 
 Each layer (``hybrid``, ``analysis``, ``hardware``) has a ``cli.py`` with a
 ``register(subparsers)`` function, announced in the entry-point group
-``softdubins.commands``.  This module only parses and dispatches, so that no layer
-imports a layer above it, and it imports nothing heavy: each command imports its
-numerical modules when it runs, which keeps start-up fast.
+``softdubins.commands``; it adds its commands with :func:`add_command`.  This
+module only parses, dispatches and prints, so that no layer imports a layer above
+it, and it imports nothing heavy: each command imports its numerical modules when
+it runs, which keeps start-up fast.
 
-Exit codes: 0 success, 1 failure (bad values, failed runs), 2 usage errors.
+A command's handler returns a :class:`CommandResult`: the JSON-able result and its
+human rendering.  The dispatcher prints one or the other (``--json``, added to every
+command here) and turns errors into one line on stderr; :func:`run_command` does the
+same and also hands the result to the caller, so that in-process callers (the demo,
+the figures) never parse printed text.  Handlers write nothing themselves but
+progress lines, through :func:`status`.
+
+Exit codes: 0 success, 1 failure (bad values, failed runs), 2 usage errors,
+130 / 143 interrupted (SIGINT / SIGTERM).
 """
 
 from __future__ import annotations
@@ -17,31 +26,92 @@ import logging
 import math
 import sys
 import textwrap
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from importlib import import_module
 from importlib.metadata import entry_points
 from typing import Any, NoReturn
 
 __all__ = [
+    "CommandResult",
+    "LazyChoices",
     "UsageError",
     "add_command",
-    "add_json_flag",
     "build_parser",
-    "emit",
+    "command_choices",
     "main",
     "parse_floats",
     "register",
+    "run_command",
+    "status",
 ]
 
 #: Layers whose commands are loaded when the package metadata is not installed
 #: (e.g. ``python -m hybrid`` from a source tree).
 _FALLBACK_LAYERS = ("hybrid.cli", "analysis.cli", "hardware.cli")
 
-Handler = Callable[[argparse.Namespace], int]
-
 
 class UsageError(Exception):
     """A command-line argument that cannot be parsed; exits with code 2."""
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """What a command's handler returns; the dispatcher prints it.
+
+    Attributes
+    ----------
+    data : dict
+        The result, JSON-able: printed by ``--json``, returned by :func:`run_command`.
+    text : str
+        The same result for a human (printed without ``--json``).
+    exit_code : int, optional
+        0 success; 1 a failed run (e.g. goal not reached); 130 / 143 interrupted.
+    error : str, optional
+        A one-line error printed to stderr after the result, as
+        ``softdubins COMMAND: error: ERROR``.
+    """
+
+    data: dict[str, Any]
+    text: str
+    exit_code: int = 0
+    error: str = ""
+
+
+Handler = Callable[[argparse.Namespace], CommandResult]
+
+
+class LazyChoices:
+    """The allowed values of an option, loaded when first needed.
+
+    For names defined in a heavy module (e.g. the twin's scenarios): the module is
+    imported when the option is parsed, its help shown or its error written, not
+    when the parser is built.  Give the option a ``metavar`` so that building the
+    parser does not list the values.
+
+    Parameters
+    ----------
+    load : callable
+        Returns the names (e.g. ``lambda: SCENARIOS`` after a local import).
+    """
+
+    def __init__(self, load: Callable[[], Iterable[str]]) -> None:
+        self._load = load
+        self._names: tuple[str, ...] | None = None
+
+    def _get(self) -> tuple[str, ...]:
+        if self._names is None:
+            self._names = tuple(self._load())
+        return self._names
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._get())
+
+    def __contains__(self, value: object) -> bool:
+        return value in self._get()
+
+    def __len__(self) -> int:
+        return len(self._get())
 
 
 def parse_floats(text: str, *, name: str, counts: Sequence[int], degrees: bool = False,
@@ -82,7 +152,7 @@ def parse_floats(text: str, *, name: str, counts: Sequence[int], degrees: bool =
 
 
 def add_command(subparsers: argparse._SubParsersAction, name: str, help_text: str,
-                examples: str) -> argparse.ArgumentParser:
+                examples: str, handler: Handler) -> argparse.ArgumentParser:
     """Add a sub-command whose ``--help`` ends with an ``examples:`` section.
 
     Parameters
@@ -93,24 +163,28 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, help_text: st
         Command name and its one-line description.
     examples : str
         Example command lines, one per line (dedented and indented here).
+    handler : callable
+        ``handler(args) -> CommandResult``; raises :class:`UsageError` for bad values.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The command's parser, for its options (``--json`` is added by the dispatcher).
     """
-    return subparsers.add_parser(
+    parser = subparsers.add_parser(
         name,
         help=help_text,
         description=help_text,
         epilog="examples:\n" + textwrap.indent(textwrap.dedent(examples).strip(), "  "),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    parser.set_defaults(func=handler)
+    return parser
 
 
-def add_json_flag(parser: argparse.ArgumentParser) -> None:
-    """Add the common ``--json`` flag."""
-    parser.add_argument("--json", action="store_true", help="print the result as JSON")
-
-
-def emit(result: dict[str, Any], as_json: bool, text: str) -> None:
-    """Print a command's result: JSON when asked, else the human-readable text."""
-    print(json.dumps(result, indent=2) if as_json else text)
+def status(message: str, *, end: str = "\n") -> None:
+    """Show a progress line on stderr (``end=""`` with a leading ``"\\r"`` redraws it)."""
+    print(message, end=end, file=sys.stderr, flush=True)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -152,25 +226,60 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for registrar in _load_layers():
         registrar(subparsers)
+    for command in subparsers.choices.values():  # the dispatcher prints: its flag
+        command.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
 
 
-def _command_parser(parser: argparse.ArgumentParser,
-                    command: str | None) -> argparse.ArgumentParser:
-    """The sub-command's parser (the top-level one when there is none)."""
+def _commands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
     for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
-            return action.choices[command]
-    return parser
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code."""
+def command_choices(command: str, option: str) -> tuple[str, ...]:
+    """The values a command's option accepts, e.g. ``command_choices("twin", "--scenario")``.
+
+    Returns
+    -------
+    tuple of str
+        Empty when the command is not installed or the option takes any value.
+    """
+    sub = _commands(build_parser()).get(command)
+    for action in [] if sub is None else sub._actions:
+        if option in action.option_strings and action.choices is not None:
+            return tuple(str(c) for c in action.choices)
+    return ()
+
+
+def run_command(argv: Sequence[str] | None = None) -> tuple[int, dict[str, Any] | None]:
+    """Run one command in this process, exactly as on the command line, and return its result.
+
+    The result (or, with ``--json``, its JSON) is printed to stdout and errors are one
+    line on stderr, as for a user; the caller also gets the result itself.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after ``softdubins`` (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    exit_code : int
+        0 success, 1 failure, 2 usage error (also ``--help``: 0), 130 interrupted.
+    result : dict or None
+        The command's result (:attr:`CommandResult.data`), also of a failed run; None
+        when there is none (``--help``, usage errors, errors raised by the command).
+    """
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    if extra:  # name the sub-command in the message, as its own errors do
-        _command_parser(parser, getattr(args, "command", None)).error(
-            f"unrecognized arguments: {' '.join(extra)}")
+    try:
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # name the sub-command in the message, as its own errors do
+            _commands(parser).get(getattr(args, "command", None) or "", parser).error(
+                f"unrecognized arguments: {' '.join(extra)}")
+    except SystemExit as exc:  # --help, or a usage error already written by argparse
+        return (exc.code if isinstance(exc.code, int) else 2), None
     logging.basicConfig(
         level=logging.WARNING - 10 * min(args.verbose, 2),
         format="%(levelname)s %(name)s: %(message)s",
@@ -178,18 +287,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler: Handler | None = getattr(args, "func", None)
     if handler is None:
         parser.print_help()
-        return 2
+        return 2, None
     try:
-        return handler(args)
+        outcome = handler(args)
     except UsageError as exc:
-        print(f"softdubins {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(args.command, exc, 2), None
     except (ValueError, TypeError, OSError, RuntimeError) as exc:
-        print(f"softdubins {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        return _error(args.command, exc, 1), None
     except KeyboardInterrupt:
         print(f"softdubins {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return 130, None
+    print(json.dumps(outcome.data, indent=2) if args.json else outcome.text)
+    if outcome.error:
+        _error(args.command, outcome.error, outcome.exit_code)
+    return outcome.exit_code, outcome.data
+
+
+def _error(command: str, error: object, code: int) -> int:
+    print(f"softdubins {command}: error: {error}", file=sys.stderr)
+    return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    return run_command(argv)[0]
 
 
 if __name__ == "__main__":  # pragma: no cover

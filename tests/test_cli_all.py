@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 
 import pytest
 
-from hybrid.cli import build_parser, main
+import hybrid.cli
+from hybrid.cli import (
+    CommandResult,
+    add_command,
+    build_parser,
+    command_choices,
+    main,
+    run_command,
+)
 
 
 def _subcommands() -> dict[str, argparse.ArgumentParser]:
@@ -82,6 +91,7 @@ BAD_VALUES = [
     ["tune", "--budget", "1"],
     ["figures", "--runs", "0"],
     ["twin", "--scenario", "nowhere"],
+    ["runlog", "some.csv", "--columns", "t,no_such_column"],
     ["calibrate", "--image", "floor.png", "--points", "1,2,3,4", "--out", "cal.toml"],
 ]
 
@@ -118,3 +128,71 @@ def test_console_entry_point_gives_the_same_one_line_error():
                          capture_output=True, text=True, timeout=60)
     assert top.returncode == 2
     assert top.stderr.count("\n") == 1 and "Traceback" not in top.stderr
+
+
+def _toy_layer(subparsers: argparse._SubParsersAction) -> None:
+    def toy(args: argparse.Namespace) -> CommandResult:
+        return CommandResult({"n": args.n}, f"n is {args.n}", args.code,
+                             "it failed" if args.code else "")
+
+    p = add_command(subparsers, "toy", "a test command", "softdubins toy --n 3", toy)
+    p.add_argument("--n", type=int, default=1)
+    p.add_argument("--code", type=int, default=0)
+
+
+def test_the_dispatcher_prints_what_the_handler_returns(monkeypatch, capsys):
+    monkeypatch.setattr(hybrid.cli, "_load_layers", lambda: [_toy_layer])
+    assert run_command(["toy", "--n", "3"]) == (0, {"n": 3})
+    assert capsys.readouterr() == ("n is 3\n", "")
+    assert run_command(["toy", "--n", "4", "--json"]) == (0, {"n": 4})
+    assert json.loads(capsys.readouterr().out) == {"n": 4}
+    # a failed run keeps its result; its error is one line after it
+    assert run_command(["toy", "--code", "1"]) == (1, {"n": 1})
+    out = capsys.readouterr()
+    assert out.out == "n is 1\n" and out.err == "softdubins toy: error: it failed\n"
+    assert run_command(["toy", "--n", "x"]) == (2, None)
+    assert main(["toy", "--help"]) == 0
+
+
+def test_run_command_returns_what_json_prints(capsys):
+    argv = ["plan", "--start", "0,0,30", "--goal", "10,0", "--deg"]
+    code, result = run_command([*argv, "--json"])
+    assert code == 0 and result is not None
+    assert json.loads(capsys.readouterr().out) == result
+    assert run_command(argv) == (0, result)
+    assert capsys.readouterr().out.startswith(f"word      {result['word']}\n")
+
+
+def test_twin_scenarios_come_from_the_twin_module():
+    from hardware.twin import SCENARIOS
+
+    assert command_choices("twin", "--scenario") == tuple(SCENARIOS)
+    assert command_choices("twin", "--seed") == ()
+    assert command_choices("no-such-command", "--scenario") == ()
+
+
+def test_runlog_reads_what_the_executor_writes(tmp_path, capsys):
+    from hardware.runlog import CsvLog
+
+    path = tmp_path / "run.csv"
+    log = CsvLog(path, fsync=False)
+    log.open()
+    for k, mode in enumerate(("S+", "R", "DONE")):
+        log.write({"frame_id": k, "t": 0.5 * k, "x_mm": float("nan") if k == 1 else 10.0 * k,
+                   "goal_index": k // 2, "goal_x_mm": 100.0 * (1 + k // 2), "goal_y_mm": 5.0,
+                   "mode": mode, "output_on": int(k < 2)})
+    log.close()
+    code, result = run_command(["runlog", str(path), "--columns", "t,x_mm,mode"])
+    assert code == 0 and result is not None
+    (entry,) = result["logs"]
+    assert entry["frames"] == 3 and entry["duration_s"] == 1.0
+    assert entry["goals_mm"] == [[100.0, 5.0], [200.0, 5.0]]
+    assert entry["last_mode"] == "DONE" and entry["output_on_frames"] == 2
+    assert entry["columns"] == {"t": [0.0, 0.5, 1.0], "x_mm": [0.0, None, 20.0],
+                                "mode": ["S+", "R", "DONE"]}
+    assert "3 frames" in capsys.readouterr().out
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    code, _, err = _run(["runlog", str(bad)], capsys)
+    assert code == 1
+    _assert_one_line_error(err, "runlog")

@@ -1,57 +1,58 @@
 """The end-to-end demo: what it writes, and how it handles failing and interrupted steps.
 
 The fast tests run the demo's orchestration in this process with a dispatcher that
-answers the expensive commands with stand-ins (a failing verify, an unexpected
-stability result, a real controller file for tune, a small frame log for the twin)
-and the real ``plan`` and ``simulate``.  The slow test runs ``softdubins demo
+answers the expensive commands with stand-in results (a failing verify, an
+unexpected stability result, a real controller file for tune, a small frame log for
+the twin) and runs the real ``plan`` and ``simulate``.  The slow test runs ``softdubins demo
 --quick`` as a user would, in a subprocess, and checks every file it wrote.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import re
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from hardware.demo import TWIN_SCENARIOS, check_out_dir, demo_steps, run_demo
-from hybrid.cli import main as real_main
+from hardware.demo import check_out_dir, demo_steps, run_demo
+from hardware.runlog import CsvLog, read_log
+from hardware.twin import SCENARIOS
+from hybrid.cli import run_command
 from hybrid.controller import load_controller, paper_controller, save_controller
 
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
-LOG_COLUMNS = ("frame_id", "t", "x_mm", "y_mm", "theta", "v", "v_t", "goal_index",
-               "goal_x_mm", "goal_y_mm", "mode")
+Reply = tuple[int, dict[str, Any] | None]
 
 
 def _option(argv: Sequence[str], name: str) -> str:
     return argv[list(argv).index(name) + 1]
 
 
-def _fake_twin(argv: Sequence[str]) -> int:
+def _fake_twin(argv: Sequence[str]) -> Reply:
     scenario, out = _option(argv, "--scenario"), Path(_option(argv, "--out"))
-    out.mkdir(parents=True, exist_ok=True)
-    with (out / f"{scenario}_0.csv").open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(LOG_COLUMNS)
-        for k in range(5):
-            writer.writerow([k, k / 15, 10.0 * k, 0.0, 0.0, 0.0, 0.1, 0, 180.0, 0.0, "S+"])
-    print(json.dumps({"scenario": scenario, "reached": True, "time": 0.3, "frames": 5,
-                      "max_tracking_error_mm": 0.1, "reasons": ["done"], "output_off": True,
-                      "controller_given": "--controller" in argv}))
-    return 0
+    log = CsvLog(out / f"{scenario}_0.csv", fsync=False)
+    log.open()
+    for k in range(5):
+        log.write({"frame_id": k, "t": k / 15, "x_mm": 10.0 * k, "y_mm": 0.0, "theta": 0.0,
+                   "v": 0.0, "v_t": 0.1, "goal_index": 0, "goal_x_mm": 180.0, "goal_y_mm": 0.0,
+                   "mode": "S+"})
+    log.close()
+    return 0, {"scenario": scenario, "reached": True, "time": 0.3, "frames": 5,
+               "max_tracking_error_mm": 0.1, "reasons": ["done"], "output_off": True,
+               "controller_given": "--controller" in argv}
 
 
 def _dispatcher(calls: list[list[str]], *, fail: Sequence[str] = (),
-                interrupt: str | None = None) -> Callable[[Sequence[str]], int]:
+                interrupt: str | None = None) -> Callable[[Sequence[str]], Reply]:
     """Real plan/simulate, stand-ins for the rest; ``fail``: commands that exit 1."""
 
-    def dispatch(argv: Sequence[str]) -> int:
+    def dispatch(argv: Sequence[str]) -> Reply:
         calls.append(list(argv))
         command = argv[0]
         if command == interrupt:
@@ -59,18 +60,16 @@ def _dispatcher(calls: list[list[str]], *, fail: Sequence[str] = (),
         if command in fail:
             print("noise before the error", file=sys.stderr)
             print(f"softdubins {command}: error: stand-in failure", file=sys.stderr)
-            return 1
+            return 1, None
         if command in ("plan", "simulate"):
-            return real_main([*argv, "--runs", "20"] if command == "simulate" else list(argv))
+            return run_command([*argv, "--runs", "20"] if command == "simulate" else list(argv))
         if command == "tune":
             path = save_controller(paper_controller(layout="rsminus", name="stand-in"),
                                    _option(argv, "--out"))
-            print(json.dumps({"content_hash": load_controller(path).content_hash}))
-            return 0
+            return 0, {"content_hash": load_controller(path).content_hash}
         if command == "twin":
             return _fake_twin(argv)
-        print(json.dumps({"unexpected": "shape"}))  # verify, stability
-        return 0
+        return 0, {"unexpected": "shape"}  # verify, stability
 
     return dispatch
 
@@ -117,9 +116,9 @@ def test_without_a_tuned_controller_export_fails_and_the_twin_uses_the_default(t
     assert status["tune"].startswith("FAILED") and status["export"].startswith("FAILED")
     assert "simulate" not in [c[0] for c in calls]
     twins = [c for c in calls if c[0] == "twin"]
-    assert len(twins) == len(TWIN_SCENARIOS)
+    assert len(twins) == len(SCENARIOS)
     assert all("--controller" not in c for c in twins)
-    assert all(status[f"twin-{s}"] == "ok" for s in TWIN_SCENARIOS)
+    assert all(status[f"twin-{s}"] == "ok" for s in SCENARIOS)
 
 
 def test_ctrl_c_stops_the_demo_and_the_report_says_what_did_not_run(tmp_path):
@@ -163,7 +162,6 @@ def test_the_report_quotes_commands_that_parse(tmp_path):
 
 @pytest.mark.slow
 def test_quick_demo_as_a_user_runs_it(tmp_path):
-    pd = pytest.importorskip("pandas")
     out = tmp_path / "demo"
     proc = subprocess.run([sys.executable, "-m", "hybrid", "demo", "--quick", "--out", str(out)],
                           capture_output=True, text=True, timeout=900)
@@ -182,11 +180,11 @@ def test_quick_demo_as_a_user_runs_it(tmp_path):
     tune = next(s for s in summary["steps"] if s["name"] == "tune")
     assert ctrl.content_hash == tune["result"]["content_hash"]
     logs = sorted((out / "twin").glob("*.csv"))
-    assert {p.name.split("_")[0] for p in logs} == set(TWIN_SCENARIOS)
+    assert {p.name.split("_")[0] for p in logs} == set(SCENARIOS)
     for path in logs:
-        frame = pd.read_csv(path)
-        assert len(frame) > 10
-        assert {"t", "x_mm", "y_mm", "mode", "output_on"} <= set(frame.columns)
+        run = read_log(path)
+        assert run.frames > 10
+        assert run["mode"][0] in ("S+", "S-", "R") and run["output_on"].max() == 1
     pngs = sorted(out.rglob("*.png"))
     assert len(pngs) >= 8
     for png in pngs:
@@ -207,3 +205,16 @@ def test_the_demo_and_the_figures_keep_the_layers_apart():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=60)
     assert out.stdout.strip() == "[] []"
+
+
+def test_figure_10_reads_the_twin_logs_through_the_dispatcher(tmp_path):
+    from analysis.paper_figures import _fig10, _Writer
+
+    twin = tmp_path / "twin"
+    for scenario in SCENARIOS:
+        _fake_twin(["twin", "--scenario", scenario, "--out", str(twin)])
+    write = _Writer(tmp_path / "figs", None)
+    assert _fig10(write, twin, None, goal_radius_mm=7.5) == ""
+    (item,) = write.files
+    assert item.name == "fig10_twin" and Path(item.path).stat().st_size > 5000
+    assert "logs read as found" in item.assumptions
