@@ -444,7 +444,7 @@ def plot_threshold_schedules(schedules: Sequence[tuple[str, Any]], *,
     Parameters
     ----------
     schedules : sequence of (label, schedule)
-        ``schedule(s_ratio) -> v_t`` in rad (e.g. :class:`hybrid.guards.PowerSchedule`).
+        ``schedule(s_ratio) -> v_t`` in rad (e.g. :class:`hybrid.schedules.PowerSchedule`).
     resolution : int, optional
         Points on s/s0 in [0, 1].
     """

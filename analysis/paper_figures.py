@@ -5,20 +5,22 @@
 Fig. 10), each with the assumptions it used printed under its axes, and returns
 what it wrote.  The computations are the planner's closed forms
 (:mod:`hybrid.planner`), the landscape (:mod:`analysis.landscape`), the threshold
-schedules (:mod:`hybrid.guards`) and the Monte Carlo study
+schedules (:mod:`hybrid.schedules`) and the Monte Carlo study
 (:mod:`analysis.stability`); the plotting is :mod:`analysis.figures`.
 
-Figure 10 needs bench runs.  This layer does not import the hardware layer: the
-twin runs are either read from existing executor logs (``twin_logs``, e.g. a demo
-folder's ``twin/``) or produced by running the ``softdubins twin`` command through
-the dispatcher, exactly as a user would; if that command is not installed, the
-figure is skipped with a note.
+Figure 10 needs bench runs.  This layer does not import the hardware layer, so it
+asks the hardware layer's commands through the dispatcher
+(:func:`hybrid.cli.run_command`), exactly as a user would: the scenario names are
+the choices of ``softdubins twin --scenario``; missing scenarios are run with
+``softdubins twin``; the executor logs (existing ones in ``twin_logs``, e.g. a demo
+folder's ``twin/``, and those just written) are read with ``softdubins runlog``,
+the hardware layer's one reader of its log format.  If those commands are not
+installed, the figure is skipped with a note.
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
 import io
 import logging
 import math
@@ -45,15 +47,12 @@ from analysis.figures import (
 )
 from hybrid.controller import Controller, paper_controller
 from hybrid.geometry import Pose
-from hybrid.guards import PAPER_SCHEDULE
 from hybrid.planner import plan
+from hybrid.schedules import PAPER_SCHEDULE
 
-__all__ = ["FigureFile", "FiguresResult", "make_figures", "read_frame_log"]
+__all__ = ["FigureFile", "FiguresResult", "make_figures"]
 
 _LOG = logging.getLogger(__name__)
-
-#: The twin scenarios of paper §V (Fig. 10), in panel order.
-TWIN_SCENARIOS = ("quadrants", "maze", "wind")
 
 _MODEL = ("model: R_min = 1, world frame x right / y up, θ CCW; modes S+ u1 = 0.37, "
           "S- u1 = -0.41, R u1 = 0.37 with yaw rate -0.37 rad/s (clockwise), paper eq. 16-18")
@@ -225,69 +224,65 @@ def _fig8_9(write: _Writer, controller: Controller, runs: int, seed: int, worker
           "Paper Fig. 9(c)", caption)
 
 
-def read_frame_log(path: str | Path) -> dict[str, Any]:
-    """The columns of an executor frame log (CSV) that Fig. 10 uses, as arrays.
+#: Columns of the executor logs that Fig. 10 draws (world frame, mm, rad, s).
+_FIG10_COLUMNS = ("t", "x_mm", "y_mm", "theta", "v", "v_t")
 
-    Parameters
-    ----------
-    path : str or Path
-        A CSV log with the columns ``t, x_mm, y_mm, theta, v, v_t, goal_index,
-        goal_x_mm, goal_y_mm`` (world frame, mm, rad, s).
 
-    Returns
-    -------
-    dict
-        Arrays ``"t"``, ``"x_mm"``, ``"y_mm"``, ``"theta"``, ``"v"``, ``"v_t"`` and
-        ``"goals_mm"`` (the goals in the order they were pursued).
+def _dispatch(argv: list[str]) -> tuple[int, dict[str, Any] | None]:
+    """Run a command through the dispatcher; its printed output goes to the debug log."""
+    from hybrid.cli import run_command
+
+    sink = io.StringIO()
+    with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+        code, result = run_command(argv)
+    _LOG.debug("softdubins %s: exit %d\n%s", " ".join(argv), code, sink.getvalue())
+    return code, result
+
+
+def _read_logs(paths: list[Path]) -> list[dict[str, Any]]:
+    """Fig. 10's columns of executor logs, as arrays, plus ``"goals_mm"`` (in the order
+    pursued), read by ``softdubins runlog``.
 
     Raises
     ------
     ValueError
-        A column is missing or the log has no rows.
+        A file is not an executor log, or it has no rows.
     """
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    names = ("t", "x_mm", "y_mm", "theta", "v", "v_t", "goal_index", "goal_x_mm", "goal_y_mm")
-    if not rows or any(n not in rows[0] for n in names):
-        raise ValueError(f"{str(path)!r} is not an executor log with rows and the columns "
-                         f"{', '.join(names)}")
-
-    def col(name: str) -> np.ndarray:
-        return np.array([float(r[name]) if r[name] not in ("", "nan") else math.nan
-                         for r in rows])
-
-    out = {n: col(n) for n in ("t", "x_mm", "y_mm", "theta", "v", "v_t")}
-    goals: dict[int, tuple[float, float]] = {}
-    for r in rows:
-        if r["goal_index"] not in ("", "nan"):
-            goals.setdefault(int(float(r["goal_index"])),
-                             (float(r["goal_x_mm"]), float(r["goal_y_mm"])))
-    out["goals_mm"] = np.array([goals[k] for k in sorted(goals)])
-    return out
+    if not paths:
+        return []
+    code, result = _dispatch(["runlog", *map(str, paths), "--columns", ",".join(_FIG10_COLUMNS)])
+    if code != 0 or result is None:
+        raise ValueError(f"cannot read the executor logs {', '.join(map(str, paths))} "
+                         f"('softdubins runlog' exit {code})")
+    runs = []
+    for entry in result["logs"]:
+        if not entry["frames"]:
+            raise ValueError(f"executor log {entry['path']!r} has no rows")
+        run = {c: np.array(entry["columns"][c], dtype=float) for c in _FIG10_COLUMNS}
+        run["goals_mm"] = np.array(entry["goals_mm"], dtype=float).reshape(-1, 2)
+        runs.append(run)
+    return runs
 
 
 def _twin_logs(folder: Path, controller_file: str | None
                ) -> tuple[dict[str, list[Path]], list[str], str]:
     """Logs of each scenario in ``folder``; runs ``softdubins twin`` for missing ones.
 
-    Returns the logs, the scenarios that were run here, and why none could be run.
+    Returns the logs (scenarios in the twin's order), the scenarios that were run
+    here, and why none could be run.
     """
-    from hybrid.cli import main
+    from hybrid.cli import command_choices
 
-    logs = {s: sorted(folder.glob(f"{s}_*.csv")) for s in TWIN_SCENARIOS}
+    scenarios = command_choices("twin", "--scenario")
+    if not scenarios:
+        return {}, [], "the 'twin' command is not available (hardware layer not installed)"
+    logs = {s: sorted(folder.glob(f"{s}_*.csv")) for s in scenarios}
     ran = []
-    for scenario in (s for s in TWIN_SCENARIOS if not logs[s]):
-        argv = ["twin", "--scenario", scenario, "--out", str(folder), "--json"]
+    for scenario in (s for s in scenarios if not logs[s]):
+        argv = ["twin", "--scenario", scenario, "--out", str(folder)]
         if controller_file:
             argv += ["--controller", controller_file]
-        sink = io.StringIO()
-        try:
-            with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-                code = main(argv)
-        except SystemExit as exc:  # the command is not installed (argparse exit 2)
-            code = exc.code if isinstance(exc.code, int) else 2
-        if code == 2:
-            return {}, [], "the 'twin' command is not available (hardware layer not installed)"
+        code, _ = _dispatch(argv)
         _LOG.info("softdubins %s: exit %d", " ".join(argv), code)
         logs[scenario] = sorted(folder.glob(f"{scenario}_*.csv"))
         ran.append(scenario)
@@ -304,10 +299,9 @@ def _fig10(write: _Writer, folder: Path, controller_file: str | None,
     if why:
         return f"Fig. 10: {why}"
     runs = []
-    for scenario in TWIN_SCENARIOS:
-        for k, path in enumerate(logs[scenario]):
-            data = read_frame_log(path)
-            letters = _FIG10_PANELS[scenario]
+    for scenario, paths in logs.items():
+        for k, data in enumerate(_read_logs(paths)):
+            letters = _FIG10_PANELS.get(scenario, "")
             panel = letters[k] if k < len(letters) else "-"
             data["title"] = (f"({panel}) {scenario}, start heading "
                              f"{math.degrees(data['theta'][0]):.0f}°"
@@ -322,7 +316,7 @@ def _fig10(write: _Writer, folder: Path, controller_file: str | None,
     name = controller_file or "the twin's default (paper modes and schedule, rsminus layout)"
     source = (f"runs made here with controller {name}" if ran else
               "logs read as found (controller: the one that wrote them)")
-    if ran and len(ran) < len(TWIN_SCENARIOS):
+    if ran and len(ran) < len(logs):
         source = f"{', '.join(ran)} run here with controller {name}; other logs read as found"
     write(fig, "fig10_twin", "Paper Fig. 10 (digital twin)",
           f"Tracked poses from the executor's frame logs in {folder}: {source}. World frame, mm; "

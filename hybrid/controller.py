@@ -21,7 +21,7 @@ File format (schema version 1)::
     u2 = 0.0                       # rad/s, world frame (negative = clockwise)
     frequency_hz = 30.0            # drive frequency that selects this motion
 
-    [schedule]                     # see hybrid.guards.PowerSchedule / KnotSchedule
+    [schedule]                     # see hybrid.schedules.PowerSchedule / KnotSchedule
     kind = "power"
     far = 0.1
     ...
@@ -68,16 +68,9 @@ import tomli_w
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid.automaton import DONE, SAFE, Automaton, Observation, observe
-from hybrid.guards import (
-    LAYOUTS,
-    PAPER_SCHEDULE,
-    Layout,
-    PartitionError,
-    Schedule,
-    layout_from_dict,
-    schedule_from_dict,
-)
+from hybrid.guards import LAYOUTS, Layout, PartitionError, layout_from_dict
 from hybrid.modes import PAPER_MODES, Mode
+from hybrid.schedules import PAPER_SCHEDULE, Schedule, schedule_from_dict
 
 __all__ = [
     "DEFAULT_FREQUENCIES_HZ",

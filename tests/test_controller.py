@@ -25,8 +25,9 @@ from hybrid.controller import (
     paper_controller,
     save_controller,
 )
-from hybrid.guards import LAYOUTS, PAPER_SCHEDULE, KnotSchedule, PowerSchedule
+from hybrid.guards import LAYOUTS
 from hybrid.modes import PAPER_MODES
+from hybrid.schedules import PAPER_SCHEDULE, KnotSchedule, PowerSchedule
 
 
 def test_paper_controller_defaults() -> None:
