@@ -40,7 +40,9 @@ from analysis.tuning_space import (
     campaign_rows,
     objective_value,
 )
+from hybrid.checks import none_if_nan
 from hybrid.controller import Controller
+from hybrid.robot import Robot
 
 __all__ = ["QUADRANT_ROLE", "Comparison", "compare"]
 
@@ -142,8 +144,8 @@ def _fmt(x: float | None) -> str:
 
 def _cell(row: RateRow) -> dict[str, Any]:
     return {"reach_rate": row.reach_rate, "ci": list(row.ci), "runs": row.runs,
-            "mean_time": row.mean_time if math.isfinite(row.mean_time) else None,
-            "mean_switches": row.mean_switches if math.isfinite(row.mean_switches) else None}
+            "mean_time": none_if_nan(row.mean_time),
+            "mean_switches": none_if_nan(row.mean_switches)}
 
 
 def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
@@ -151,7 +153,7 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
             cases: Sequence[RobustnessCase] = ROBUSTNESS_CASES,
             scenario: Scenario = PAPER_SCENARIO,
             conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS,
-            quadrants: Sequence[Scenario] = QUADRANT_SCENARIOS,
+            quadrants: Sequence[Scenario] = QUADRANT_SCENARIOS, robot: Robot | None = None,
             workers: int = 1) -> Comparison:
     """Held-out noise study, robustness cases and quadrant starts of several controllers.
 
@@ -171,16 +173,18 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
     quadrants : sequence of Scenario, optional
         Extra starts, each run under the robustness noise (default
         :data:`analysis.tuning_space.QUADRANT_SCENARIOS`; empty for none).
+    robot : Robot, optional
+        The robot every controller is compared on (default: each one's nominal robot).
     workers : int, optional
         Processes.
     """
     start = time.perf_counter()
-    studies = tuple(run_stability(c, scenario=scenario, conditions=conditions, runs=runs,
-                                  seed=seed, role=HELD_OUT, workers=workers)
+    studies = tuple(run_stability(c, robot=robot, scenario=scenario, conditions=conditions,
+                                  runs=runs, seed=seed, role=HELD_OUT, workers=workers)
                     for _, c in controllers)
     robust = run_robustness([c for _, c in controllers], cases=cases, runs=robustness_runs,
-                            seed=seed, scenario=scenario, workers=workers)
-    quad = tuple(_quadrant_rows(c, tuple(quadrants), robustness_runs, seed)
+                            seed=seed, scenario=scenario, robot=robot, workers=workers)
+    quad = tuple(_quadrant_rows(c, tuple(quadrants), robustness_runs, seed, robot)
                  for _, c in controllers)
     objectives = tuple(objective_value([r.reached for r in s.rows], runs,
                                        [r.mean_time for r in s.rows],
@@ -193,14 +197,14 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
 
 
 def _quadrant_rows(ctrl: Controller, scenarios: tuple[Scenario, ...], runs: int,
-                   seed: int) -> tuple[RateRow, ...]:
+                   seed: int, robot: Robot | None) -> tuple[RateRow, ...]:
     """Reach rates of ``ctrl`` from each start under the robustness noise (one time loop).
 
     Start j uses seed ``condition_seed(seed, QUADRANT_ROLE, j)``; the starts must share
-    goal, integrator and time limit (checked by :class:`EvaluationSpec`).
+    goal and time limit (checked by :class:`EvaluationSpec`).
     """
     if not scenarios:
         return ()
     spec = EvaluationSpec.make(seed, runs=runs, role=QUADRANT_ROLE, scenarios=scenarios,
-                               conditions=(ROBUSTNESS_NOISE,))
+                               conditions=(ROBUSTNESS_NOISE,), robot=robot)
     return campaign_rows(ctrl, spec)

@@ -17,7 +17,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from analysis.stability import RateRow, Scenario
+from analysis.stability import RateRow, Scenario, study_robot
 from hybrid.controller import Controller, save_controller
 
 if TYPE_CHECKING:
@@ -92,6 +92,7 @@ def tuned_controller(result: TuningResult, comparison: Comparison | None = None,
     """
     index = comparison.names.index("tuned") if comparison is not None else -1
     scen = result.spec.scenario
+    robot = study_robot(result.best.controller, result.spec.robot)
     versions = package_versions()
     evidence: list[dict[str, Any]] = [{
         "metric": "tuning_objective_train", "value": result.best.objective,
@@ -108,7 +109,7 @@ def tuned_controller(result: TuningResult, comparison: Comparison | None = None,
                        "train_runs_per_start": float(result.spec.runs),
                        "train_starts": _starts_text(result.spec.scenarios),
                        "train_goal": ",".join(f"{v:g}" for v in scen.goal),
-                       "train_integrator": scen.integrator,
+                       "train_integrator": robot.integrator,
                        "train_time_limit": scen.limit,
                        "train_conditions": ",".join(c.label for c in result.spec.conditions),
                        **versions}}]
@@ -121,7 +122,7 @@ def tuned_controller(result: TuningResult, comparison: Comparison | None = None,
         study = comparison.stability[index]
         for row in study.rows:
             evidence.append(_rate_evidence(row, source, {
-                "role": "held_out", "integrator": scen.integrator,
+                "role": "held_out", "integrator": robot.integrator,
                 "start": list(scen.start), "goal": list(scen.goal),
                 "time_limit": scen.limit}))
         for case, row in zip(comparison.cases, comparison.robustness[index], strict=True):
@@ -133,7 +134,7 @@ def tuned_controller(result: TuningResult, comparison: Comparison | None = None,
                               strict=True):
                 evidence.append(_rate_evidence(row, source, {
                     "role": "quadrant", "start": list(q.start), "goal": list(q.goal),
-                    "time_limit": q.limit, "integrator": q.integrator}))
+                    "time_limit": q.limit, "integrator": robot.integrator}))
     evidence.append(verification or verification_evidence(None))
     p = result.best.candidate.to_dict()
     return result.best.controller.replace(name="tuned", description=(

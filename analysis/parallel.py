@@ -12,6 +12,8 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
+from hybrid.checks import check_int
+
 __all__ = ["check_workers", "mapper"]
 
 T = TypeVar("T")
@@ -20,9 +22,7 @@ R = TypeVar("R")
 
 def check_workers(workers: Any) -> int:
     """Validate a worker count (an integer ≥ 1); returns it."""
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    return workers
+    return check_int("workers", workers, 1)
 
 
 @contextmanager

@@ -1,24 +1,19 @@
-"""Robustness beyond the paper: model mismatch, camera latency and wind kicks.
+"""Robustness beyond the paper: model mismatch, actuation latency and wind kicks.
 
-Every case runs the controller in :data:`analysis.stability.PAPER_SCENARIO` under a
-base noise (:data:`ROBUSTNESS_NOISE`, Gaussian 0.02) plus one perturbation:
+Every case runs the controller in :data:`analysis.stability.PAPER_SCENARIO` on a
+perturbed *robot* (:class:`hybrid.robot.Robot`; the controller is unchanged, it only
+sees the observation) under a base process noise (:data:`ROBUSTNESS_NOISE`,
+Gaussian 0.02):
 
-* **Model mismatch** — the law is unchanged (it only sees the observation), the
-  plant moves differently.  ``speed ×f``: every mode's u1 and u2 scaled by f (same
-  turning radius, faster or slower robot).  ``R_min ×f``: the R mode's yaw rate
-  divided by f, so the right arc's radius is f·R_min while the straight speeds are
-  as modelled.  Implemented as a plant controller (:func:`mismatched_plant`) whose
-  modes carry the true velocities, passed to :func:`hybrid.simulate.simulate`;
-  the time limit stays the nominal one.
-* **Camera latency** of L frames — the controller sees the pose of L samples ago
-  (the start pose before the first L samples) and declares DONE on that delayed
-  observation, as the bench would.  :func:`hybrid.simulate.simulate` has no delay
-  hook, so :func:`analysis.batchsim.simulate_groups` runs the same sampled-data
-  loop with a pose buffer and the same counter-based noise (with L = 0 it
-  reproduces :func:`~hybrid.simulate.simulate` run by run; with L > 0 it shares
-  the noise of the undelayed campaign).
-* **Wind** — pose kicks (:class:`hybrid.simulate.Kick`) at fixed times, the same for
-  every run (the paper's air blower, §V-C).
+* **Model mismatch** — ``speed ×f``: every motion's u1 and u2 scaled by f (same
+  turning radius, faster or slower robot).  ``R_min ×f``: every yaw rate divided by
+  f, so the right arc's radius is f·R_min while the straight speeds are as modelled
+  (:meth:`hybrid.robot.Robot.scaled`).  The time limit stays the nominal one.
+* **Latency** of L samples — the robot executes the command chosen L samples
+  earlier and stands still until its first command arrives (the robot's
+  ``latency_frames``).
+* **Wind** — pose kicks (:class:`hybrid.robot.Kick`) at fixed times, the same for
+  every run (the paper's air blower, §V-C), as the robot's disturbance.
 
 All cases of one study use the same noise seed (common random numbers across cases
 and across controllers).
@@ -27,12 +22,10 @@ and across controllers).
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
-from analysis.batchsim import NoiseGroup, simulate_groups
 from analysis.parallel import check_workers, mapper
 from analysis.stability import (
     PAPER_SCENARIO,
@@ -41,17 +34,20 @@ from analysis.stability import (
     Scenario,
     condition_seed,
     rate_row,
+    run_condition,
+    study_robot,
 )
-from hybrid.controller import Controller, ModeSpec, controller_from_dict
+from hybrid.checks import check_int
+from hybrid.controller import Controller
 from hybrid.geometry import check_finite
-from hybrid.simulate import Kick, simulate
+from hybrid.robot import Disturbance, Kick, Robot
 
 __all__ = [
     "ROBUSTNESS",
     "ROBUSTNESS_CASES",
     "ROBUSTNESS_NOISE",
     "RobustnessCase",
-    "mismatched_plant",
+    "case_robot",
     "run_case",
     "run_robustness",
 ]
@@ -122,36 +118,28 @@ ROBUSTNESS_CASES: Final = (
 )
 
 
-def mismatched_plant(controller: Controller, *, speed: float = 1.0,
-                     rmin: float = 1.0) -> Controller:
-    """The controller with the plant's true mode velocities (the law is unchanged).
-
-    Parameters
-    ----------
-    controller : Controller
-        The nominal controller.
-    speed : float, optional
-        Factor on every mode's u1 and u2 (> 0).
-    rmin : float, optional
-        Factor on the turning radius of every turning mode: u2 divided by it (> 0).
-    """
-    for name, value in (("speed", speed), ("rmin", rmin)):
-        if not (math.isfinite(value) and value > 0.0):
-            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    modes = {n: ModeSpec(n, m.u1 * speed, m.u2 * speed / rmin, m.frequency_hz)
-             for n, m in controller.modes.items()}
-    return controller.replace(modes=modes, name=f"{controller.name}-plant")
+def case_robot(robot: Robot, case: RobustnessCase) -> Robot:
+    """The robot of one case: ``robot`` perturbed as ``case`` says."""
+    if case.kind == "speed":
+        return robot.scaled(speed=case.value)
+    if case.kind == "rmin":
+        return robot.scaled(rmin=case.value)
+    if case.kind == "latency":
+        return robot.replace(latency_frames=int(case.value))
+    if case.kind == "wind":
+        return robot.replace(disturbance=Disturbance(kicks=case.kicks))
+    return robot
 
 
 def run_case(controller: Controller, case: RobustnessCase, *, runs: int, seed: int,
-             scenario: Scenario = PAPER_SCENARIO,
-             noise: NoiseCondition = ROBUSTNESS_NOISE) -> RateRow:
+             scenario: Scenario = PAPER_SCENARIO, noise: NoiseCondition = ROBUSTNESS_NOISE,
+             robot: Robot | None = None) -> RateRow:
     """Reach statistics of ``controller`` under one robustness case.
 
     Parameters
     ----------
     controller : Controller
-        The nominal controller.
+        The controller.
     case : RobustnessCase
         The perturbation.
     runs : int
@@ -159,42 +147,30 @@ def run_case(controller: Controller, case: RobustnessCase, *, runs: int, seed: i
     seed : int
         Integer noise seed (use the same for every case and controller: CRN).
     scenario : Scenario, optional
-        Start, goal, integrator, time limit.
+        Start, goal, time limit.
     noise : NoiseCondition, optional
-        Base noise.
+        Base process noise.
+    robot : Robot, optional
+        The unperturbed robot (default: the controller's nominal robot).
     """
-    plant = controller
-    if case.kind == "speed":
-        plant = mismatched_plant(controller, speed=case.value)
-    elif case.kind == "rmin":
-        plant = mismatched_plant(controller, rmin=case.value)
-    if case.kind == "latency":
-        result = simulate_groups(plant, scenario.start, scenario.goal,
-                                 [NoiseGroup(noise.noise, noise.amplitude, seed)], runs=runs,
-                                 time_limit=scenario.limit, latency=int(case.value),
-                                 integrator=scenario.integrator)[0]
-    else:
-        result = simulate(plant, scenario.start, scenario.goal, runs=runs,
-                          noise=noise.noise, amplitude=noise.amplitude,  # type: ignore[arg-type]
-                          seed=seed, integrator=scenario.integrator,  # type: ignore[arg-type]
-                          time_limit=scenario.limit, kicks=case.kicks)
+    base = case_robot(study_robot(controller, robot), case)
+    result = run_condition(controller, scenario, noise, runs, seed, robot=base)
     return rate_row(result, noise, seed, case.name)
 
 
-def _case_job(job: tuple[dict[str, Any], RobustnessCase, int, int, Scenario, NoiseCondition]
-              ) -> RateRow:
-    """Pure worker: (controller data, case, runs, seed, scenario, noise) -> RateRow."""
-    data, case, runs, seed, scenario, noise = job
-    row = run_case(controller_from_dict(data), case, runs=runs, seed=seed, scenario=scenario,
-                   noise=noise)
-    _LOG.info("%s %s: reach %.4f", data.get("name"), case.name, row.reach_rate)
+def _case_job(job: tuple[Controller, Robot | None, RobustnessCase, int, int, Scenario,
+                         NoiseCondition]) -> RateRow:
+    """Pure worker: (controller, robot, case, runs, seed, scenario, noise) -> RateRow."""
+    ctrl, robot, case, runs, seed, scenario, noise = job
+    row = run_case(ctrl, case, runs=runs, seed=seed, scenario=scenario, noise=noise, robot=robot)
+    _LOG.info("%s %s: reach %.4f", ctrl.name, case.name, row.reach_rate)
     return row
 
 
 def run_robustness(controllers: Sequence[Controller], *,
                    cases: Sequence[RobustnessCase] = ROBUSTNESS_CASES, runs: int = 2000,
                    seed: int = 0, scenario: Scenario = PAPER_SCENARIO,
-                   noise: NoiseCondition = ROBUSTNESS_NOISE,
+                   noise: NoiseCondition = ROBUSTNESS_NOISE, robot: Robot | None = None,
                    workers: int = 1) -> list[list[RateRow]]:
     """Every case for every controller, with common random numbers.
 
@@ -210,6 +186,8 @@ def run_robustness(controllers: Sequence[Controller], *,
         Study seed; every case uses ``condition_seed(seed, ROBUSTNESS, 0)``.
     scenario, noise : optional
         Scenario and base noise.
+    robot : Robot, optional
+        The unperturbed robot (default: each controller's nominal robot).
     workers : int, optional
         Processes.
 
@@ -219,10 +197,9 @@ def run_robustness(controllers: Sequence[Controller], *,
         ``rows[i][j]``: controller i, case j.
     """
     check_workers(workers)
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    check_int("runs", runs, 1)
     case_seed = condition_seed(seed, ROBUSTNESS, 0)
-    jobs = [(c.to_dict(), case, runs, case_seed, scenario, noise)
+    jobs = [(c, robot, case, runs, case_seed, scenario, noise)
             for c in controllers for case in cases]
     with mapper(min(workers, max(len(jobs), 1))) as pmap:
         flat = pmap(_case_job, jobs)

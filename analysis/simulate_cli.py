@@ -12,12 +12,13 @@ import math
 from typing import Any
 
 from hybrid.cli import CommandResult, UsageError, add_command, parse_floats
+from hybrid.robot_cli import DEFAULT_NOISE, add_robot_option, robot_from_args
 
 __all__ = ["JSON_KEYS", "LAYOUT_NAMES", "register"]
 
 #: Keys of ``simulate --json``.
 JSON_KEYS = ("runs", "reach_rate", "reach_rate_ci", "mean_time", "mean_switches", "layout",
-             "goal_radius", "time_limit")
+             "goal_radius", "time_limit", "robot")
 
 #: Built-in guard layouts (hybrid.guards.LAYOUTS; listed here to keep start-up light).
 LAYOUT_NAMES = ("paper", "rsminus", "forward")
@@ -31,6 +32,7 @@ softdubins simulate --start 0,0,0.5236 --goal 10,0 --runs 5000 --amplitude 0.02 
 softdubins simulate --start 0,0,-45 --deg --goal 10,0 --layout rsminus --plot fig8.png
 softdubins simulate --start 0,0,0 --goal 10,0 --waypoints "3,3;6,-3" --noise uniform
 softdubins simulate --start 0,0,0.5236 --goal 10,0 --controller ctrl.toml --seed 7
+softdubins simulate --start 0,0,30 --deg --goal 10,0 --robot slow.toml --runs 2000 --json
 """
 
 
@@ -48,18 +50,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="guard layout: paper (Table III literally), rsminus (back toward "
                         "goal -> S-), forward (no reversing); default: the controller's, or paper")
     p.add_argument("--controller", metavar="FILE", help="controller TOML file to use")
-    p.add_argument("--noise", choices=["gauss", "uniform"], default="gauss",
-                   help="state noise per step: a*N(0,1) or a*U[-1,1] (default gauss)")
-    p.add_argument("--amplitude", type=float, default=0.01,
-                   help="noise amplitude a, R_min units and rad (default 0.01; 0: noise-free)")
+    add_robot_option(p)
+    p.add_argument("--noise", choices=["none", "gauss", "uniform"],
+                   help="process noise per step: a*N(0,1) or a*U[-1,1] (default: the robot's; "
+                        f"{DEFAULT_NOISE[0]} without --robot)")
+    p.add_argument("--amplitude", type=float,
+                   help="noise amplitude a, R_min units and rad (default: the robot's; "
+                        f"{DEFAULT_NOISE[1]} without --robot; 0: noise-free)")
     p.add_argument("--runs", type=int, default=1000, help="number of runs (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--goal-radius", type=float,
                    help="reach radius, R_min units (default: the controller's, 0.25)")
     p.add_argument("--time-limit", type=float,
                    help="seconds (default 4 x (mission length / slowest speed + one full turn))")
-    p.add_argument("--integrator", choices=["euler", "exact"], default="euler",
-                   help="eq. (20) Euler step or exact arcs (default euler)")
+    p.add_argument("--integrator", choices=["euler", "exact"],
+                   help="eq. (20) Euler step or exact arcs (default: the robot's; euler)")
     p.add_argument("--deg", action="store_true", help="start heading in degrees")
     p.add_argument("--plot", metavar="FILE",
                    help="draw nominal, typical noisy and swept region (paper Fig. 8)")
@@ -91,33 +96,54 @@ def _controller(args: argparse.Namespace) -> Any:
 def _check(args: argparse.Namespace) -> None:
     if args.runs < 1:
         raise UsageError(f"--runs must be >= 1, got {args.runs}")
-    if not (math.isfinite(args.amplitude) and args.amplitude >= 0):
+    if args.amplitude is not None and not (math.isfinite(args.amplitude)
+                                           and args.amplitude >= 0):
         raise UsageError(f"--amplitude must be a finite number >= 0, got {args.amplitude}")
     if args.time_limit is not None and not (math.isfinite(args.time_limit)
                                             and args.time_limit > 0):
         raise UsageError(f"--time-limit must be a finite number > 0, got {args.time_limit}")
 
 
+def _robot(args: argparse.Namespace, ctrl: Any) -> Any:
+    """The robot of the run: ``--robot`` (or the default nominal robot) with the
+    ``--noise``, ``--amplitude`` and ``--integrator`` given on the command line."""
+    from hybrid.robot import nominal_robot
+
+    robot = robot_from_args(args)
+    if robot is None:
+        robot = nominal_robot(ctrl, noise=DEFAULT_NOISE[0], amplitude=DEFAULT_NOISE[1])
+    changes: dict[str, Any] = {}
+    if args.noise is not None:
+        changes["noise"] = args.noise
+    if args.amplitude is not None:
+        changes["amplitude"] = args.amplitude
+    if args.integrator is not None:
+        changes["integrator"] = args.integrator
+    return robot.replace(**changes, source=robot.source) if changes else robot
+
+
 def _simulate(args: argparse.Namespace) -> CommandResult:
-    from hybrid.simulate import simulate
+    from hybrid.simulate import Campaign, simulate
 
     _check(args)
     start = parse_floats(args.start, name="--start", counts=(3,), degrees=args.deg)
     goal = parse_floats(args.goal, name="--goal", counts=(2,))
     waypoints = _waypoints(args.waypoints)
     ctrl = _controller(args)
-    common: dict[str, Any] = {"waypoints": waypoints, "integrator": args.integrator,
-                              "time_limit": args.time_limit}
+    robot = _robot(args, ctrl)
+    common: dict[str, Any] = {"waypoints": waypoints, "time_limit": args.time_limit}
     record: dict[str, Any] = {"record_every": 3, "record_runs": PLOT_RUNS} if args.plot else {}
-    result = simulate(ctrl, start, goal, runs=args.runs, noise=args.noise,
-                      amplitude=args.amplitude, seed=args.seed, **common, **record)
+    result = simulate(ctrl, robot, Campaign(start, goal, runs=args.runs, seed=args.seed,
+                                            **common, **record))
     summary = result.to_dict()
     out = {key: summary[key] for key in JSON_KEYS}
     lines = _text(out, result)
     if args.plot:
         from analysis.figures import plot_closed_loop, save
 
-        nominal = simulate(ctrl, start, goal, record_every=1, record_runs=1, **common)
+        calm = robot.replace(noise="none", amplitude=0.0)
+        nominal = simulate(ctrl, calm, Campaign(start, goal, record_every=1, record_runs=1,
+                                                **common))
         path = save(plot_closed_loop(nominal, result, goal=goal, waypoints=waypoints), args.plot)
         lines.append(f"plot          {path}")
     return CommandResult(out, "\n".join(lines))
@@ -136,6 +162,8 @@ def _text(out: dict[str, Any], result: Any) -> list[str]:
         f"reach rate    {out['reach_rate']:.4f}  (95% CI {lo:.4f}-{hi:.4f})",
         f"mean time     {num(out['mean_time'], ' s')}  (runs that reach)",
         f"mean switches {num(out['mean_switches'])}",
+        f"robot         {out['robot']['name']}"
+        + (f"  ({out['robot']['path']})" if out['robot']['path'] else "  (nominal)"),
         f"layout        {out['layout']}",
         f"goal radius   {out['goal_radius']:g} R_min",
         f"time limit    {out['time_limit']:.4g} s",

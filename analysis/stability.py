@@ -43,12 +43,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis.parallel import check_workers, mapper
-from hybrid.automaton import Mission
-from hybrid.controller import Controller, controller_from_dict, paper_controller
+from hybrid.checks import check_int, none_if_nan
+from hybrid.controller import Controller, paper_controller
 from hybrid.geometry import check_finite
+from hybrid.loop import Mission
+from hybrid.robot import Robot, check_noise, nominal_robot
 from hybrid.simulate import (
+    Campaign,
     SimulationResult,
-    check_noise,
     default_time_limit,
     simulate,
     wilson_interval,
@@ -90,15 +92,14 @@ def condition_seed(seed: int, role: int, index: int) -> int:
         Condition index, ≥ 0.
     """
     for name, value in (("seed", seed), ("role", role), ("index", index)):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+        check_int(name, value, 0)
     state = np.random.SeedSequence([int(seed), int(role), int(index)]).generate_state(2, np.uint32)
     return int(state[0]) << 32 | int(state[1])
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """Start, goal, integrator and time limit of a study (the goal radius is the controller's).
+    """Start, goal and time limit of a study (the goal radius is the controller's).
 
     Parameters
     ----------
@@ -106,15 +107,12 @@ class Scenario:
         ``(x, y, theta)``, world frame, R_min units, rad.
     goal : tuple of float
         ``(x, y)``, world frame, R_min units.
-    integrator : {"euler", "exact"}
-        Eq. (20) Euler step or exact arcs.
     time_limit : float, optional
         s; None: :func:`hybrid.simulate.default_time_limit` of the paper's controller.
     """
 
     start: tuple[float, float, float] = (0.0, 0.0, math.pi / 6)
     goal: tuple[float, float] = (10.0, 0.0)
-    integrator: str = "euler"
     time_limit: float | None = None
 
     def __post_init__(self) -> None:
@@ -124,8 +122,6 @@ class Scenario:
             raise ValueError(f"start must be (x, y, theta), got {self.start!r}")
         if len(goal) != 2:
             raise ValueError(f"goal must be (x, y), got {self.goal!r}")
-        if self.integrator not in ("euler", "exact"):
-            raise ValueError(f"integrator must be 'euler' or 'exact', got {self.integrator!r}")
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "goal", goal)
         if self.time_limit is None:
@@ -143,9 +139,8 @@ class Scenario:
         return self.time_limit
 
     def to_dict(self) -> dict[str, Any]:
-        """Return ``{"start", "goal", "integrator", "time_limit"}``."""
-        return {"start": list(self.start), "goal": list(self.goal),
-                "integrator": self.integrator, "time_limit": self.limit}
+        """Return ``{"start", "goal", "time_limit"}``."""
+        return {"start": list(self.start), "goal": list(self.goal), "time_limit": self.limit}
 
 
 #: The paper-like scenario of Fig. 8 (see the module docstring).
@@ -225,12 +220,8 @@ class RateRow:
         """JSON-ready dict (NaN → None)."""
         return {"case": self.case, "noise": self.noise, "amplitude": self.amplitude,
                 "reach_rate": self.reach_rate, "ci": list(self.ci), "runs": self.runs,
-                "reached": self.reached, "mean_time": _none_if_nan(self.mean_time),
-                "mean_switches": _none_if_nan(self.mean_switches), "seed": self.seed}
-
-
-def _none_if_nan(x: float) -> float | None:
-    return x if math.isfinite(x) else None
+                "reached": self.reached, "mean_time": none_if_nan(self.mean_time),
+                "mean_switches": none_if_nan(self.mean_switches), "seed": self.seed}
 
 
 def rate_row(result: SimulationResult, condition: NoiseCondition, seed: int,
@@ -339,31 +330,49 @@ def trajectory_domain(result: SimulationResult, nominal: SimulationResult,
                             nom, typical, int(recorded), int(hit.sum()))
 
 
+def study_robot(controller: Controller, robot: Robot | None) -> Robot:
+    """The robot of a study: ``robot``, or the controller's nominal robot."""
+    return nominal_robot(controller) if robot is None else robot
+
+
+def with_noise(robot: Robot, condition: NoiseCondition) -> Robot:
+    """``robot`` with the process noise of ``condition`` instead of its own."""
+    return robot.replace(noise=condition.noise, amplitude=condition.amplitude,
+                         source=robot.source)
+
+
+def _robot_summary(robot: Robot) -> dict[str, Any]:
+    return {**robot.record(), "integrator": robot.integrator,
+            "latency_frames": robot.latency_frames}
+
+
 def run_condition(controller: Controller, scenario: Scenario, condition: NoiseCondition,
-                  runs: int, seed: int, *, record_runs: int = 0,
+                  runs: int, seed: int, *, robot: Robot | None = None, record_runs: int = 0,
                   record_every: int = 2) -> SimulationResult:
     """One Monte Carlo campaign of ``controller`` in ``scenario`` under ``condition``.
 
     Parameters
     ----------
     controller : Controller
-        Law, plant modes, sample time and goal radius.
+        Law, sample time and goal radius.
     scenario : Scenario
-        Start, goal, integrator and time limit.
+        Start, goal and time limit.
     condition : NoiseCondition
-        Noise of eq. (20).
+        Process noise of eq. (20), replacing the robot's own.
     runs : int
         Number of runs.
     seed : int
         Integer seed of the noise.
+    robot : Robot, optional
+        The plant (default: the controller's nominal robot, see :func:`study_robot`).
     record_runs, record_every : int, optional
         Record the first ``record_runs`` trajectories every ``record_every`` steps.
     """
-    return simulate(controller, scenario.start, scenario.goal, runs=runs,
-                    noise=condition.noise, amplitude=condition.amplitude,  # type: ignore[arg-type]
-                    seed=seed, integrator=scenario.integrator,  # type: ignore[arg-type]
-                    time_limit=scenario.limit, record_every=record_every if record_runs else None,
-                    record_runs=record_runs)
+    campaign = Campaign(scenario.start, scenario.goal, runs=runs, seed=seed,
+                        time_limit=scenario.limit,
+                        record_every=record_every if record_runs else None,
+                        record_runs=record_runs)
+    return simulate(controller, with_noise(study_robot(controller, robot), condition), campaign)
 
 
 @dataclass(frozen=True)
@@ -381,7 +390,7 @@ class StabilityResult:
     goal_radius, sample_time : float
         R_min units, s.
     scenario : Scenario
-        Start, goal, integrator and time limit.
+        Start, goal and time limit.
     seed : int
         Study seed (condition seeds: :func:`condition_seed` (seed, role, i)).
     role : int
@@ -392,6 +401,9 @@ class StabilityResult:
         Trajectory domains of the conditions that were recorded.
     schedule : dict
         The controller's threshold schedule (``to_dict``).
+    robot : dict
+        The plant: ``{"path", "content_hash", "name", "integrator", "latency_frames"}``
+        (path None for a robot built in code, such as the nominal one).
     """
 
     controller: str
@@ -405,6 +417,7 @@ class StabilityResult:
     rows: tuple[RateRow, ...]
     domains: tuple[TrajectoryDomain, ...] = field(default=())
     schedule: Mapping[str, Any] = field(default_factory=dict)
+    robot: Mapping[str, Any] = field(default_factory=dict)
 
     def rate(self, noise: str, amplitude: float) -> RateRow:
         """The row of one condition; KeyError if absent."""
@@ -417,6 +430,8 @@ class StabilityResult:
         """Every assumption of the study, in words and numbers."""
         return {
             **self.scenario.to_dict(),
+            "integrator": self.robot.get("integrator", "euler"),
+            "latency_frames": self.robot.get("latency_frames", 0),
             "goal_radius": self.goal_radius,
             "sample_time": self.sample_time,
             "noise_model": "additive per step on x, y (R_min units) and theta (rad), "
@@ -432,30 +447,31 @@ class StabilityResult:
         out: dict[str, Any] = {
             "layout": self.layout, "controller": self.controller,
             "controller_hash": self.controller_hash, "schedule": dict(self.schedule),
-            "seed": self.seed, "assumptions": self.assumptions(),
+            "seed": self.seed, "robot": dict(self.robot), "assumptions": self.assumptions(),
             "rates": [r.to_dict() for r in self.rows]}
         if domains:
             out["domains"] = [d.to_dict() for d in self.domains]
         return out
 
 
-def _condition_job(job: tuple[dict[str, Any], Scenario, NoiseCondition, int, int, int, float]
-                   ) -> tuple[RateRow, TrajectoryDomain | None]:
-    """Pure worker: (controller data, scenario, condition, runs, seed, record, cell)."""
-    data, scenario, condition, runs, seed, record, cell = job
-    ctrl = controller_from_dict(data)
-    result = run_condition(ctrl, scenario, condition, runs, seed, record_runs=record)
+def _condition_job(job: tuple[Controller, Robot | None, Scenario, NoiseCondition, int, int,
+                              int, float]) -> tuple[RateRow, TrajectoryDomain | None]:
+    """Pure worker: (controller, robot, scenario, condition, runs, seed, record, cell)."""
+    ctrl, robot, scenario, condition, runs, seed, record, cell = job
+    result = run_condition(ctrl, scenario, condition, runs, seed, robot=robot,
+                           record_runs=record)
     row = rate_row(result, condition, seed)
     domain = None
     if record:
         nominal = run_condition(ctrl, scenario, NoiseCondition("none", 0.0), 1, seed,
-                                record_runs=1, record_every=1)
+                                robot=robot, record_runs=1, record_every=1)
         domain = trajectory_domain(result, nominal, condition, cell=cell)
     _LOG.info("%s %s: reach %.4f (%d runs)", ctrl.name, condition.label, row.reach_rate, runs)
     return row, domain
 
 
-def run_stability(controller: Controller, *, scenario: Scenario = PAPER_SCENARIO,
+def run_stability(controller: Controller, *, robot: Robot | None = None,
+                  scenario: Scenario = PAPER_SCENARIO,
                   conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS, runs: int = 5000,
                   seed: int = 0, role: int = STUDY, record_runs: int = 0, cell: float = 0.1,
                   workers: int = 1) -> StabilityResult:
@@ -464,9 +480,12 @@ def run_stability(controller: Controller, *, scenario: Scenario = PAPER_SCENARIO
     Parameters
     ----------
     controller : Controller
-        The controller (its modes are the plant, its goal radius the reach radius).
+        The controller (its goal radius is the reach radius).
+    robot : Robot, optional
+        The plant; each condition replaces its process noise (default: the
+        controller's nominal robot).
     scenario : Scenario, optional
-        Start, goal, integrator, time limit (default :data:`PAPER_SCENARIO`).
+        Start, goal, time limit (default :data:`PAPER_SCENARIO`).
     conditions : sequence of NoiseCondition, optional
         Default :data:`PAPER_CONDITIONS`.
     runs : int, optional
@@ -486,19 +505,17 @@ def run_stability(controller: Controller, *, scenario: Scenario = PAPER_SCENARIO
     -------
     StabilityResult
     """
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
-    if isinstance(record_runs, bool) or not isinstance(record_runs, int) or record_runs < 0:
-        raise ValueError(f"record_runs must be an integer >= 0, got {record_runs!r}")
+    check_int("runs", runs, 1)
+    check_int("record_runs", record_runs, 0)
     check_workers(workers)
     if not conditions:
         raise ValueError("conditions must not be empty")
-    data = controller.to_dict()
-    jobs = [(data, scenario, c, runs, condition_seed(seed, role, i), min(record_runs, runs), cell)
-            for i, c in enumerate(conditions)]
+    jobs = [(controller, robot, scenario, c, runs, condition_seed(seed, role, i),
+             min(record_runs, runs), cell) for i, c in enumerate(conditions)]
     with mapper(min(workers, len(jobs))) as pmap:
         out = pmap(_condition_job, jobs)
     return StabilityResult(
         controller.name, controller.content_hash, controller.layout.name, controller.goal_radius,
         controller.sample_time, scenario, seed, role, tuple(r for r, _ in out),
-        tuple(d for _, d in out if d is not None), controller.schedule.to_dict())
+        tuple(d for _, d in out if d is not None), controller.schedule.to_dict(),
+        _robot_summary(study_robot(controller, robot)))

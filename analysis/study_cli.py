@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from hybrid.cli import CommandResult, UsageError, add_command, status
+from hybrid.robot_cli import add_robot_option, robot_from_args
 
 __all__ = ["register"]
 
@@ -42,6 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--layout", help="guard layout with the paper's schedule: paper, rsminus, "
                                     "forward, or all (default: paper, or the controller's)")
     p.add_argument("--controller", metavar="FILE", help="controller TOML file to study")
+    add_robot_option(p)
     p.add_argument("--runs", type=int, default=5000, help="runs per condition (default 5000)")
     p.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
@@ -57,6 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="training runs per noise condition per candidate, split across the "
                         "paper's start and the four quadrant starts (default 128)")
     t.add_argument("--population", type=int, default=16, help="population size (default 16)")
+    add_robot_option(t)
     t.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     t.add_argument("--held-out-runs", type=int, default=2000,
                    help="runs per noise condition on the held-out seeds (default 2000)")
@@ -96,8 +98,9 @@ def _stability(args: argparse.Namespace) -> CommandResult:
     else:
         ctrls = [paper_controller(layout=n or "paper") for n in names]
     record = min(DOMAIN_RUNS, args.runs) if args.out else 0
-    studies = [run_stability(c, runs=args.runs, seed=args.seed, record_runs=record,
-                             workers=args.workers) for c in ctrls]
+    robot = robot_from_args(args)
+    studies = [run_stability(c, robot=robot, runs=args.runs, seed=args.seed,
+                             record_runs=record, workers=args.workers) for c in ctrls]
     results = [_study_summary(s) for s in studies]
     result: dict[str, Any] = results[0] if len(results) == 1 else {"studies": results}
     if args.out:
@@ -106,15 +109,15 @@ def _stability(args: argparse.Namespace) -> CommandResult:
 
 
 def _study_summary(study: Any) -> dict[str, Any]:
+    from hybrid.checks import none_if_nan
+
+    robot = {k: study.robot[k] for k in ("path", "content_hash", "name")}
     return {"layout": study.layout, "controller": study.controller,
-            "controller_hash": study.controller_hash, "assumptions": study.assumptions(),
+            "controller_hash": study.controller_hash, "robot": robot,
+            "assumptions": study.assumptions(),
             "rates": [{"noise": r.noise, "amplitude": r.amplitude, "reach_rate": r.reach_rate,
-                       "ci": list(r.ci), "runs": r.runs, "mean_time": _num(r.mean_time),
-                       "mean_switches": _num(r.mean_switches)} for r in study.rows]}
-
-
-def _num(x: float) -> float | None:
-    return x if math.isfinite(x) else None
+                       "ci": list(r.ci), "runs": r.runs, "mean_time": none_if_nan(r.mean_time),
+                       "mean_switches": none_if_nan(r.mean_switches)} for r in study.rows]}
 
 
 def _write_study(out: Path, studies: list[Any], goal: tuple[float, float]) -> list[str]:
@@ -167,16 +170,11 @@ def _progress_line(quiet: bool) -> Callable[[Any], None] | None:
 
 
 def _tune(args: argparse.Namespace) -> CommandResult:
+    from analysis.comparison import compare
+    from analysis.evidence import export_controller, tuned_controller, verification_evidence
     from analysis.robustness import ROBUSTNESS_CASES
-    from analysis.tuning import (
-        DEFAULT_BUDGET,
-        QUADRANT_SCENARIOS,
-        compare,
-        export_controller,
-        tune,
-        tuned_controller,
-        verification_evidence,
-    )
+    from analysis.tuning import DEFAULT_BUDGET, tune
+    from analysis.tuning_space import QUADRANT_SCENARIOS
     from hybrid.controller import load_controller, paper_controller
 
     budget = DEFAULT_BUDGET if args.budget is None else args.budget
@@ -187,19 +185,19 @@ def _tune(args: argparse.Namespace) -> CommandResult:
                              ("--robustness-runs", args.robustness_runs, 0)):
         _positive(name, value, low)
     start = time.perf_counter()
+    robot = robot_from_args(args)
     result = tune(budget=budget, seed=args.seed, runs=args.runs, population=args.population,
-                  workers=args.workers, progress=_progress_line(args.quiet))
+                  robot=robot, workers=args.workers, progress=_progress_line(args.quiet))
     if not args.quiet:
         status("")
-    draft = result.best.candidate.controller(name="tuned")
     # The paper's schedule under the rsminus layout separates the layout's effect from
     # the schedule's.
     skip_robustness = args.robustness_runs == 0  # the noise study only (quick checks)
     comparison = compare([("paper", paper_controller()),
                           ("paper-rsminus", paper_controller(layout="rsminus")),
-                          ("tuned", draft)],
+                          ("tuned", result.best.controller)],
                          runs=args.held_out_runs, robustness_runs=max(1, args.robustness_runs),
-                         seed=args.seed, workers=args.workers,
+                         seed=args.seed, robot=robot, workers=args.workers,
                          cases=() if skip_robustness else ROBUSTNESS_CASES,
                          quadrants=() if skip_robustness else QUADRANT_SCENARIOS)
     verification = verification_evidence(args.verify, args.workers) if args.verify else None
@@ -218,6 +216,7 @@ def _tune(args: argparse.Namespace) -> CommandResult:
            "train": {"tuned": result.best.to_dict(), "paper": result.paper.to_dict()},
            "evaluations": result.evaluations, "tuning_seconds": result.seconds,
            "total_seconds": seconds, "workers": args.workers,
+           "robot": None if robot is None else robot.record(),
            "verification": ctrl.evidence[-1]}
     if args.report:
         out["files"] = _write_tune_report(Path(args.report), result, comparison)

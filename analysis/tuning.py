@@ -29,15 +29,8 @@ from typing import Any, Final
 
 import numpy as np
 
-# Re-exported for analysis/study_cli.py, which imports them from here; new code imports
-# them from their own modules.
-from analysis.comparison import compare as compare
-from analysis.evidence import export_controller as export_controller
-from analysis.evidence import tuned_controller as tuned_controller
-from analysis.evidence import verification_evidence as verification_evidence
 from analysis.parallel import check_workers, mapper
 from analysis.stability import PAPER_CONDITIONS, TRAIN, NoiseCondition, Scenario
-from analysis.tuning_space import QUADRANT_SCENARIOS as QUADRANT_SCENARIOS
 from analysis.tuning_space import (
     TRAINING_SCENARIOS,
     Candidate,
@@ -46,7 +39,9 @@ from analysis.tuning_space import (
     SearchSpace,
     evaluate_controller,
 )
+from hybrid.checks import check_int
 from hybrid.controller import paper_controller
+from hybrid.robot import Robot
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -175,9 +170,8 @@ def _initial_population(space: SearchSpace, size: int, rng: np.random.Generator)
 
 def runs_per_start(runs: int, starts: int) -> int:
     """Training runs per (start, condition) campaign: ``ceil(runs / starts)``, at least 1."""
-    for name, value in (("runs", runs), ("starts", starts)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    check_int("runs", runs, 1)
+    check_int("starts", starts, 1)
     return -(-runs // starts)
 
 
@@ -185,8 +179,8 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
          space: SearchSpace = _SPACE,
          scenarios: Scenario | Sequence[Scenario] = TRAINING_SCENARIOS,
          conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS, population: int = 16,
-         workers: int = 1, progress: Callable[[TuningProgress], None] | None = None
-         ) -> TuningResult:
+         robot: Robot | None = None, workers: int = 1,
+         progress: Callable[[TuningProgress], None] | None = None) -> TuningResult:
     """Search the schedule family, hysteresis and layout by differential evolution.
 
     Parameters
@@ -202,12 +196,14 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
         Bounds and layouts (default ``SearchSpace()``).
     scenarios : Scenario or sequence of Scenario, optional
         Training starts (default :data:`analysis.tuning_space.TRAINING_SCENARIOS`: the
-        paper's start and one start per quadrant); they must share goal, integrator
-        and time limit.
+        paper's start and one start per quadrant); they must share goal and time limit.
     conditions : optional
         Noise conditions of the objective.
     population : int, optional
         Population size P ≥ 5 (contains the paper's schedule under every layout).
+    robot : Robot, optional
+        The robot trained on (default: each candidate's nominal robot, i.e. the
+        paper's modes); the conditions replace its process noise.
     workers : int, optional
         Processes evaluating candidates.
     progress : callable, optional
@@ -220,13 +216,11 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
     from scipy.optimize import differential_evolution
 
     check_workers(workers)
-    if isinstance(population, bool) or not isinstance(population, int) or population < 5:
-        raise ValueError(f"population must be an integer >= 5, got {population!r}")
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < population:
-        raise ValueError(f"budget must be an integer >= population ({population}), got {budget!r}")
+    check_int("population", population, 5)
+    check_int("budget", budget, population)
     scen = (scenarios,) if isinstance(scenarios, Scenario) else tuple(scenarios)
     spec = EvaluationSpec.make(seed, runs=runs_per_start(runs, max(len(scen), 1)), role=TRAIN,
-                               scenarios=scen, conditions=conditions)
+                               scenarios=scen, conditions=conditions, robot=robot)
     rng = np.random.default_rng([seed, 7])
     init = _initial_population(space, population, rng)
     generations = budget // population - 1

@@ -16,8 +16,9 @@ chatters S+/S- on a line (:mod:`hybrid.guards`).  So candidates are scored from
 five starts towards the same goal: the paper's, and headings 45°, 135°, 225° and
 315° at the origin, one in each quadrant relative to the goal bearing (the goal is
 on the right for 45° and 135°, on the left for 225° and 315°; the twin's
-``quadrants`` scenario).  All share the goal, the integrator and the time limit, so
-the 5 × C campaigns run in one time loop.  The training runs per noise condition
+``quadrants`` scenario).  All share the goal and the time limit, so the 5 × C
+campaigns run in one time loop (:func:`hybrid.simulate.simulate_batch`), on one robot
+(the controller's nominal robot unless the spec names one).  The training runs per noise condition
 are split across the starts (``ceil(runs / 5)`` each), so a candidate costs about
 what one start with ``runs`` runs did.
 
@@ -37,12 +38,9 @@ lexicographic in R); among equal R, J orders by T, and S breaks ties among times
 that differ by less than 10⁻³ of the time limit (0.18 s for the paper scenario).
 
 **Purity**: :func:`evaluate_controller` is a pure function of (controller, spec),
-where the spec holds the scenarios, conditions, runs and integer seeds; controllers
-pickle, so the evaluation can be mapped over a process pool or any distributed
-engine.
-
-**Simulation**: :func:`campaign_rows` is the only place the tuner (and the held-out
-quadrant rows of :mod:`analysis.comparison`) calls :mod:`analysis.batchsim`.
+where the spec holds the scenarios, conditions, runs, integer seeds and robot;
+controllers and robots pickle, so the evaluation can be mapped over a process pool or
+any distributed engine.
 """
 
 from __future__ import annotations
@@ -55,7 +53,6 @@ from typing import Any, Final
 
 import numpy as np
 
-from analysis.batchsim import NoiseGroup, noise_table, simulate_groups
 from analysis.stability import (
     PAPER_CONDITIONS,
     PAPER_SCENARIO,
@@ -65,9 +62,15 @@ from analysis.stability import (
     Scenario,
     condition_seed,
     rate_row,
+    study_robot,
+    with_noise,
 )
+from hybrid.checks import check_int, none_if_nan
 from hybrid.controller import Controller, paper_controller
-from hybrid.guards import LAYOUTS, PowerSchedule
+from hybrid.guards import LAYOUTS
+from hybrid.robot import Robot
+from hybrid.schedules import PowerSchedule
+from hybrid.simulate import Campaign, noise_table, simulate_batch
 
 __all__ = [
     "QUADRANT_SCENARIOS",
@@ -133,12 +136,6 @@ class Candidate:
             raise ValueError(f"controller {controller.name!r} has a {schedule.kind!r} schedule; "
                              "the search space holds power schedules")
         return cls(controller.layout.name, schedule, controller.hysteresis)
-
-    def controller(self, base: Controller | None = None, **fields: Any) -> Controller:
-        """A controller with this law on ``base``'s modes (default: the paper's), built once."""
-        ctrl = base if base is not None else _paper_base(self.layout)
-        return ctrl.replace(layout=self.layout, schedule=self.schedule,
-                            hysteresis=self.hysteresis, **fields)
 
     def to_dict(self) -> dict[str, Any]:
         """Return the parameters: layout, far, near, knee, exponent, hysteresis."""
@@ -230,19 +227,22 @@ class EvaluationSpec:
     Parameters
     ----------
     scenarios : tuple of Scenario
-        Starts; all share the goal, the integrator and the time limit.
+        Starts; all share the goal and the time limit.
     conditions : tuple of NoiseCondition
-        Noise conditions (C of them).
+        Noise conditions (C of them), each replacing the robot's process noise.
     runs : int
         Runs per campaign (start × condition).
     seeds : tuple of int
         One integer seed per campaign (the same for every candidate: CRN).
+    robot : Robot, optional
+        The robot trained on (default: each candidate's nominal robot).
     """
 
     scenarios: tuple[Scenario, ...]
     conditions: tuple[NoiseCondition, ...]
     runs: int
     seeds: tuple[int, ...]
+    robot: Robot | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.scenarios, Scenario):
@@ -254,16 +254,16 @@ class EvaluationSpec:
             raise TypeError(f"scenarios must be a non-empty sequence of Scenario, got "
                             f"{self.scenarios!r}")
         first = self.scenarios[0]
-        if any((s.goal, s.integrator, s.limit) != (first.goal, first.integrator, first.limit)
-               for s in self.scenarios):
-            raise ValueError("training scenarios must share the goal, integrator and time "
-                             f"limit, got {[s.to_dict() for s in self.scenarios]}")
+        if any((s.goal, s.limit) != (first.goal, first.limit) for s in self.scenarios):
+            raise ValueError("training scenarios must share the goal and time limit, got "
+                             f"{[s.to_dict() for s in self.scenarios]}")
         if not self.conditions or len(self.seeds) != self.campaigns:
             raise ValueError(f"need one seed per (scenario, condition), got {len(self.seeds)} "
                              f"seeds for {len(self.scenarios)} scenarios x "
                              f"{len(self.conditions)} conditions")
-        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
-            raise ValueError(f"runs must be an integer >= 1, got {self.runs!r}")
+        check_int("runs", self.runs, 1)
+        if self.robot is not None and not isinstance(self.robot, Robot):
+            raise TypeError(f"robot must be a Robot, got {type(self.robot).__name__}")
 
     @property
     def scenario(self) -> Scenario:
@@ -278,7 +278,8 @@ class EvaluationSpec:
     @classmethod
     def make(cls, seed: int, *, runs: int, role: int = TRAIN,
              scenarios: Scenario | Sequence[Scenario] = TRAINING_SCENARIOS,
-             conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS) -> EvaluationSpec:
+             conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS,
+             robot: Robot | None = None) -> EvaluationSpec:
         """Spec whose campaign g uses ``condition_seed(seed, role, g)``.
 
         ``runs`` is per campaign; the first scenario's campaigns get the seeds a
@@ -287,13 +288,14 @@ class EvaluationSpec:
         scen = (scenarios,) if isinstance(scenarios, Scenario) else tuple(scenarios)
         n = len(scen) * len(conditions)
         return cls(scen, tuple(conditions), runs,
-                   tuple(condition_seed(seed, role, g) for g in range(n)))
+                   tuple(condition_seed(seed, role, g) for g in range(n)), robot)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description."""
         return {"scenarios": [s.to_dict() for s in self.scenarios],
                 "conditions": [c.to_dict() for c in self.conditions], "runs": self.runs,
-                "seeds": list(self.seeds)}
+                "seeds": list(self.seeds),
+                "robot": None if self.robot is None else self.robot.record()}
 
     def campaign_conditions(self) -> list[NoiseCondition]:
         """The noise condition of every campaign, in campaign order."""
@@ -376,8 +378,8 @@ class Score:
         """JSON-ready dict."""
         return {"candidate": self.candidate.to_dict(), "objective": self.objective,
                 "reach_rate": self.reach_rate,
-                "mean_time": self.mean_time if math.isfinite(self.mean_time) else None,
-                "mean_switches": self.mean_switches if math.isfinite(self.mean_switches) else None,
+                "mean_time": none_if_nan(self.mean_time),
+                "mean_switches": none_if_nan(self.mean_switches),
                 "rows": [r.to_dict() for r in self.rows]}
 
 
@@ -385,7 +387,7 @@ def evaluate_controller(controller: Controller, spec: EvaluationSpec) -> Score:
     """Score one controller: a pure function of (controller, spec).
 
     All campaigns (every start under every condition) run in one loop
-    (:func:`campaign_rows`), on a noise table computed once per spec.
+    (:func:`campaign_rows`).
 
     Parameters
     ----------
@@ -400,45 +402,48 @@ def evaluate_controller(controller: Controller, spec: EvaluationSpec) -> Score:
     return Score(controller, rows, j)
 
 
-# ------------------------------------------ simulation (the only calls into batchsim)
+def _jobs(controller: Controller, spec: EvaluationSpec) -> list[tuple[Robot, Campaign]]:
+    """The (robot, campaign) of every campaign of ``spec``, in campaign order."""
+    base = study_robot(controller, spec.robot)
+    robots = {c: with_noise(base, c) for c in spec.conditions}
+    return [(robots[c], Campaign(s.start, s.goal, runs=spec.runs, seed=seed, time_limit=s.limit))
+            for (s, c), seed in zip(((s, c) for s in spec.scenarios for c in spec.conditions),
+                                    spec.seeds, strict=True)]
 
 
-def _noise_groups(spec: EvaluationSpec) -> list[NoiseGroup]:
-    """The noise group of every campaign, in campaign order."""
-    return [NoiseGroup(c.noise, c.amplitude, s) for c, s in
-            zip(spec.campaign_conditions(), spec.seeds, strict=True)]
+#: The noise table of the spec being scored (one at a time, so memory stays bounded).
+_NOISE_TABLES: dict[tuple[EvaluationSpec, float, float], np.ndarray] = {}
 
 
-@functools.lru_cache(maxsize=2)
-def _noise_of(spec: EvaluationSpec, dt: float) -> np.ndarray:
-    """The noise table of a spec (a memo of a pure function: identical for every candidate)."""
-    steps = math.ceil(spec.scenario.limit / dt - 1e-9)
-    return noise_table(_noise_groups(spec), spec.runs, steps)
+def _noise_of(spec: EvaluationSpec, controller: Controller) -> np.ndarray:
+    """The noise table of a spec, memoised.  The process noise depends on the spec
+    (starts, conditions, seeds, robot) and on the controller only through its sample
+    time and R_min (the frame the noise is expressed in), so it is keyed by those."""
+    key = (spec, controller.sample_time, controller.rmin_mm)
+    if key not in _NOISE_TABLES:
+        _NOISE_TABLES.clear()
+        _NOISE_TABLES[key] = noise_table(controller, _jobs(controller, spec))
+    return _NOISE_TABLES[key]
 
 
 def campaign_rows(controller: Controller, spec: EvaluationSpec, *,
                   reuse_noise: bool = False) -> tuple[RateRow, ...]:
     """Reach rates of ``controller`` on every campaign of ``spec``, in one time loop.
 
-    :func:`analysis.batchsim.simulate_groups` reproduces :func:`hybrid.simulate.simulate`
-    run by run; the starts must share goal, integrator and time limit (checked by
-    :class:`EvaluationSpec`).
+    :func:`hybrid.simulate.simulate_batch` gives each campaign the result
+    :func:`hybrid.simulate.simulate` would, run by run.
 
     Parameters
     ----------
     controller : Controller
         The controller.
     spec : EvaluationSpec
-        Scenarios, conditions, runs and seeds.
+        Scenarios, conditions, runs, seeds and robot.
     reuse_noise : bool, optional
-        Take the noise from a table memoised per spec (worth it when many
-        controllers are scored on the same spec) instead of drawing it in the loop.
+        Read the noise from a table memoised per spec (worth it when many controllers
+        are scored on the same spec) instead of drawing it in the loop.
     """
-    scen = spec.scenario
-    starts = [s.start for s in spec.scenarios for _ in spec.conditions]
-    table = _noise_of(spec, controller.sample_time) if reuse_noise else None
-    results = simulate_groups(controller, starts, scen.goal, _noise_groups(spec),
-                              runs=spec.runs, time_limit=scen.limit,
-                              integrator=scen.integrator, table=table)
+    table = _noise_of(spec, controller) if reuse_noise else None
+    results = simulate_batch(controller, _jobs(controller, spec), noise=table)
     return tuple(rate_row(r, c, s) for r, c, s in
                  zip(results, spec.campaign_conditions(), spec.seeds, strict=True))

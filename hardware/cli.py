@@ -20,6 +20,7 @@ from hybrid.cli import (
     parse_floats,
     status,
 )
+from hybrid.robot_cli import add_robot_option, robot_from_args
 
 __all__ = ["register"]
 
@@ -64,6 +65,7 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
         softdubins twin --scenario quadrants --json
         softdubins twin --scenario maze --out runs/maze
         softdubins twin --scenario wind --controller tuned.toml --seed 3
+        softdubins twin --scenario quadrants --controller tuned.toml --robot slow.toml
         """,
         _twin,
     )
@@ -76,6 +78,7 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
                            "with the 'rsminus' guard layout)")
     twin.add_argument("--out", metavar="DIR", help="write the run logs and a trajectory plot here")
     twin.add_argument("--seed", type=int, default=0, help="seed of the motion and image noise")
+    add_robot_option(twin)
 
 
 def _scenario_names() -> list[str]:
@@ -209,11 +212,12 @@ def _twin(args: argparse.Namespace) -> CommandResult:
     from hardware.twin import SCENARIOS, run_scenario
 
     ctrl = _twin_controller(args.controller)
+    robot = robot_from_args(args)
     out = None if args.out is None else Path(args.out)
-    result = run_scenario(ctrl, args.scenario, out_dir=out, seed=args.seed)
+    result = run_scenario(ctrl, args.scenario, out_dir=out, seed=args.seed, robot=robot)
     full = result.to_dict()
     summary = {k: full[k] for k in ("scenario", "reached", "time", "frames",
-                                     "max_tracking_error_mm")}
+                                     "max_tracking_error_mm", "robot")}
     summary["reasons"] = full["reasons"]
     summary["output_off"] = not full["output_on_after"]
     if out is not None:

@@ -10,9 +10,10 @@ One :class:`Executor` run:
    connects (model check, high-impedance load read back, limits set, output OFF);
    the camera opens and the robot is tracked with good quality in a first frame.
 2. *Armed loop*, per frame: track → raw pose (mm) → filtered pose → normalised
-   pose → ``controller.observe`` / ``controller.select`` → a frequency command
-   when the mode changes (output ON while a drive mode is selected, OFF for SAFE).
-   DONE moves on to the next waypoint, or ends the run at the last one.
+   pose → :func:`hybrid.loop.control_step` (the closed-loop step the simulator
+   runs too: guards, DONE/SAFE, waypoints and s0, switch count) → a frequency
+   command when the mode changes (output ON while a drive mode is selected, OFF for
+   SAFE).  DONE moves on to the next waypoint, or ends the run at the last one.
 3. *End*: the output is switched OFF and the port closed, whatever ended the run —
    the goal, the end of the camera stream, a camera failure, tracking lost for
    longer than ``lost_timeout_s``, an instrument error or timeout, the maximum run
@@ -30,6 +31,7 @@ v_t, mode, command, frequency, output state, tracking quality and latency.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import signal
@@ -43,19 +45,18 @@ from types import FrameType
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from hardware.calibration import Calibration, normalise_pose
 from hardware.camera import Frame, FrameSource
 from hardware.generator import DG822, GeneratorError
-from hardware.runlog import LOG_COLUMNS
 from hardware.runlog import CsvLog as _CsvLog
 from hardware.tracker import Detection, Tracker
 from hybrid.controller import Controller, load_controller
 from hybrid.geometry import check_finite, check_positive, wrap_pi
+from hybrid.loop import Decision, LoopState, Mission, control_step
 
 __all__ = [
-    "LOG_COLUMNS",
     "Executor",
     "ExecutorConfig",
     "RunResult",
@@ -63,8 +64,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-DONE, SAFE = "DONE", "SAFE"
 
 
 class _Stop(Exception):  # noqa: N818 - internal control flow, not an error
@@ -190,8 +189,7 @@ def load_checked_controller(path: str | Path, expected_hash: str | None = None) 
 
 @dataclass
 class _State:
-    goal_index: int = 0
-    s0: float = math.nan
+    loop: LoopState | None = None
     mode: str = ""
     output_on: bool = False
     filtered: NDArray[np.float64] | None = None
@@ -330,6 +328,8 @@ class Executor:
         st, cfg = self._state, self.config
         st.t_start = frame.timestamp
         st.last_good_t = frame.timestamp
+        assert det.pose_mm is not None  # checked by _first_frame
+        st.loop = LoopState.start(self._mission, self._normalised(det.pose_mm)[None, :])
         while True:
             self._last_frame_wall = t_in
             self._pending_stop = None
@@ -360,41 +360,59 @@ class Executor:
             raise _Stop("camera_stopped", "the camera stream ended")
         return frame
 
+    @functools.cached_property
+    def _mission(self) -> Mission:
+        """The goals in the controller's normalised frame (R_min units)."""
+        return Mission(np.asarray(self.config.goals_mm) / self.controller.rmin_mm)
+
+    @functools.cached_property
+    def _frequencies(self) -> tuple[float, ...]:
+        """Drive frequency of each actuated mode code, Hz."""
+        return tuple(m.frequency_hz for m in self.controller.modes.values())
+
+    def _normalised(self, pose_mm: NDArray[np.float64]) -> NDArray[np.float64]:
+        return normalise_pose(pose_mm, self.controller.rmin_mm)
+
     def _step(self, frame: Frame, det: Detection, t_in: float) -> dict[str, Any]:
-        ctrl, st, cfg = self.controller, self._state, self.config
+        st = self._state
+        assert st.loop is not None
         st.t_last = frame.timestamp
         raw = det.pose_mm if det.quality and det.pose_mm is not None else None
         if raw is not None:
             st.last_good_t = frame.timestamp
             st.filtered = self._filter(raw)
         pose_mm = st.filtered if raw is not None else None
-        goal = np.asarray(cfg.goals_mm[st.goal_index])
-        mode, obs = self._decide(pose_mm, goal)
-        if mode == DONE:
-            if st.goal_index + 1 < len(cfg.goals_mm):
-                st.goal_index += 1
-                st.s0 = math.nan
-                goal = np.asarray(cfg.goals_mm[st.goal_index])
-                st.mode = ""
-                mode, obs = self._decide(pose_mm, goal)
-            else:
-                st.reached = True
+        pose = self._normalised(pose_mm) if pose_mm is not None else np.full(3, np.nan)
+        decision = control_step(self.controller, self._mission, st.loop, pose[None, :])
+        code = int(decision.code[0])
+        st.reached = bool(decision.finished[0])
         try:
-            command = self._command(mode)
+            command = self._command(code)
         except _Stop as stop:  # log this frame, then end the run
             self._pending_stop = stop
             command = f"FAILED: {stop.detail}"
-        st.mode = mode
-        v_t = float(ctrl.threshold(obs.s_ratio)) if bool(obs.valid) else math.nan
+        st.mode = self.controller.automaton.names[code]
+        return self._row(frame, det, t_in, pose_mm, decision, command)
+
+    def _row(self, frame: Frame, det: Detection, t_in: float,
+             pose_mm: NDArray[np.float64] | None, decision: Decision,
+             command: str) -> dict[str, Any]:
+        st = self._state
+        assert st.loop is not None
+        index = int(st.loop.index[0])
+        goal = self.config.goals_mm[index]
+        obs = decision.observation
+        valid = bool(obs.valid[0])
         return {
             "frame_id": frame.frame_id, "t": frame.timestamp, "wall_time": time.time(),
             "latency_ms": 1000.0 * (self.clock() - t_in),
             "raw_x_mm": _at(det.pose_mm, 0), "raw_y_mm": _at(det.pose_mm, 1),
             "raw_theta": _at(det.pose_mm, 2),
             "x_mm": _at(pose_mm, 0), "y_mm": _at(pose_mm, 1), "theta": _at(pose_mm, 2),
-            "goal_index": st.goal_index, "goal_x_mm": goal[0], "goal_y_mm": goal[1],
-            "s": float(obs.s), "s_ratio": float(obs.s_ratio), "v": float(obs.v), "v_t": v_t,
-            "mode": mode, "command": command,
+            "goal_index": index, "goal_x_mm": goal[0], "goal_y_mm": goal[1],
+            "s": float(obs.s[0]), "s_ratio": float(obs.s_ratio[0]), "v": float(obs.v[0]),
+            "v_t": float(decision.threshold[0]) if valid else math.nan,
+            "mode": st.mode, "command": command,
             "frequency_hz": self.generator.frequency_hz, "output_on": int(st.output_on),
             "quality": int(det.quality), "search": det.search,
             "foot_distance_mm": det.foot_distance_mm,
@@ -408,30 +426,18 @@ class Executor:
         out[2] = prev[2] + a * float(wrap_pi(raw[2] - prev[2]))
         return out
 
-    def _decide(self, pose_mm: NDArray[np.float64] | None, goal_mm: NDArray[np.float64]
-                ) -> tuple[str, Any]:
-        ctrl, st = self.controller, self._state
-        r = ctrl.rmin_mm
-        pose = normalise_pose(pose_mm, r) if pose_mm is not None else np.full(3, np.nan)
-        goal = goal_mm / r
-        if math.isnan(st.s0) and pose_mm is not None:
-            st.s0 = float(np.hypot(*(goal - pose[:2])))
-        obs = ctrl.observe(pose, goal, st.s0 if not math.isnan(st.s0) else -1.0)
-        previous = None if not st.mode else np.asarray(st.mode)
-        mode = str(np.asarray(ctrl.select(obs, previous=previous)).item())
-        return mode, obs
-
-    def _command(self, mode: str) -> str:
+    def _command(self, code: int) -> str:
+        """Drive the mode of ``code`` (output OFF for DONE and SAFE); the command text."""
         st, gen, cfg = self._state, self.generator, self.config
         try:
-            if mode in (DONE, SAFE):
+            if code >= self.controller.automaton.done_code:
                 if st.output_on:
                     gen.disable_output()
                     st.output_on = False
                     return "OUTPUT OFF"
                 return ""
             parts = []
-            hz = self.controller.frequency_of(mode)
+            hz = self._frequencies[code]
             if gen.frequency_hz is None or not math.isclose(gen.frequency_hz, hz):
                 gen.set_frequency(hz)
                 parts.append(f"FREQ {hz:g}")
@@ -508,10 +514,3 @@ def _signals_raise() -> Iterator[threading.Event]:
         for s, h in previous.items():
             signal.signal(s, h)
 
-
-def goals_from(values: ArrayLike) -> tuple[tuple[float, float], ...]:
-    """Validate waypoints given as (x, y) pairs in mm."""
-    arr = check_finite("goals", values)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"goals must be (x, y) pairs, got shape {arr.shape}")
-    return tuple((float(x), float(y)) for x, y in arr)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from types import TracebackType
@@ -490,10 +489,3 @@ def _is_timeout(exc: BaseException) -> bool:
         return bool(exc.error_code == constants.StatusCode.error_timeout)
     return isinstance(exc, TimeoutError)
 
-
-def frequencies_from(values: Sequence[float]) -> tuple[float, ...]:
-    """Validate a list of mode frequencies, Hz (finite, > 0, distinct)."""
-    freqs = tuple(float(v) for v in check_finite("frequencies", values).ravel())
-    if len(set(freqs)) != len(freqs):
-        raise ValueError(f"mode frequencies must be distinct, got {freqs}")
-    return freqs

@@ -1,12 +1,15 @@
 """Digital twin of the bench: simulated robot, rendered camera, simulated DG822.
 
-The robot moves according to what is set on the *simulated instrument* (read back
-through a second VISA session on the pyvisa-sim DG822): with the output ON at a
-mode's frequency it follows that mode's velocities (exact arc steps of
-:func:`hybrid.modes.propagate`), plus Gaussian noise per frame (paper eq. 20) and
-optional wind kicks; with the output OFF it stays put.  A
+The robot is a :class:`hybrid.robot.Robot` — the same model the simulator runs,
+here moved sample by sample by a :class:`hybrid.plant.Plant` according to what is
+set on the *simulated instrument* (read back through a second VISA session on the
+pyvisa-sim DG822): with the output ON at a frequency it moves as the robot moves at
+that frequency (plus its process noise, drift and kicks, after its latency); with
+the output OFF, or at a frequency it does not respond to, it stays put.  A
 :class:`~hardware.camera.SyntheticSource` renders it through a calibration, and the
-unchanged :class:`~hardware.executor.Executor` closes the loop.
+unchanged :class:`~hardware.executor.Executor` closes the loop.  Without a robot
+file the twin's robot is :func:`twin_robot`: the controller's nominal robot on exact
+arcs with Gaussian noise 0.005 (R_min units and rad per frame).
 
 Scenarios (paper §V): ``quadrants`` (one goal from four initial headings, one in
 each quadrant), ``maze`` (intermediate waypoints), ``wind`` (two wind kicks that
@@ -33,46 +36,27 @@ from hardware.executor import Executor, ExecutorConfig, RunResult
 from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
 from hybrid.controller import Controller
 from hybrid.geometry import check_finite
-from hybrid.modes import propagate
+from hybrid.plant import Plant
+from hybrid.robot import Disturbance, Kick, Robot, nominal_robot
 
 __all__ = [
     "SCENARIOS",
     "Faults",
     "InstrumentProbe",
-    "Scenario",
     "ScenarioResult",
     "TwinRun",
-    "Wind",
+    "TwinScenario",
     "run_scenario",
     "run_twin",
+    "twin_robot",
 ]
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class Wind:
-    """A wind kick applied once, at the first frame at or after ``t_s``.
-
-    Parameters
-    ----------
-    t_s : float
-        Time of the kick, s.
-    dx, dy : float
-        Displacement, R_min units (world frame).
-    dtheta : float
-        Heading change, rad (CCW positive).
-    """
-
-    t_s: float
-    dx: float = 0.0
-    dy: float = 0.0
-    dtheta: float = 0.0
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """Initial poses and goals in R_min units (scaled by the controller's R_min).
+class TwinScenario:
+    """A bench rehearsal: start poses, goals and wind, in the controller's R_min units.
 
     Parameters
     ----------
@@ -81,14 +65,15 @@ class Scenario:
         One run per start pose; world frame, R_min units, rad.
     goals : tuple of (x, y)
         Waypoints then destination, R_min units.
-    winds : tuple of Wind
+    winds : tuple of Kick
+        Wind kicks added to the robot's own disturbance.
     max_run_time_s : float
     """
 
     name: str
     starts: tuple[tuple[float, float, float], ...]
     goals: tuple[tuple[float, float], ...]
-    winds: tuple[Wind, ...] = ()
+    winds: tuple[Kick, ...] = ()
     max_run_time_s: float = 150.0
 
     def bounds(self, margin: float = 8.0) -> tuple[float, float, float, float]:
@@ -98,17 +83,17 @@ class Scenario:
         return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
 
 
-SCENARIOS: dict[str, Scenario] = {
-    "quadrants": Scenario(
+SCENARIOS: dict[str, TwinScenario] = {
+    "quadrants": TwinScenario(
         "quadrants",
         starts=tuple((0.0, 0.0, math.radians(a)) for a in (45.0, 135.0, 225.0, 315.0)),
         goals=((6.0, 0.0),)),
-    "maze": Scenario(
+    "maze": TwinScenario(
         "maze", starts=((0.0, 0.0, math.pi / 2),),
         goals=((0.5, 4.0), (4.5, 4.5), (6.0, 0.5))),
-    "wind": Scenario(
+    "wind": TwinScenario(
         "wind", starts=((0.0, 0.0, 0.0),), goals=((8.0, 0.0),),
-        winds=(Wind(5.0, dx=0.4, dy=1.2, dtheta=2.2), Wind(14.0, dx=0.3, dy=-1.0,
+        winds=(Kick(5.0, dx=0.4, dy=1.2, dtheta=2.2), Kick(14.0, dx=0.3, dy=-1.0,
                                                            dtheta=-1.6))),
 }
 
@@ -224,41 +209,22 @@ class InstrumentProbe:
         return on, hz
 
 
-@dataclass
-class TwinRobot:
-    """The simulated robot (state in R_min units, world frame).
+def twin_robot(controller: Controller) -> Robot:
+    """The twin's default robot: ``controller``'s nominal robot on exact arcs with
+    Gaussian process noise 0.005 (R_min units on x, y; rad on θ; per frame)."""
+    return nominal_robot(controller, integrator="exact", noise="gauss", amplitude=0.005,
+                         name=f"{controller.name}-twin")
 
-    Parameters
-    ----------
-    pose : numpy.ndarray, shape (3,)
-        ``[x, y, theta]``, R_min units, rad.
-    velocities : dict
-        Drive frequency (Hz) → ``(u1, u2)``; unknown frequencies do not move it.
-    noise : tuple of float
-        Per-frame Gaussian noise standard deviations on x, y (R_min) and theta (rad).
-    winds : tuple of Wind
-    rng : numpy.random.Generator
-    """
 
-    pose: NDArray[np.float64]
-    velocities: dict[float, tuple[float, float]]
-    noise: tuple[float, float, float]
-    winds: tuple[Wind, ...]
-    rng: np.random.Generator
-    _blown: set[int] = field(default_factory=set)
-
-    def step(self, t: float, dt: float, output_on: bool, hz: float) -> None:
-        """Advance from ``t - dt`` to ``t`` under the instrument's state."""
-        if output_on:
-            u = next((v for f, v in self.velocities.items() if math.isclose(f, hz)), None)
-            if u is not None:
-                self.pose = propagate(self.pose, u[0], u[1], dt)
-                self.pose = self.pose + self.rng.normal(0.0, self.noise)
-        for i, w in enumerate(self.winds):
-            if i not in self._blown and t >= w.t_s:
-                self._blown.add(i)
-                self.pose = self.pose + np.array([w.dx, w.dy, w.dtheta])
-                log.info("wind kick at t=%.2f s", t)
+def _scenario_robot(robot: Robot, scenario: TwinScenario, unit_mm: float) -> Robot:
+    """``robot`` with the scenario's wind (given in ``unit_mm`` lengths) added."""
+    if not scenario.winds:
+        return robot
+    f = unit_mm / robot.rmin_mm
+    winds = tuple(Kick(k.time, k.dx * f, k.dy * f, k.dtheta) for k in scenario.winds)
+    dist = robot.disturbance
+    return robot.replace(disturbance=Disturbance(dist.kicks + winds, dist.drift),
+                         source=robot.source)
 
 
 @dataclass(frozen=True)
@@ -283,10 +249,12 @@ class TwinRun:
 
 @dataclass(frozen=True)
 class ScenarioResult:
-    """All runs of a scenario."""
+    """All runs of a scenario, and the robot they ran on (``{"path", "content_hash",
+    "name"}``)."""
 
     scenario: str
     runs: tuple[TwinRun, ...]
+    robot: dict[str, Any] = field(default_factory=dict)
 
     @property
     def reached(self) -> bool:
@@ -304,11 +272,12 @@ class ScenarioResult:
                                          default=math.nan),
             "reasons": [r.result.reason for r in self.runs],
             "output_on_after": any(r.output_on_after for r in self.runs),
+            "robot": dict(self.robot),
             "runs": [r.to_dict() for r in self.runs],
         }
 
 
-def twin_calibration(scenario: Scenario, rmin_mm: float,
+def twin_calibration(scenario: TwinScenario, rmin_mm: float,
                      size: tuple[int, int] = (960, 720)) -> Calibration:
     """A top-down camera whose view holds the scenario's arena."""
     xmin, xmax, ymin, ymax = (b * rmin_mm for b in scenario.bounds())
@@ -316,10 +285,10 @@ def twin_calibration(scenario: Scenario, rmin_mm: float,
     return scale_calibration(scale, size, origin_px=(-xmin / scale, ymax / scale))
 
 
-def run_twin(controller: Controller, scenario: Scenario, start_index: int = 0, *,
-             seed: int = 0, log_path: str | Path | None = None, faults: Faults | None = None,
-             noise: tuple[float, float, float] = (0.004, 0.004, 0.01),
-             render_noise: RenderNoise | None = None, arm: bool = True,
+def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 0, *,
+             robot: Robot | None = None, seed: int = 0, log_path: str | Path | None = None,
+             faults: Faults | None = None, render_noise: RenderNoise | None = None,
+             arm: bool = True,
              lost_timeout_s: float = 1.0, frame_timeout_s: float = 2.0,
              image_size: tuple[int, int] = (960, 720),
              on_frame: Callable[[dict[str, Any]], None] | None = None) -> TwinRun:
@@ -328,16 +297,16 @@ def run_twin(controller: Controller, scenario: Scenario, start_index: int = 0, *
     Parameters
     ----------
     controller : Controller
-    scenario : Scenario
+    scenario : TwinScenario
     start_index : int
         Which of ``scenario.starts``.
+    robot : Robot, optional
+        The simulated robot (default :func:`twin_robot`); the scenario's wind is added.
     seed : int
-        Seeds the robot noise and the imaging noise.
+        Seeds the robot's process noise and the imaging noise.
     log_path : str or Path, optional
         CSV log of the executor.
     faults : Faults, optional
-    noise : tuple of float
-        Per-frame motion noise σ: x, y (R_min units), theta (rad).
     render_noise : RenderNoise, optional
     arm : bool
         Arm the (simulated) output.
@@ -353,10 +322,10 @@ def run_twin(controller: Controller, scenario: Scenario, start_index: int = 0, *
     cal = twin_calibration(scenario, r, image_size)
     rng = np.random.default_rng(seed)
     start = check_finite("start", scenario.starts[start_index])
-    robot = TwinRobot(pose=start.copy(),
-                      velocities={m.frequency_hz: (m.u1, m.u2) for m in controller.modes.values()},
-                      noise=noise, winds=scenario.winds, rng=rng)
     dt = controller.sample_time
+    model = _scenario_robot(twin_robot(controller) if robot is None else robot, scenario, r)
+    to_robot = np.array([r / model.rmin_mm, r / model.rmin_mm, 1.0])
+    plant = Plant(model, start * to_robot, dt, seed=seed)
     renderer = RobotRenderer(cal, noise=render_noise or RenderNoise())
     freqs = tuple(controller.modes[m].frequency_hz for m in controller.mode_names)
     manager: FaultyManager | None = None
@@ -376,8 +345,8 @@ def run_twin(controller: Controller, scenario: Scenario, start_index: int = 0, *
                 time.sleep(faults.hang_s)
             if k > 0:
                 on, hz = probe.state()
-                robot.step(t, dt, on, hz)
-            return np.array([robot.pose[0] * r, robot.pose[1] * r, robot.pose[2]])
+                plant.step(on, hz)
+            return plant.pose_mm
 
         def occlusion_at(t: float, k: int) -> str | None:
             del t
@@ -401,10 +370,10 @@ def run_twin(controller: Controller, scenario: Scenario, start_index: int = 0, *
                             on_frame=record)
         result = executor.run()
         output_on_after, _ = probe.state()
-    final = (float(robot.pose[0] * r), float(robot.pose[1] * r), float(robot.pose[2]))
+    final = tuple(float(v) for v in plant.pose_mm)
     goal = scenario.goals[-1]
     return TwinRun(result=result, start=tuple(float(v) for v in start),  # type: ignore[arg-type]
-                   final_true_mm=final,
+                   final_true_mm=final,  # type: ignore[arg-type]
                    final_error_mm=math.hypot(final[0] - goal[0] * r, final[1] - goal[1] * r),
                    max_tracking_error_mm=max(errors, default=math.nan),
                    output_on_after=output_on_after)
@@ -429,6 +398,8 @@ def run_scenario(controller: Controller, name: str, *, out_dir: str | Path | Non
     if name not in SCENARIOS:
         raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
     scenario = SCENARIOS[name]
+    robot = kwargs.get("robot") or twin_robot(controller)
+    kwargs["robot"] = robot
     runs = []
     for k in range(len(scenario.starts)):
         path = None if out_dir is None else Path(out_dir) / f"{name}_{k}.csv"
@@ -436,4 +407,4 @@ def run_scenario(controller: Controller, name: str, *, out_dir: str | Path | Non
         runs.append(run)
         if run.result.reason in ("SIGINT", "SIGTERM"):
             break
-    return ScenarioResult(name, tuple(runs))
+    return ScenarioResult(name, tuple(runs), robot.record())

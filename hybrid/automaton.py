@@ -6,8 +6,8 @@ Mode selection, highest priority first:
    off.  Not absorbing: selection resumes when observations are valid again (the
    bench executor may choose to abort instead).
 2. ``DONE`` — s ≤ goal radius.  Output off.  Absorbing: once ``previous`` is DONE
-   the automaton stays DONE (a :class:`Mission` resets ``previous`` when it moves on
-   to the next waypoint).
+   the automaton stays DONE (:func:`hybrid.loop.control_step` resets ``previous``
+   when it moves on to the next waypoint).
 3. Hysteresis (optional, margin h rad): if the previous mode's guard, widened by h
    on both sides in v, still holds the observation, keep the previous mode.
 4. The layout's guards, in priority order (a valid layout is a partition, so at
@@ -29,9 +29,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid.geometry import check_finite
-from hybrid.guards import Layout, Schedule, check_partition, deviation_angle
+from hybrid.guards import Layout, check_partition, deviation_angle
+from hybrid.schedules import Schedule
 
-__all__ = ["DONE", "SAFE", "Automaton", "Mission", "Observation", "observe"]
+__all__ = ["DONE", "SAFE", "Automaton", "Observation", "observe"]
 
 #: Terminal mode: goal reached, output off.
 DONE: Final = "DONE"
@@ -199,6 +200,14 @@ class Automaton:
             Previous codes (same shape), for DONE absorption and hysteresis; any
             negative entry means "none".
         """
+        return self.decide(obs, previous)[0]
+
+    def decide(self, obs: Observation, previous: NDArray[np.intp] | None = None
+               ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """:meth:`select_codes` and the threshold v_t (rad) it used, in one evaluation.
+
+        The threshold is that of s/s0 where the observation is valid and v_t(0) elsewhere.
+        """
         shape = np.shape(obs.s)
         valid = np.asarray(obs.valid, dtype=bool)
         all_valid = bool(valid.all())
@@ -217,7 +226,7 @@ class Automaton:
             chosen[prev == self.done_code] = self.done_code
         if not all_valid:
             chosen[~valid] = self.safe_code
-        return chosen
+        return chosen, vt
 
     def codes_of(self, names: ArrayLike) -> NDArray[np.intp]:
         """Codes of mode names (unknown names, None and "" give -1)."""
@@ -229,76 +238,3 @@ class Automaton:
     def names_of(self, codes: ArrayLike) -> NDArray[np.str_]:
         """Mode names of codes."""
         return np.asarray(self.names)[np.asarray(codes, dtype=np.intp)]
-
-
-@dataclass(frozen=True)
-class Mission:
-    """A sequence of goals (waypoints, then the final goal), s0 reset at each.
-
-    Parameters
-    ----------
-    goals : array_like, shape (K, 2)
-        Waypoints in visiting order, the last being the destination; world frame,
-        normalised lengths.
-    """
-
-    goals: NDArray[np.float64]
-
-    def __post_init__(self) -> None:
-        goals = check_finite("goals", self.goals)
-        if goals.ndim != 2 or goals.shape[1] != 2 or goals.shape[0] < 1:
-            raise ValueError(f"goals must have shape (K, 2) with K >= 1, got {goals.shape}")
-        goals = goals.copy()
-        goals.setflags(write=False)
-        object.__setattr__(self, "goals", goals)
-
-    @property
-    def size(self) -> int:
-        """Number of goals K."""
-        return int(self.goals.shape[0])
-
-    def goal_of(self, index: ArrayLike) -> NDArray[np.float64]:
-        """Goal positions for waypoint indices (clipped to the last goal), shape (..., 2);
-        a single-goal mission returns its goal, shape (2,), which broadcasts."""
-        if self.size == 1:
-            return self.goals[0]
-        return self.goals[np.clip(np.asarray(index, dtype=np.intp), 0, self.size - 1)]
-
-    def is_final(self, index: ArrayLike) -> NDArray[np.bool_]:
-        """Whether each index is the destination."""
-        return np.asarray(index) >= self.size - 1
-
-    def length(self, start_xy: ArrayLike) -> float:
-        """Polyline length start → waypoints → goal, normalised."""
-        pts = np.vstack([np.asarray(start_xy, dtype=float).reshape(1, 2), self.goals])
-        return float(np.hypot(*np.diff(pts, axis=0).T).sum())
-
-    def advance(self, pose: ArrayLike, index: NDArray[np.intp], reached: NDArray[np.bool_]
-                ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-        """Move reached, non-final entries to their next goal.
-
-        Parameters
-        ----------
-        pose : array_like, shape (..., 3)
-            Current poses, world frame.
-        index : numpy.ndarray of int
-            Current waypoint indices.
-        reached : numpy.ndarray of bool
-            Whether each entry has reached its current goal.
-
-        Returns
-        -------
-        index, s0 : numpy.ndarray
-            The new indices and, for entries that advanced, the new s0 (distance from
-            the pose to the new goal); NaN for entries that did not advance.
-        """
-        move = np.asarray(reached) & ~self.is_final(index)
-        new_index = np.where(move, index + 1, index)
-        p = np.asarray(pose, dtype=float)
-        goal = self.goal_of(new_index)
-        s0 = np.hypot(goal[..., 0] - p[..., 0], goal[..., 1] - p[..., 1])
-        return new_index.astype(np.intp), np.where(move, s0, np.nan)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return ``{"goals": [[x, y], ...]}``."""
-        return {"goals": self.goals.tolist()}

@@ -188,8 +188,10 @@ def status(message: str, *, end: str = "\n") -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Register the hybrid layer's commands (it has none of its own yet)."""
-    del subparsers
+    """Register the hybrid layer's commands: ``robot``."""
+    from hybrid import robot_cli
+
+    robot_cli.register(subparsers)
 
 
 def _load_layers() -> list[Callable[[Any], None]]:

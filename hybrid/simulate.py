@@ -1,27 +1,28 @@
-"""Vectorised sampled-data simulation of the closed loop (paper §IV-C, eq. 20).
+"""Monte Carlo of the sampled-data closed loop: a controller on a robot (paper §IV-C, eq. 20).
 
 At every sample ``t_k = k·Δt`` (Δt = the controller's sample time, 1/15 s for the
-paper) each run observes its pose, the controller selects a mode
-(:meth:`hybrid.controller.Controller.select_codes`, the only copy of the law), and
-the mode's input ``(u1, u2)`` is held for Δt (zero-order hold).  The state update
-is either the paper's Euler step (eq. 20)::
+paper) each run observes its pose and :func:`hybrid.loop.control_step` — the one
+closed-loop step, shared with the bench executor — selects a mode.  The *robot*
+(:class:`hybrid.robot.Robot`, not the controller) then moves: the motion at the
+mode's drive frequency is held for Δt (zero-order hold), by the Euler step of
+eq. (20)::
 
     x += u1 cos θ Δt + ε_x,   y += u1 sin θ Δt + ε_y,   θ += u2 Δt + ε_θ
 
-or the exact arc of :func:`hybrid.modes.propagate` plus the same noise.  The noise
-ε is ``a·N(0, 1)`` (``"gauss"``) or ``a·U[-1, 1]`` (``"uniform"``), independent per
-component, run and step.  Disturbances: pose kicks at given times (the paper's
-wind, §V-C) and a constant drift velocity field.
+or by the exact arc, plus the robot's process noise ε (``a·N(0, 1)`` or
+``a·U[-1, 1]``, independent per component, run and sample, added while the robot is
+driven), its drift and its kicks.  With an actuation latency of L samples the robot
+executes the mode chosen L samples earlier (and stands still before its first
+command arrives).  The noise is counter-based (:func:`hybrid.noise.state_noise`):
+run i of a seed sees the same noise in every campaign, whatever its size or the
+controller (common random numbers).
 
 Runs are vectorised: the state is an (N, 3) array and the only Python loop is over
-time; finished runs are dropped from the arrays.  The noise is counter-based
-(:func:`state_noise`): the value for run i at step k is a pure function of
-(seed, i, k), so the same seed gives the same noise to run i of every controller
-and of every campaign size (common random numbers), and only live runs cost.
+time; finished runs are dropped from the arrays.  :func:`simulate_batch` runs several
+campaigns (their own start, seed, robot and time limit; one mission) as one loop.
 
 A run *reaches* when the controller selects DONE for the final goal (distance ≤
-goal radius at a sample) before the time limit; the simulation stops when every
-run has reached or time is up.
+goal radius at a sample) before its time limit.
 """
 
 from __future__ import annotations
@@ -29,63 +30,30 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Final, Literal
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hybrid.automaton import Mission
+from hybrid.checks import check_int, check_number, check_vector, none_if_nan
 from hybrid.controller import Controller
-from hybrid.geometry import check_finite
-from hybrid.modes import propagate
+from hybrid.loop import LoopState, Mission, control_step
+from hybrid.noise import state_noise, stream_key
+from hybrid.plant import step_poses
+from hybrid.robot import Robot, nominal_robot
 
 __all__ = [
-    "INTEGRATORS",
-    "NOISE_KINDS",
-    "Kick",
+    "Campaign",
     "SimulationResult",
-    "check_noise",
     "default_time_limit",
+    "noise_table",
     "simulate",
-    "state_noise",
-    "stream_key",
+    "simulate_batch",
     "wilson_interval",
 ]
 
-NOISE_KINDS: Final = ("none", "gauss", "uniform")
-INTEGRATORS: Final = ("euler", "exact")
 #: Two-sided 95 % standard normal quantile.
 Z95: Final = 1.959963984540054
-
-
-@dataclass(frozen=True)
-class Kick:
-    """An instantaneous pose disturbance (the paper's wind gust).
-
-    Parameters
-    ----------
-    time : float
-        When it acts, s; applied after the step that crosses this time.
-    dx, dy : float
-        Position jump, world frame, normalised (R_min units).
-    dtheta : float
-        Heading jump, rad (positive: counter-clockwise).
-    """
-
-    time: float
-    dx: float = 0.0
-    dy: float = 0.0
-    dtheta: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("time", "dx", "dy", "dtheta"):
-            object.__setattr__(self, name, float(check_finite(f"kick.{name}", getattr(self, name))))
-        if self.time < 0.0:
-            raise ValueError(f"kick.time must be >= 0 s, got {self.time!r}")
-
-    def to_dict(self) -> dict[str, float]:
-        """Return ``{"time", "dx", "dy", "dtheta"}``."""
-        return {"time": self.time, "dx": self.dx, "dy": self.dy, "dtheta": self.dtheta}
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -203,6 +171,7 @@ class SimulationResult:
             "dt": cfg["dt"], "time_limit": cfg["time_limit"], "goal_radius": cfg["goal_radius"],
             "start": cfg["start"], "goal": cfg["goals"][-1], "waypoints": len(cfg["goals"]) - 1,
             "kicks": len(cfg["kicks"]), "drift": cfg["drift"], "layout": cfg["layout"],
+            "latency": cfg["latency"],
         }
         if cfg["seed"] is not None:
             conditions["seed"] = cfg["seed"]
@@ -216,9 +185,9 @@ class SimulationResult:
             "runs": self.runs,
             "reach_rate": self.reach_rate,
             "reach_rate_ci": list(self.reach_rate_ci),
-            "mean_time": _finite_or_none(self.mean_time),
-            "mean_switches": _finite_or_none(self.mean_switches),
-            "mean_path_length": _finite_or_none(
+            "mean_time": none_if_nan(self.mean_time),
+            "mean_switches": none_if_nan(self.mean_switches),
+            "mean_path_length": none_if_nan(
                 float(np.mean(self.path_length[self.reached])) if self.reached.any() else math.nan),
             "steps": self.steps,
             **self.config,
@@ -226,7 +195,7 @@ class SimulationResult:
         if per_run:
             out["per_run"] = {
                 "reached": self.reached.tolist(),
-                "time_to_reach": [_finite_or_none(x) for x in self.time_to_reach.tolist()],
+                "time_to_reach": [none_if_nan(x) for x in self.time_to_reach.tolist()],
                 "path_length": self.path_length.tolist(),
                 "switches": self.switches.tolist(),
                 "waypoints_reached": self.waypoints_reached.tolist(),
@@ -234,307 +203,335 @@ class SimulationResult:
         return out
 
 
-def _finite_or_none(x: float) -> float | None:
-    return x if math.isfinite(x) else None
 
 
-@dataclass
-class _State:
-    """Per-run arrays of the runs still going (compacted as runs finish; internal)."""
-
-    ids: NDArray[np.intp]
-    pose: NDArray[np.float64]
-    index: NDArray[np.intp]
-    s0: NDArray[np.float64]
-    previous: NDArray[np.intp]
-    last_actuated: NDArray[np.intp]
-    path_length: NDArray[np.float64]
-    switches: NDArray[np.int64]
-    waypoints: NDArray[np.int64]
-
-    def keep(self, mask: NDArray[np.bool_]) -> None:
-        """Drop the runs where ``mask`` is False."""
-        for name in ("ids", "pose", "index", "s0", "previous", "last_actuated", "path_length",
-                     "switches", "waypoints"):
-            setattr(self, name, getattr(self, name)[mask])
-
-
-@dataclass
-class _Outcome:
-    """Full-size per-run results, filled in as runs finish (internal)."""
-
-    time_to_reach: NDArray[np.float64]
-    path_length: NDArray[np.float64]
-    switches: NDArray[np.int64]
-    waypoints: NDArray[np.int64]
-    final_pose: NDArray[np.float64]
-
-    def store(self, st: _State, mask: NDArray[np.bool_] | None = None) -> None:
-        """Copy the final values of the runs in ``mask`` (all when None)."""
-        sel = slice(None) if mask is None else mask
-        ids = st.ids[sel]
-        self.path_length[ids] = st.path_length[sel]
-        self.switches[ids] = st.switches[sel]
-        self.waypoints[ids] = st.waypoints[sel]
-        self.final_pose[ids] = st.pose[sel]
-
-
-def _initial_state(start: NDArray[np.float64], runs: int, mission: Mission) -> _State:
-    pose = np.broadcast_to(start, (runs, 3)).copy()
-    goal = mission.goal_of(np.zeros(runs, dtype=np.intp))
-    s0 = np.hypot(goal[..., 0] - pose[:, 0], goal[..., 1] - pose[:, 1])
-    return _State(ids=np.arange(runs), pose=pose, index=np.zeros(runs, dtype=np.intp), s0=s0,
-                  previous=np.full(runs, -1, dtype=np.intp),
-                  last_actuated=np.full(runs, -1, dtype=np.intp),
-                  path_length=np.zeros(runs), switches=np.zeros(runs, dtype=np.int64),
-                  waypoints=np.zeros(runs, dtype=np.int64))
-
-
-def _decide(ctrl: Controller, mission: Mission, st: _State
-            ) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
-    """Select modes for the live runs, moving runs on to their next waypoint.
-
-    Returns the codes and the mask of runs that reached the final goal now.
-    """
-    done = ctrl.automaton.done_code
-    obs = ctrl.observe(st.pose, mission.goal_of(st.index), st.s0)
-    code = ctrl.select_codes(obs, st.previous)
-    for _ in range(mission.size):  # a pose may sit inside several consecutive goal radii
-        moving = (code == done) & ~mission.is_final(st.index)
-        if not moving.any():
-            break
-        st.waypoints += moving
-        new_index, new_s0 = mission.advance(st.pose, st.index, moving)
-        st.index = new_index
-        st.s0 = np.where(moving, new_s0, st.s0)
-        st.previous = np.where(moving, -1, st.previous)
-        obs = ctrl.observe(st.pose, mission.goal_of(st.index), st.s0)
-        code = np.where(moving, ctrl.select_codes(obs, st.previous), code)
-    finished = code == done
-    st.waypoints += finished
-    actuated = code < done
-    counted = actuated & (st.last_actuated >= 0) & (code != st.last_actuated)
-    st.switches += counted
-    st.last_actuated = np.where(actuated, code, st.last_actuated)
-    st.previous = code
-    return code, finished
-
-
-_GOLDEN: Final = np.uint64(0x9E3779B97F4A7C15)
-_MIX1: Final = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2: Final = np.uint64(0x94D049BB133111EB)
-
-
-def _mix(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
-    """SplitMix64 finaliser (a bijection of uint64, wrapping arithmetic)."""
-    z = (z ^ (z >> np.uint64(30))) * _MIX1
-    z = (z ^ (z >> np.uint64(27))) * _MIX2
-    return z ^ (z >> np.uint64(31))
-
-
-def _uniforms(key: int, ids: NDArray[np.intp], step: int, count: int) -> NDArray[np.float64]:
-    """``count`` uniforms in [0, 1) per run: a pure function of (key, run id, step)."""
-    base = _mix(np.array([key], dtype=np.uint64) + np.array([step], dtype=np.uint64) * _GOLDEN)
-    lanes = np.arange(count, dtype=np.uint64)
-    counter = ids.astype(np.uint64)[:, None] * np.uint64(count) + lanes[None, :]
-    z = _mix(counter + base)
-    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
-
-
-def state_noise(key: int, ids: ArrayLike, step: int, kind: str) -> NDArray[np.float64]:
-    """Unit-amplitude noise (n, 3) for runs ``ids`` at time step ``step``.
-
-    Counter-based: the value for (key, run id, step) does not depend on how many runs
-    there are or which are still going, which gives common random numbers across
-    controllers and campaign sizes.  ``"gauss"``: N(0, 1) by Box–Muller;
-    ``"uniform"``: U[-1, 1).
+@dataclass(frozen=True)
+class Campaign:
+    """What a Monte Carlo asks: from where, to where, how many runs, which noise, how long.
 
     Parameters
     ----------
-    key : int
-        Stream key in [0, 2**64), derived from the seed.
-    ids : array_like of int
-        Run indices ≥ 0.
-    step : int
-        Time step index ≥ 0.
-    kind : {"gauss", "uniform"}
-        Distribution.
+    start : array_like, (3,)
+        Start pose ``[x, y, theta]``, world frame, R_min units (of the controller), rad.
+    goal : array_like, (2,)
+        Destination, world frame, R_min units.
+    runs : int, optional
+        Number of runs N ≥ 1.
+    seed : int or numpy.random.Generator, optional
+        Noise seed; the same seed gives the same noise to the same run index.  None:
+        fresh entropy (the key used is in the result's config).
+    waypoints : array_like, (K, 2), optional
+        Intermediate goals visited first, in order.
+    time_limit : float, optional
+        s; default :func:`default_time_limit`.
+    record_every : int, optional
+        Record the poses and modes of the first ``record_runs`` runs every this many samples.
+    record_runs : int, optional
+        How many runs to record (0: none).
     """
-    idx = np.asarray(ids, dtype=np.intp).reshape(-1)
-    if kind == "uniform":
-        return 2.0 * _uniforms(key, idx, step, 3) - 1.0
-    u = _uniforms(key, idx, step, 4)
-    radius = np.sqrt(-2.0 * np.log1p(-u[:, :2]))   # 1 - u in (0, 1]
-    angle = 2.0 * math.pi * u[:, 2:]
-    out = np.empty((idx.size, 3))
-    out[:, 0] = radius[:, 0] * np.cos(angle[:, 0])
-    out[:, 1] = radius[:, 0] * np.sin(angle[:, 0])
-    out[:, 2] = radius[:, 1] * np.cos(angle[:, 1])
-    return out
+
+    start: Sequence[float]
+    goal: Sequence[float]
+    runs: int = 1
+    seed: int | np.random.Generator | None = None
+    waypoints: Sequence[Sequence[float]] | None = None
+    time_limit: float | None = None
+    record_every: int | None = None
+    record_runs: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", tuple(check_vector("start", self.start, 3,
+                                                             "(x, y, theta)").tolist()))
+        mission = Mission.of(self.goal, self.waypoints)
+        object.__setattr__(self, "goal", tuple(mission.goals[-1].tolist()))
+        object.__setattr__(self, "waypoints", tuple(map(tuple, mission.goals[:-1].tolist())))
+        check_int("runs", self.runs, 1)
+        if self.seed is not None and not isinstance(self.seed, np.random.Generator):
+            check_int("seed", self.seed, 0)
+        if self.time_limit is not None:
+            check_number("time_limit", self.time_limit, (0.0, math.inf), low_open=True)
+        if self.record_every is not None:
+            check_int("record_every", self.record_every, 1)
+        check_int("record_runs", self.record_runs, 0)
+
+    @property
+    def mission(self) -> Mission:
+        """The goals: waypoints, then the destination."""
+        return Mission(np.array([*(self.waypoints or ()), self.goal], dtype=np.float64))
+
+    def limit(self, controller: Controller) -> float:
+        """The time limit, s (the default of :func:`default_time_limit` when unset)."""
+        if self.time_limit is not None:
+            return float(self.time_limit)
+        return default_time_limit(controller, self.start[:2], self.mission)
 
 
-def stream_key(seed: int | np.random.Generator | None) -> int:
-    """A 64-bit noise stream key from a seed or Generator (None: fresh entropy)."""
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    return int(rng.integers(0, 2**63, dtype=np.int64)) * 2 + int(rng.integers(0, 2))
-
-
-def _step(pose: NDArray[np.float64], u1: NDArray[np.float64], u2: NDArray[np.float64],
-          dt: float, integrator: str) -> NDArray[np.float64]:
-    if integrator == "exact":
-        return propagate(pose, u1, u2, dt)
-    out = np.empty_like(pose)
-    out[:, 0] = pose[:, 0] + u1 * np.cos(pose[:, 2]) * dt
-    out[:, 1] = pose[:, 1] + u1 * np.sin(pose[:, 2]) * dt
-    out[:, 2] = pose[:, 2] + u2 * dt
-    return out
-
-
-def check_noise(noise: str, amplitude: float) -> float:
-    """Validate a noise model of eq. (20); returns the amplitude as a float.
-
-    Parameters
-    ----------
-    noise : {"none", "gauss", "uniform"}
-        Noise kind.
-    amplitude : float
-        a ≥ 0 (R_min units on x, y; rad on θ).
-    """
-    if noise not in NOISE_KINDS:
-        raise ValueError(f"noise must be one of {NOISE_KINDS}, got {noise!r}")
-    a = float(check_finite("amplitude", amplitude))
-    if a < 0.0:
-        raise ValueError(f"amplitude must be >= 0, got {amplitude!r}")
-    return a
-
-
-def _check_options(noise: str, amplitude: float, integrator: str, runs: int) -> float:
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
-        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
-    return check_noise(noise, amplitude)
-
-
-def _goals(goal: ArrayLike, waypoints: ArrayLike | None) -> Mission:
-    g = check_finite("goal", goal).reshape(-1)
-    if g.shape != (2,):
-        raise ValueError(f"goal must be (x, y), got {goal!r}")
-    wp = np.zeros((0, 2)) if waypoints is None else check_finite("waypoints", waypoints)
-    wp = wp.reshape(-1, 2) if wp.size else np.zeros((0, 2))
-    return Mission(np.vstack([wp, g[None, :]]))
-
-
-def simulate(controller: Controller, start: ArrayLike, goal: ArrayLike, *,
-             waypoints: ArrayLike | None = None, runs: int = 1,
-             noise: Literal["none", "gauss", "uniform"] = "none", amplitude: float = 0.0,
-             seed: int | np.random.Generator | None = None,
-             integrator: Literal["euler", "exact"] = "euler", time_limit: float | None = None,
-             kicks: Sequence[Kick] = (), drift: ArrayLike = (0.0, 0.0),
-             record_every: int | None = None, record_runs: int = 0) -> SimulationResult:
-    """Monte Carlo of the sampled-data closed loop, vectorised across runs.
+def simulate(controller: Controller, robot: Robot | None, campaign: Campaign
+             ) -> SimulationResult:
+    """Monte Carlo of ``controller`` closing the loop on ``robot``, vectorised across runs.
 
     Parameters
     ----------
     controller : Controller
         The feedback law, its sample time Δt and goal radius.
-    start : array_like, (3,)
-        Start pose ``[x, y, theta]``, world frame, R_min units, rad (same for all runs).
-    goal : array_like, (2,)
-        Final goal position, world frame, R_min units.
-    waypoints : array_like, (K, 2), optional
-        Intermediate goals visited first, in order; s0 is reset at each.
-    runs : int, optional
-        Number of runs N.
-    noise : {"none", "gauss", "uniform"}, optional
-        Additive state noise per step: ``a·N(0,1)`` or ``a·U[-1,1]`` on x, y, θ.
-    amplitude : float, optional
-        Noise amplitude a (R_min units for x, y; rad for θ), ≥ 0.
-    seed : int or numpy.random.Generator, optional
-        Randomness; the same seed gives the same noise to the same run index.
-    integrator : {"euler", "exact"}, optional
-        Eq. (20) Euler step, or the exact arc (:func:`hybrid.modes.propagate`).
-    time_limit : float, optional
-        Seconds; default :func:`default_time_limit`.
-    kicks : sequence of Kick, optional
-        Pose jumps applied to every active run at given times.
-    drift : array_like, (2,), optional
-        Constant drift velocity added to the position, R_min units per second.
-    record_every : int, optional
-        Record poses of the first ``record_runs`` runs every this many steps.
-    record_runs : int, optional
-        How many runs to record (0: none).
+    robot : Robot or None
+        The plant; None: :func:`hybrid.robot.nominal_robot` of the controller.
+    campaign : Campaign
+        Start, goal(s), runs, seed, time limit, recording.
 
     Returns
     -------
     SimulationResult
     """
-    a = _check_options(noise, amplitude, integrator, runs)
-    start_arr = check_finite("start", start).reshape(-1)
-    if start_arr.shape != (3,):
-        raise ValueError(f"start must be (x, y, theta), got {start!r}")
-    mission = _goals(goal, waypoints)
-    drift_arr = check_finite("drift", drift).reshape(-1)
-    if drift_arr.shape != (2,):
-        raise ValueError(f"drift must be (vx, vy), got {drift!r}")
-    limit = default_time_limit(controller, start_arr[:2], mission) if time_limit is None \
-        else float(check_finite("time_limit", time_limit))
-    if limit <= 0.0:
-        raise ValueError(f"time_limit must be > 0 s, got {time_limit!r}")
-    dt = controller.sample_time
-    n_steps = math.ceil(limit / dt - 1e-9)
-    key = stream_key(seed)
-    recorder = _Recorder(record_every, min(record_runs, runs), n_steps)
-    u1_of, u2_of = controller.velocities()
-    st = _initial_state(start_arr, runs, mission)
-    out = _Outcome(np.full(runs, np.nan), np.zeros(runs), np.zeros(runs, dtype=np.int64),
-                   np.zeros(runs, dtype=np.int64), np.zeros((runs, 3)))
-    kick_steps = [(math.floor(k.time / dt + 1e-9), k) for k in kicks]
-    k = 0
-    for k in range(n_steps + 1):
-        code, finished = _decide(controller, mission, st)
-        recorder.record(k, k * dt, st.ids, st.pose, code)
-        if finished.any():
-            out.time_to_reach[st.ids[finished]] = k * dt
-            out.store(st, finished)
-            st.keep(~finished)
-            code = code[~finished]
-        if k == n_steps or st.ids.size == 0:
-            break
-        eps = None if noise == "none" or a == 0.0 else a * state_noise(key, st.ids, k, noise)
-        _advance(st, code, u1_of, u2_of, dt, integrator, eps,
-                 drift_arr, [kk for step, kk in kick_steps if step == k])
-    out.store(st)
-    config = {
-        "controller": controller.name, "controller_hash": controller.content_hash,
-        "layout": controller.layout.name, "goal_radius": controller.goal_radius,
-        "time_limit": limit, "dt": dt, "integrator": integrator, "noise": noise,
-        "amplitude": a, "seed": seed if isinstance(seed, int) else None, "noise_key": key,
-        "start": start_arr.tolist(), "goals": mission.goals.tolist(),
-        "kicks": [kk.to_dict() for kk in kicks], "drift": drift_arr.tolist(),
-    }
-    traj, times, modes = recorder.result(controller.automaton.names)
-    return SimulationResult(
-        reached=np.isfinite(out.time_to_reach), time_to_reach=out.time_to_reach,
-        path_length=out.path_length, switches=out.switches, waypoints_reached=out.waypoints,
-        final_pose=out.final_pose, steps=k, config=config, trajectory=traj, trajectory_time=times,
-        trajectory_modes=modes)
+    return simulate_batch(controller, [(robot, campaign)])[0]
 
 
-def _advance(st: _State, code: NDArray[np.intp], u1_of: NDArray[np.float64],
-             u2_of: NDArray[np.float64], dt: float, integrator: str,
-             eps: NDArray[np.float64] | None, drift: NDArray[np.float64],
-             kicks: Sequence[Kick]) -> None:
-    """One ZOH step of every live run (in place)."""
-    new = _step(st.pose, u1_of[code], u2_of[code], dt, integrator)
-    if eps is not None:
-        new += eps
-    if drift.any():
-        new[:, :2] += drift * dt
-    for kick in kicks:
-        new += np.array([kick.dx, kick.dy, kick.dtheta])
-    st.path_length += np.hypot(new[:, 0] - st.pose[:, 0], new[:, 1] - st.pose[:, 1])
-    st.pose = new
+def simulate_batch(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]], *,
+                   noise: NDArray[np.float64] | None = None) -> list[SimulationResult]:
+    """Several campaigns of one controller in one time loop (one result each).
+
+    The campaigns may differ in start, runs, seed, robot (motions, noise, latency,
+    disturbance) and time limit, but must share their goals.  Each result equals
+    that of :func:`simulate` on its own campaign, run by run.
+
+    Parameters
+    ----------
+    controller : Controller
+        The law.
+    jobs : sequence of (Robot or None, Campaign)
+        The campaigns and the robot of each (None: the controller's nominal robot).
+    noise : numpy.ndarray, optional
+        :func:`noise_table` of these jobs: the process noise read from a table instead
+        of drawn in the loop (worth it when many controllers are scored on the same
+        campaigns; the results are the same).
+    """
+    if not isinstance(controller, Controller):
+        raise TypeError(f"controller must be a Controller, got {type(controller).__name__}")
+    if not jobs:
+        raise ValueError("jobs must not be empty")
+    robots = [nominal_robot(controller) if r is None else r for r, _ in jobs]
+    for r in robots:
+        if not isinstance(r, Robot):
+            raise TypeError(f"robot must be a Robot or None, got {type(r).__name__}")
+    campaigns = [c for _, c in jobs]
+    mission = campaigns[0].mission
+    for c in campaigns[1:]:
+        if not np.array_equal(c.mission.goals, mission.goals):
+            raise ValueError("campaigns of one batch must share their goals and waypoints")
+    run = _Run(controller, robots, campaigns, mission)
+    if noise is not None:
+        shape = (int(run.limit_steps.max()), int(run.offset[-1]), 3)
+        if noise.shape != shape:
+            raise ValueError(f"noise must be the noise_table of these jobs, shape {shape}, got "
+                             f"{noise.shape}")
+        run.table = noise
+    run.loop()
+    return [run.result(g) for g in range(len(campaigns))]
+
+
+def noise_table(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]]
+                ) -> NDArray[np.float64]:
+    """Every process-noise value :func:`simulate_batch` would draw for ``jobs``.
+
+    Returns an array (steps, N, 3): row k holds the noise of every run at sample k in
+    the controller's frame (amplitudes applied), runs in job order.
+    """
+    robots = [nominal_robot(controller) if r is None else r for r, _ in jobs]
+    campaigns = [c for _, c in jobs]
+    run = _Run(controller, robots, campaigns, campaigns[0].mission)
+    table = np.zeros((int(run.limit_steps.max()), int(run.offset[-1]), 3))
+    everyone = np.ones(run.ids.size, dtype=bool)
+    for k in range(table.shape[0]):
+        run._add_noise(table[k], k, everyone)
+    return table
+
+
+class _Run:
+    """The time loop of a batch: plant and controller state of the live runs (internal)."""
+
+    def __init__(self, ctrl: Controller, robots: list[Robot], campaigns: list[Campaign],
+                 mission: Mission) -> None:
+        self.ctrl, self.robots, self.campaigns, self.mission = ctrl, robots, campaigns, mission
+        dt = ctrl.sample_time
+        sizes = [c.runs for c in campaigns]
+        n = sum(sizes)
+        self.offset = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
+        self.limits = [c.limit(ctrl) for c in campaigns]
+        self.limit_steps = np.array([math.ceil(t / dt - 1e-9) for t in self.limits])
+        self.keys = [stream_key(c.seed) for c in campaigns]
+        freqs = [m.frequency_hz for m in ctrl.modes.values()]
+        tables = [r.velocities_for(freqs, ctrl.rmin_mm) for r in robots]
+        self.u1 = np.stack([t[0] for t in tables])
+        self.u2 = np.stack([t[1] for t in tables])
+        self.scale = [r.rmin_mm / ctrl.rmin_mm for r in robots]
+        self.lat = np.array([r.latency_frames for r in robots], dtype=np.intp)
+        integrators = {r.integrator for r in robots}
+        self.integrator = integrators.pop() if len(integrators) == 1 else None
+        self.kicks = [[(math.floor(k.time / dt + 1e-9), k) for k in r.disturbance.kicks]
+                      for r in robots]
+        # Per-run arrays of the live runs (compacted as runs finish).
+        self.ids = np.arange(n)
+        self.group = np.repeat(np.arange(len(campaigns)), sizes).astype(np.intp)
+        self.pose = np.repeat(np.array([c.start for c in campaigns], dtype=float), sizes, axis=0)
+        self.path = np.zeros(n)
+        self.state = LoopState.start(mission, self.pose)
+        self.history = np.zeros((n, int(self.lat.max()) + 1), dtype=np.intp)
+        # Per-run noise parameters (kind code 0 none, 1 gauss, 2 uniform), compacted too.
+        kind_of = [{"gauss": 1, "uniform": 2}.get(r.noise, 0) if r.noisy else 0 for r in robots]
+        self.kind = np.repeat(np.array(kind_of, dtype=np.intp), sizes)
+        self.kinds = set(kind_of) - {0}
+        self.amp = np.repeat(np.array([r.amplitude for r in robots]), sizes)
+        self.xy_scale = np.repeat(np.array(self.scale), sizes)
+        self.rescaled = any(f != 1.0 for f in self.scale)
+        self.key = np.repeat(np.array(self.keys, dtype=np.uint64), sizes)
+        self.local = np.arange(n) - np.repeat(self.offset[:-1], sizes)
+        self.table: NDArray[np.float64] | None = None
+        # Full-size outcomes.
+        self.time_to_reach = np.full(n, np.nan)
+        self.out_path = np.zeros(n)
+        self.out_switches = np.zeros(n, dtype=np.int64)
+        self.out_goals = np.zeros(n, dtype=np.int64)
+        self.final_pose = np.zeros((n, 3))
+        self.steps = 0
+        self.recorders = [_Recorder(c.record_every, min(c.record_runs, c.runs),
+                                    int(self.limit_steps[g]))
+                          for g, c in enumerate(campaigns)]
+        self.recording = any(rec.on for rec in self.recorders)
+
+    def loop(self) -> None:
+        dt = self.ctrl.sample_time
+        n_max = int(self.limit_steps.max())
+        self.first_limit = int(self.limit_steps.min())
+        k = 0
+        for k in range(n_max + 1):
+            decision = control_step(self.ctrl, self.mission, self.state, self.pose)
+            code = decision.code
+            self._record(k, k * dt, code)
+            stop = decision.finished
+            if k >= self.first_limit:
+                stop = stop | (self.limit_steps[self.group] <= k)
+            if stop.any():
+                self.time_to_reach[self.ids[decision.finished]] = k * dt
+                self._store(stop)
+                self._keep(~stop)
+                code = code[~stop]
+            if self.ids.size == 0:
+                break
+            self._advance(k, self._executed(k, code), dt)
+        self._store(np.ones(self.ids.size, dtype=bool))
+        self.steps = k
+
+    def _executed(self, k: int, code: NDArray[np.intp]) -> NDArray[np.intp]:
+        """The codes the robots execute at sample k (the command of L samples ago)."""
+        if self.history.shape[1] == 1:
+            return code
+        width = self.history.shape[1]
+        self.history[:, k % width] = code
+        lat = self.lat[self.group]
+        old = self.history[np.arange(code.size), (k - lat) % width]
+        return np.where(k >= lat, old, self.ctrl.automaton.done_code)
+
+    def _advance(self, k: int, code: NDArray[np.intp], dt: float) -> None:
+        """One zero-order-hold sample of every live run (in place)."""
+        group = self.group
+        single = len(self.robots) == 1
+        u1 = self.u1[0, code] if single else self.u1[group, code]
+        u2 = self.u2[0, code] if single else self.u2[group, code]
+        if self.integrator is not None:
+            new = step_poses(self.pose, u1, u2, dt, self.integrator)
+        else:
+            new = np.empty_like(self.pose)
+            for g, robot in enumerate(self.robots):
+                sel = group == g
+                new[sel] = step_poses(self.pose[sel], u1[sel], u2[sel], dt, robot.integrator)
+        driven = code < self.ctrl.automaton.done_code
+        self._add_noise(new, k, driven)
+        for g, robot in enumerate(self.robots):
+            if not robot.disturbance.none:
+                self._disturb(new, g, robot, k, dt)
+        self.path += np.hypot(new[:, 0] - self.pose[:, 0], new[:, 1] - self.pose[:, 1])
+        self.pose = new
+
+    def _add_noise(self, new: NDArray[np.float64], k: int, driven: NDArray[np.bool_]) -> None:
+        """Process noise of the driven runs (in place): one draw per noise kind."""
+        if self.table is not None:
+            rows = self.table[k]
+            if bool(driven.all()):
+                new += rows[self.ids]
+            else:
+                new[driven] += rows[self.ids[driven]]
+            return
+        for kind, code in (("gauss", 1), ("uniform", 2)):
+            if code not in self.kinds:
+                continue
+            sel: slice | NDArray[np.bool_] = driven & (self.kind == code)
+            if self.kinds == {code} and bool(driven.all()):
+                sel = slice(None)   # the common case: one kind, every run driven
+            local = self.local[sel]
+            if local.size == 0:
+                continue
+            eps = state_noise(self.key[sel], local, k, kind)
+            eps *= self.amp[sel][:, None]
+            if self.rescaled:
+                eps[:, :2] *= self.xy_scale[sel][:, None]
+            new[sel] += eps
+
+    def _disturb(self, new: NDArray[np.float64], g: int, robot: Robot, k: int,
+                 dt: float) -> None:
+        """Drift and kicks of robot g's runs (in place)."""
+        sel = self.group == g
+        scale = self.scale[g]
+        drift = np.array(robot.disturbance.drift) * scale
+        if drift.any():
+            new[sel, :2] += drift * dt
+        for step, kick in self.kicks[g]:
+            if step == k:
+                new[sel] += np.array([kick.dx * scale, kick.dy * scale, kick.dtheta])
+
+    def _record(self, k: int, t: float, code: NDArray[np.intp]) -> None:
+        if not self.recording:
+            return
+        for g, rec in enumerate(self.recorders):
+            if rec.on:
+                sel = self.group == g
+                rec.record(k, t, self.ids[sel] - self.offset[g], self.pose[sel], code[sel])
+
+    def _store(self, mask: NDArray[np.bool_]) -> None:
+        ids = self.ids[mask]
+        self.out_path[ids] = self.path[mask]
+        self.out_switches[ids] = self.state.switches[mask]
+        self.out_goals[ids] = self.state.goals_reached[mask]
+        self.final_pose[ids] = self.pose[mask]
+
+    def _keep(self, mask: NDArray[np.bool_]) -> None:
+        for name in ("ids", "group", "pose", "path", "history", "kind", "amp", "xy_scale", "key",
+                     "local"):
+            setattr(self, name, getattr(self, name)[mask])
+        self.state.keep(mask)
+
+    def result(self, g: int) -> SimulationResult:
+        """The result of campaign g."""
+        ctrl, robot, camp = self.ctrl, self.robots[g], self.campaigns[g]
+        sl = slice(int(self.offset[g]), int(self.offset[g + 1]))
+        ttr = self.time_to_reach[sl].copy()
+        dist = robot.disturbance
+        config = {
+            "controller": ctrl.name, "controller_hash": ctrl.content_hash,
+            "layout": ctrl.layout.name, "goal_radius": ctrl.goal_radius,
+            "time_limit": self.limits[g], "dt": ctrl.sample_time,
+            "robot": robot.record(),
+            "integrator": robot.integrator, "noise": robot.noise, "amplitude": robot.amplitude,
+            "latency": robot.latency_frames,
+            "seed": camp.seed if isinstance(camp.seed, int) else None, "noise_key": self.keys[g],
+            "start": list(camp.start), "goals": self.mission.goals.tolist(),
+            "kicks": [k.to_dict() for k in dist.kicks], "drift": list(dist.drift),
+        }
+        traj, times, modes = self.recorders[g].result(ctrl.automaton.names)
+        return SimulationResult(
+            reached=np.isfinite(ttr), time_to_reach=ttr, path_length=self.out_path[sl].copy(),
+            switches=self.out_switches[sl].copy(), waypoints_reached=self.out_goals[sl].copy(),
+            final_pose=self.final_pose[sl].copy(), steps=self.steps, config=config,
+            trajectory=traj, trajectory_time=times, trajectory_modes=modes)
 
 
 class _Recorder:

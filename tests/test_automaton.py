@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hybrid.automaton import DONE, SAFE, Automaton, Mission, observe
-from hybrid.guards import LAYOUTS, PAPER_SCHEDULE, Bound, Cell, Guard, Layout, PartitionError
+from hybrid.automaton import DONE, SAFE, Automaton, observe
+from hybrid.guards import LAYOUTS, Bound, Cell, Guard, Layout, PartitionError
+from hybrid.schedules import PAPER_SCHEDULE
 
 MODES = ("S+", "S-", "R")
 
@@ -111,20 +112,3 @@ def test_codes_round_trip() -> None:
     a = automaton()
     assert list(a.names_of(a.codes_of(["R", DONE, SAFE, "S+"]))) == ["R", DONE, SAFE, "S+"]
     assert list(a.codes_of([None, "", "X"])) == [-1, -1, -1]
-
-
-def test_mission_advance_resets_s0() -> None:
-    m = Mission(np.array([[3.0, 4.0], [3.0, 10.0], [0.0, 0.0]]))
-    pose = np.array([[3.0, 4.1, 0.0], [1.0, 1.0, 0.0], [0.0, 0.1, 0.0]])
-    index = np.array([0, 0, 2])
-    new, s0 = m.advance(pose, index, np.array([True, False, True]))
-    assert list(new) == [1, 0, 2]           # the final goal does not advance
-    assert s0[0] == pytest.approx(5.9) and np.isnan(s0[1:]).all()
-    assert m.length([0.0, 0.0]) == pytest.approx(5 + 6 + math.hypot(3, 10))
-
-
-def test_mission_rejects_bad_goals() -> None:
-    with pytest.raises(ValueError, match="goals"):
-        Mission(np.zeros((0, 2)))
-    with pytest.raises(ValueError, match="goals"):
-        Mission(np.array([[np.nan, 0.0]]))

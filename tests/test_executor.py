@@ -13,13 +13,15 @@ import signal
 import pandas as pd
 import pytest
 
-from hardware.executor import LOG_COLUMNS, Executor, ExecutorConfig, load_checked_controller
+from hardware.executor import Executor, ExecutorConfig, load_checked_controller
 from hardware.generator import DG822, GeneratorConfig
-from hardware.twin import Faults, InstrumentProbe, Scenario, run_twin, twin_calibration
+from hardware.runlog import LOG_COLUMNS
+from hardware.twin import Faults, InstrumentProbe, TwinScenario, run_twin, twin_calibration
 from hybrid.controller import paper_controller, save_controller
 
 CTRL = paper_controller(layout="rsminus")
-SHORT = Scenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),), max_run_time_s=30.0)
+SHORT = TwinScenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),),
+                     max_run_time_s=30.0)
 SMALL = (480, 360)
 
 
@@ -58,7 +60,7 @@ def test_armed_run_reaches_the_goal_and_logs_every_frame(tmp_path):
 
 
 def test_dry_run_never_enables_the_output(tmp_path):
-    run, df, outputs = _run(tmp_path, arm=False, scenario=Scenario(
+    run, df, outputs = _run(tmp_path, arm=False, scenario=TwinScenario(
         "dry", SHORT.starts, SHORT.goals, max_run_time_s=1.0))
     assert run.result.reason == "max_time" and not run.result.armed
     assert not any(outputs) and (df["output_on"] == 0).all()

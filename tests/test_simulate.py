@@ -14,16 +14,27 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from hybrid.controller import paper_controller
+from hybrid.loop import Mission
+from hybrid.noise import state_noise, stream_key
+from hybrid.robot import Disturbance, Kick, nominal_robot
 from hybrid.simulate import (
-    Kick,
+    Campaign,
     default_time_limit,
+    noise_table,
     simulate,
-    state_noise,
-    stream_key,
+    simulate_batch,
     wilson_interval,
 )
 
 GOAL = (10.0, 0.0)
+
+
+def sim(ctrl, start, goal=GOAL, *, noise="none", amplitude=0.0, integrator="euler",
+        kicks=(), drift=(0.0, 0.0), latency=0, **campaign):
+    """simulate() on the controller's nominal robot with the given plant options."""
+    robot = nominal_robot(ctrl, noise=noise, amplitude=amplitude, integrator=integrator,
+                          disturbance=Disturbance(tuple(kicks), drift), latency_frames=latency)
+    return simulate(ctrl, robot, Campaign(start, goal, **campaign))
 #: Initial headings spanning the four quadrants (paper §V-A), goal straight along +x.
 QUADRANTS = (math.pi / 4, 3 * math.pi / 4, 5 * math.pi / 4, 7 * math.pi / 4)
 
@@ -33,7 +44,7 @@ QUADRANTS = (math.pi / 4, 3 * math.pi / 4, 5 * math.pi / 4, 7 * math.pi / 4)
 @pytest.mark.parametrize("theta", QUADRANTS)
 def test_noise_free_runs_from_every_quadrant_reach(layout, integrator, theta) -> None:
     ctrl = paper_controller(layout=layout)
-    result = simulate(ctrl, [0.0, 0.0, theta], GOAL, integrator=integrator)
+    result = sim(ctrl, [0.0, 0.0, theta], GOAL, integrator=integrator)
     assert result.reached.all()
     # It cannot be faster than driving straight to the goal radius at top speed.
     fastest = (10.0 - ctrl.goal_radius) / max(abs(m.u1) for m in ctrl.modes.values())
@@ -44,7 +55,7 @@ def test_noise_free_runs_from_every_quadrant_reach(layout, integrator, theta) ->
 
 @pytest.mark.parametrize("theta", QUADRANTS[:2])
 def test_paper_layout_reaches_when_the_goal_starts_on_the_right(theta) -> None:
-    assert simulate(paper_controller(), [0.0, 0.0, theta], GOAL).reached.all()
+    assert sim(paper_controller(), [0.0, 0.0, theta], GOAL).reached.all()
 
 
 @pytest.mark.parametrize("theta", QUADRANTS[2:])
@@ -52,7 +63,7 @@ def test_paper_layout_deadlocks_when_the_goal_starts_on_the_left(theta) -> None:
     # Read literally, Table III backs up (S-) until v = -v_t and then dithers S+/S-
     # along the heading line: both modes move along the same line, so the net
     # progress is zero, the heading never changes, and the goal is never reached.
-    result = simulate(paper_controller(), [0.0, 0.0, theta], GOAL, time_limit=300.0)
+    result = sim(paper_controller(), [0.0, 0.0, theta], GOAL, time_limit=300.0)
     assert not result.reached.any()
     assert result.final_pose[0, 2] == pytest.approx(theta, abs=1e-12)
     assert result.path_length[0] > 50.0
@@ -63,15 +74,15 @@ def test_rsminus_uses_backward_motion_like_rs_minus() -> None:
     # Heading 5pi/4: the back points 45 deg right of the goal -> turn right until the
     # back faces the goal, then S-; the robot ends up moving backwards.
     ctrl = paper_controller(layout="rsminus")
-    result = simulate(ctrl, [0.0, 0.0, 5 * math.pi / 4], GOAL, record_every=1, record_runs=1)
+    result = sim(ctrl, [0.0, 0.0, 5 * math.pi / 4], GOAL, record_every=1, record_runs=1)
     modes = [m for m in result.trajectory_modes[0] if m]
     assert modes[0] == "R" and modes.count("S-") > modes.count("S+")
     assert result.reached[0]
 
 
 def test_hysteresis_reduces_chatter_and_still_reaches() -> None:
-    plain = simulate(paper_controller(layout="rsminus"), [0, 0, math.pi / 6], GOAL)
-    held = simulate(paper_controller(layout="rsminus", hysteresis=0.05), [0, 0, math.pi / 6],
+    plain = sim(paper_controller(layout="rsminus"), [0, 0, math.pi / 6], GOAL)
+    held = sim(paper_controller(layout="rsminus", hysteresis=0.05), [0, 0, math.pi / 6],
                     GOAL)
     assert plain.reached.all() and held.reached.all()
     assert held.switches[0] < plain.switches[0]
@@ -88,7 +99,7 @@ def test_cross_check_discrete_closed_loop_with_python_control() -> None:
 
     ctrl = paper_controller(layout="rsminus")
     start, a, seed = [0.0, 0.0, 2.0], 0.02, 11
-    ours = simulate(ctrl, start, GOAL, runs=3, noise="gauss", amplitude=a, seed=seed,
+    ours = sim(ctrl, start, GOAL, runs=3, noise="gauss", amplitude=a, seed=seed,
                     record_every=1, record_runs=3)
     key = stream_key(seed)
     for run in (1,):   # the shortest of the three (python-control is slow)
@@ -106,7 +117,7 @@ def test_cross_check_exact_arcs_with_python_control_ode() -> None:
 
     ctrl = paper_controller(layout="rsminus")
     start = [0.0, 0.0, 4.0]
-    ours = simulate(ctrl, start, GOAL, integrator="exact", record_every=1, record_runs=1)
+    ours = sim(ctrl, start, GOAL, integrator="exact", record_every=1, record_runs=1)
     n = round(ours.time_to_reach[0] / ctrl.sample_time)
     poses, modes = run_sampled(ctrl, start, GOAL, n + 5)
     assert modes[-1] == "DONE" and len(modes) == n + 1
@@ -117,42 +128,21 @@ def test_cross_check_exact_arcs_with_python_control_ode() -> None:
 # --------------------------------------------------------------------- noise/CRN
 
 
-def test_gaussian_noise_statistics() -> None:
-    z = np.vstack([state_noise(99, np.arange(4000), k, "gauss") for k in range(5)])
-    for col in z.T:
-        assert stats.kstest(col, "norm").pvalue > 1e-4
-    assert np.max(np.abs(np.corrcoef(z.T) - np.eye(3))) < 0.03
-
-
-def test_uniform_noise_statistics() -> None:
-    u = state_noise(5, np.arange(20000), 3, "uniform")
-    assert u.min() >= -1.0 and u.max() < 1.0
-    for col in u.T:
-        assert stats.kstest(col, "uniform", args=(-1, 2)).pvalue > 1e-4
-
-
-def test_noise_is_a_function_of_key_run_and_step() -> None:
-    full = state_noise(7, np.arange(50), 12, "gauss")
-    assert np.array_equal(state_noise(7, [31, 4], 12, "gauss"), full[[31, 4]])
-    assert not np.allclose(state_noise(7, np.arange(50), 13, "gauss"), full)
-    assert not np.allclose(state_noise(8, np.arange(50), 12, "gauss"), full)
-
-
 def test_common_random_numbers_across_campaign_sizes() -> None:
     ctrl = paper_controller(layout="rsminus")
-    small = simulate(ctrl, [0, 0, 1.0], GOAL, runs=5, noise="gauss", amplitude=0.02, seed=3)
-    large = simulate(ctrl, [0, 0, 1.0], GOAL, runs=40, noise="gauss", amplitude=0.02, seed=3)
+    small = sim(ctrl, [0, 0, 1.0], GOAL, runs=5, noise="gauss", amplitude=0.02, seed=3)
+    large = sim(ctrl, [0, 0, 1.0], GOAL, runs=40, noise="gauss", amplitude=0.02, seed=3)
     assert np.array_equal(small.time_to_reach, large.time_to_reach[:5], equal_nan=True)
     assert np.array_equal(small.final_pose, large.final_pose[:5])
-    other = simulate(ctrl, [0, 0, 1.0], GOAL, runs=5, noise="gauss", amplitude=0.02, seed=4)
+    other = sim(ctrl, [0, 0, 1.0], GOAL, runs=5, noise="gauss", amplitude=0.02, seed=4)
     assert not np.array_equal(other.final_pose, small.final_pose)
 
 
 def test_generator_seed_is_accepted_and_reproducible() -> None:
     ctrl = paper_controller()
-    a = simulate(ctrl, [0, 0, 0.5], GOAL, runs=3, noise="uniform", amplitude=0.01,
+    a = sim(ctrl, [0, 0, 0.5], GOAL, runs=3, noise="uniform", amplitude=0.01,
                  seed=np.random.default_rng(1), time_limit=20.0)
-    b = simulate(ctrl, [0, 0, 0.5], GOAL, runs=3, noise="uniform", amplitude=0.01,
+    b = sim(ctrl, [0, 0, 0.5], GOAL, runs=3, noise="uniform", amplitude=0.01,
                  seed=np.random.default_rng(1), time_limit=20.0)
     assert np.array_equal(a.final_pose, b.final_pose)
 
@@ -162,9 +152,9 @@ def test_generator_seed_is_accepted_and_reproducible() -> None:
 
 def test_wind_kick_is_recovered_from() -> None:
     ctrl = paper_controller(layout="rsminus")
-    calm = simulate(ctrl, [0, 0, math.pi / 6], GOAL)
+    calm = sim(ctrl, [0, 0, math.pi / 6], GOAL)
     gust = Kick(time=8.0, dx=0.5, dy=1.5, dtheta=math.radians(170))
-    windy = simulate(ctrl, [0, 0, math.pi / 6], GOAL, kicks=[gust], record_every=1,
+    windy = sim(ctrl, [0, 0, math.pi / 6], GOAL, kicks=[gust], record_every=1,
                      record_runs=1)
     assert windy.reached.all()
     assert windy.time_to_reach[0] > calm.time_to_reach[0]
@@ -178,8 +168,8 @@ def test_constant_drift_is_integrated() -> None:
     ctrl = paper_controller(layout="rsminus")
     still = paper_controller(layout="rsminus")
     drift = (0.0, 0.05)
-    moved = simulate(ctrl, [0, 0, 0], GOAL, drift=drift, record_every=1, record_runs=1)
-    plain = simulate(still, [0, 0, 0], GOAL, record_every=1, record_runs=1)
+    moved = sim(ctrl, [0, 0, 0], GOAL, drift=drift, record_every=1, record_runs=1)
+    plain = sim(still, [0, 0, 0], GOAL, record_every=1, record_runs=1)
     assert moved.reached.all()
     # Heading 0, goal ahead: first step is S+ in both; drift adds vy * dt.
     dy = moved.trajectory[0, 1, 1] - plain.trajectory[0, 1, 1]
@@ -189,7 +179,7 @@ def test_constant_drift_is_integrated() -> None:
 def test_waypoint_mission_visits_each_goal_in_order() -> None:
     ctrl = paper_controller(layout="rsminus")
     waypoints = [(3.0, 3.0), (6.0, -3.0)]
-    result = simulate(ctrl, [0, 0, 0], GOAL, waypoints=waypoints, record_every=1,
+    result = sim(ctrl, [0, 0, 0], GOAL, waypoints=waypoints, record_every=1,
                       record_runs=1)
     assert result.reached.all() and result.waypoints_reached[0] == 3
     traj = result.trajectory[0]
@@ -207,7 +197,7 @@ def test_waypoint_mission_visits_each_goal_in_order() -> None:
 
 def test_result_summary_and_limits() -> None:
     ctrl = paper_controller()
-    result = simulate(ctrl, [0, 0, math.pi / 6], GOAL, runs=50, noise="gauss", amplitude=0.03,
+    result = sim(ctrl, [0, 0, math.pi / 6], GOAL, runs=50, noise="gauss", amplitude=0.03,
                       seed=0, time_limit=60.0)
     assert result.steps <= math.ceil(60.0 / ctrl.sample_time)
     assert np.all(np.isnan(result.time_to_reach[~result.reached]))
@@ -219,8 +209,6 @@ def test_result_summary_and_limits() -> None:
 
 
 def test_default_time_limit_formula() -> None:
-    from hybrid.automaton import Mission
-
     ctrl = paper_controller()
     limit = default_time_limit(ctrl, [0, 0], Mission(np.array([GOAL])))
     assert limit == pytest.approx(4 * (10 / 0.37 + 2 * math.pi / 0.37))
@@ -242,14 +230,14 @@ def test_wilson_interval_matches_scipy(n, data) -> None:
 ])
 def test_bad_options_are_rejected(kwargs, field) -> None:
     with pytest.raises(ValueError, match=field):
-        simulate(paper_controller(), [0, 0, 0], GOAL, **kwargs)
+        sim(paper_controller(), [0, 0, 0], GOAL, **kwargs)
 
 
 def test_bad_start_and_goal() -> None:
     with pytest.raises(ValueError, match="start"):
-        simulate(paper_controller(), [0, 0], GOAL)
+        sim(paper_controller(), [0, 0], GOAL)
     with pytest.raises(ValueError, match="goal"):
-        simulate(paper_controller(), [0, 0, 0], [1, 2, 3])
+        sim(paper_controller(), [0, 0, 0], [1, 2, 3])
     with pytest.raises(ValueError, match=r"kick\.time"):
         Kick(time=-1.0)
 
@@ -266,8 +254,39 @@ def test_cli_json_keys_exactly() -> None:
     out = json.loads(buf.getvalue())
     assert tuple(out) == JSON_KEYS
     assert set(JSON_KEYS) == {"runs", "reach_rate", "reach_rate_ci", "mean_time",
-                              "mean_switches", "layout", "goal_radius", "time_limit"}
+                              "mean_switches", "layout", "goal_radius", "time_limit", "robot"}
     assert out["runs"] == 20 and out["layout"] == "rsminus"
+    assert out["robot"]["path"] is None and out["robot"]["name"] == "paper-rsminus-nominal"
+
+
+def _cli_json(argv):
+    from hybrid.cli import main
+
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert main([*argv, "--json"]) == 0
+    return json.loads(buf.getvalue())
+
+
+def test_cli_robot_files_drive_simulate(tmp_path) -> None:
+    nominal, slow = tmp_path / "nominal.toml", tmp_path / "slow.toml"
+    made = _cli_json(["robot", "--out", str(nominal)])
+    _cli_json(["robot", "--out", str(slow), "--speed-scale", "0.8"])
+    run = ["simulate", "--start", "0,0,30", "--deg", "--goal", "10,0", "--runs", "200"]
+    default = _cli_json(run)
+    from_file = _cli_json([*run, "--robot", str(nominal)])
+    slower = _cli_json([*run, "--robot", str(slow)])
+    # The written nominal robot is the command line's default robot, number for number.
+    assert from_file["robot"] == {"path": str(nominal), "content_hash": made["content_hash"],
+                                  "name": made["name"]}
+    assert from_file["robot"]["content_hash"] == default["robot"]["content_hash"]
+    assert {k: v for k, v in from_file.items() if k != "robot"} == \
+        {k: v for k, v in default.items() if k != "robot"}
+    # Noise-free, a robot at 0.8 x the speeds takes 1/0.8 x as long (to a sample or two).
+    calm = [*run, "--runs", "1", "--amplitude", "0", "--integrator", "exact"]
+    ratio = _cli_json([*calm, "--robot", str(slow)])["mean_time"] / _cli_json(calm)["mean_time"]
+    assert ratio == pytest.approx(1 / 0.8, rel=0.01)
+    assert slower["robot"]["path"] == str(slow)
 
 
 def test_cli_controller_file_and_plot(tmp_path) -> None:
@@ -290,7 +309,7 @@ def test_evidence_record_goes_into_a_controller_file(tmp_path) -> None:
     from hybrid.controller import load_controller, save_controller
 
     ctrl = paper_controller(layout="rsminus")
-    result = simulate(ctrl, [0, 0, 0.5], GOAL, runs=30, noise="gauss", amplitude=0.02, seed=9)
+    result = sim(ctrl, [0, 0, 0.5], GOAL, runs=30, noise="gauss", amplitude=0.02, seed=9)
     record = result.to_evidence()
     assert record["value"] == result.reach_rate and record["runs"] == 30
     with_evidence = ctrl.replace(evidence=(record,))
@@ -315,3 +334,83 @@ def test_cli_layout_choices_are_the_builtin_layouts() -> None:
     from hybrid.guards import LAYOUTS
 
     assert set(LAYOUT_NAMES) == set(LAYOUTS)
+
+
+# ------------------------------------------------------------------ robot apart
+
+
+def test_a_slower_robot_takes_proportionally_longer() -> None:
+    # Noise-free exact arcs: a robot at 0.8 x the speeds follows the same path in
+    # 1/0.8 x the time (up to one sample, where DONE is seen).
+    ctrl = paper_controller(layout="rsminus")
+    robot = nominal_robot(ctrl, integrator="exact")
+    camp = Campaign([0, 0, math.pi / 6], GOAL)
+    fast = simulate(ctrl, robot, camp)
+    slow = simulate(ctrl, robot.scaled(speed=0.8), camp)
+    assert fast.reached.all() and slow.reached.all()
+    assert slow.time_to_reach[0] == pytest.approx(fast.time_to_reach[0] / 0.8,
+                                                  abs=2 * ctrl.sample_time)
+    assert slow.config["robot"]["content_hash"] != fast.config["robot"]["content_hash"]
+    assert slow.config["controller_hash"] == fast.config["controller_hash"]
+
+
+def test_latency_delays_the_first_motion_and_the_commands() -> None:
+    ctrl = paper_controller(layout="rsminus")
+    camp = Campaign([0, 0, math.pi / 6], GOAL, record_every=1, record_runs=1)
+    late = simulate(ctrl, nominal_robot(ctrl, latency_frames=3), camp)
+    on_time = simulate(ctrl, nominal_robot(ctrl), camp)
+    # The robot stands still until its first command arrives, three samples later.
+    assert np.array_equal(late.trajectory[0, :4], np.repeat([[0, 0, math.pi / 6]], 4, axis=0))
+    assert not np.array_equal(on_time.trajectory[0, 1], on_time.trajectory[0, 0])
+    assert late.reached.all() and late.config["latency"] == 3
+
+
+def test_a_batch_equals_its_campaigns_run_alone() -> None:
+    ctrl = paper_controller(layout="rsminus")
+    base = nominal_robot(ctrl, noise="gauss", amplitude=0.03)
+    jobs = [(base, Campaign([0, 0, 0.5], GOAL, runs=7, seed=1)),
+            (base.scaled(speed=1.2).replace(noise="uniform", amplitude=0.02, latency_frames=2),
+             Campaign([0, 0, 3.0], GOAL, runs=5, seed=2, time_limit=60.0)),
+            (base.replace(integrator="exact"), Campaign([1, 1, -1.0], GOAL, runs=4, seed=3))]
+    together = simulate_batch(ctrl, jobs)
+    for (robot, camp), res in zip(jobs, together, strict=True):
+        alone = simulate(ctrl, robot, camp)
+        assert np.array_equal(alone.time_to_reach, res.time_to_reach, equal_nan=True)
+        assert np.array_equal(alone.final_pose, res.final_pose)
+        assert np.array_equal(alone.switches, res.switches)
+        assert alone.config == {**res.config, "time_limit": alone.config["time_limit"]}
+
+
+def test_a_precomputed_noise_table_gives_the_same_runs() -> None:
+    ctrl = paper_controller(layout="rsminus")
+    base = nominal_robot(ctrl, noise="gauss", amplitude=0.03)
+    jobs = [(base, Campaign([0, 0, 0.5], GOAL, runs=6, seed=1, time_limit=80.0)),
+            (base.replace(noise="uniform", amplitude=0.05), Campaign([0, 0, 3.0], GOAL, runs=3,
+                                                                     seed=2, time_limit=80.0))]
+    drawn = simulate_batch(ctrl, jobs)
+    read = simulate_batch(ctrl, jobs, noise=noise_table(ctrl, jobs))
+    for a, b in zip(drawn, read, strict=True):
+        assert np.array_equal(a.final_pose, b.final_pose)
+        assert np.array_equal(a.time_to_reach, b.time_to_reach, equal_nan=True)
+    with pytest.raises(ValueError, match="noise must be the noise_table"):
+        simulate_batch(ctrl, jobs[:1], noise=noise_table(ctrl, jobs))
+
+
+def test_a_robot_in_other_length_units_moves_the_same_in_mm() -> None:
+    # The same physical robot described in 60 mm units (u1 halved) moves like the
+    # nominal one in the controller's 30 mm frame.
+    ctrl = paper_controller(layout="rsminus")
+    nominal = nominal_robot(ctrl)
+    from hybrid.robot import Motion
+    coarse = nominal.replace(rmin_mm=2 * ctrl.rmin_mm, motions={
+        n: Motion(m.frequency_hz, m.u1 / 2, m.u2) for n, m in nominal.motions.items()})
+    camp = Campaign([0, 0, 1.0], GOAL)
+    a, b = simulate(ctrl, nominal, camp), simulate(ctrl, coarse, camp)
+    assert np.allclose(a.final_pose, b.final_pose, atol=1e-12)
+
+
+def test_a_robot_without_the_controllers_frequencies_is_refused() -> None:
+    ctrl = paper_controller()
+    other = paper_controller(frequencies={"R": 55.0})
+    with pytest.raises(ValueError, match="no motion at 55 Hz"):
+        simulate(other, nominal_robot(ctrl), Campaign([0, 0, 0], GOAL))

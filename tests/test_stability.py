@@ -1,9 +1,8 @@
-"""Stability study, batched campaigns and robustness cases."""
+"""Stability study and robustness cases."""
 
 from __future__ import annotations
 
 import io
-import itertools
 import json
 import math
 from contextlib import redirect_stdout
@@ -13,13 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis.batchsim import NoiseGroup, simulate_groups
-from analysis.robustness import (
-    ROBUSTNESS_CASES,
-    RobustnessCase,
-    mismatched_plant,
-    run_case,
-)
+from analysis.robustness import ROBUSTNESS_CASES, RobustnessCase, case_robot, run_case
 from analysis.stability import (
     PAPER_SCENARIO,
     NoiseCondition,
@@ -31,40 +24,12 @@ from analysis.stability import (
 )
 from hybrid.cli import main
 from hybrid.controller import paper_controller
-from hybrid.simulate import simulate, state_noise, stream_key
+from hybrid.robot import nominal_robot
+from hybrid.simulate import Campaign, simulate
 
 START = (0.0, 0.0, math.pi / 6)
 GOAL = (10.0, 0.0)
 LIMIT = PAPER_SCENARIO.limit
-
-
-def _reference_delayed(ctrl, latency, noise, amplitude, seed, run):
-    """One run in a scalar loop with an explicit list of past poses (independent reference)."""
-    key = stream_key(seed)
-    dt = ctrl.sample_time
-    n_steps = math.ceil(LIMIT / dt - 1e-9)
-    poses = [np.array(START)]
-    s0 = math.hypot(GOAL[0] - START[0], GOAL[1] - START[1])
-    prev = None
-    modes: list[str] = []
-    vel = {n: (m.u1, m.u2) for n, m in ctrl.modes.items()}
-    for k in range(n_steps + 1):
-        seen = poses[max(k - latency, 0)]
-        obs = ctrl.observe(seen[None, :], np.array(GOAL), np.array([s0]))
-        mode = str(ctrl.select(obs, None if prev is None else np.array([prev]))[0])
-        if mode == "DONE":
-            return k * dt, modes
-        if k == n_steps:
-            return math.nan, modes
-        modes.append(mode)
-        prev = mode
-        x, y, th = poses[-1]
-        u1, u2 = vel.get(mode, (0.0, 0.0))
-        new = np.array([x + u1 * math.cos(th) * dt, y + u1 * math.sin(th) * dt, th + u2 * dt])
-        if noise != "none":
-            new = new + amplitude * state_noise(key, [run], k, noise)[0]
-        poses.append(new)
-    return math.nan, modes
 
 
 def test_paper_time_limit_is_stated_formula():
@@ -92,7 +57,7 @@ def test_condition_seeds_are_deterministic_and_distinct(seed, role, index):
     lambda: Scenario(time_limit=0.0),
     lambda: run_stability(paper_controller(), runs=0),
     lambda: RobustnessCase("x", "latency", 1.5),
-    lambda: mismatched_plant(paper_controller(), speed=0.0),
+    lambda: nominal_robot(paper_controller()).scaled(speed=0.0),
 ])
 def test_bad_input_is_rejected(bad):
     with pytest.raises(ValueError):
@@ -124,52 +89,35 @@ def test_common_random_numbers_across_controllers():
     assert study.rows[0].seed == condition_seed(3, 2, 0)
 
 
-@pytest.mark.parametrize("layout", ["paper", "rsminus"])
-def test_batched_groups_reproduce_simulate_run_by_run(layout):
-    ctrl = paper_controller(layout=layout)
-    groups = [NoiseGroup("gauss", 0.03, 11), NoiseGroup("uniform", 0.01, 12),
-              NoiseGroup("none", 0.0, 13)]
-    batched = simulate_groups(ctrl, START, GOAL, groups, runs=40, time_limit=LIMIT)
-    for res, g in zip(batched, groups, strict=True):
-        ref = simulate(ctrl, START, GOAL, runs=40, noise=g.noise, amplitude=g.amplitude,
-                       seed=g.seed, time_limit=LIMIT)
-        assert np.array_equal(res.reached, ref.reached)
-        assert np.array_equal(res.time_to_reach, ref.time_to_reach, equal_nan=True)
-        assert np.array_equal(res.switches, ref.switches)
-        np.testing.assert_allclose(res.path_length, ref.path_length, rtol=1e-12)
-        np.testing.assert_array_equal(res.final_pose, ref.final_pose)
-
-
 @pytest.mark.parametrize("latency", [1, 3])
-def test_delayed_observation_matches_scalar_reference(latency):
+def test_latency_executes_the_command_of_l_samples_ago(latency):
+    # Noise-free, exact arcs: the heading change over sample k is the yaw rate of the
+    # mode chosen at sample k - latency (zero before the first command arrives).
     ctrl = paper_controller(layout="rsminus")
-    res = simulate_groups(ctrl, START, GOAL, [NoiseGroup("gauss", 0.02, 7)], runs=4,
-                          time_limit=LIMIT, latency=latency)[0]
-    for run in range(4):
-        t, modes = _reference_delayed(ctrl, latency, "gauss", 0.02, 7, run)
-        switches = sum(1 for a, b in itertools.pairwise(modes) if a != b)
-        assert res.time_to_reach[run] == pytest.approx(t, nan_ok=True)
-        assert res.switches[run] == switches
+    robot = case_robot(nominal_robot(ctrl, integrator="exact"),
+                       RobustnessCase("late", "latency", latency))
+    res = simulate(ctrl, robot, Campaign(START, GOAL, time_limit=LIMIT, record_every=1,
+                                         record_runs=1))
+    assert res.reached.all()
+    modes = res.trajectory_modes[0]
+    n = round(res.time_to_reach[0] / ctrl.sample_time)
+    turn = np.diff(res.trajectory[0, : n + 1, 2])
+    rate = {name: m.u2 for name, m in ctrl.modes.items()}
+    expected = [0.0 if k < latency else rate[modes[k - latency]] * ctrl.sample_time
+                for k in range(n)]
+    np.testing.assert_allclose(turn, expected, atol=1e-12)
 
 
 def test_speed_mismatch_scales_the_noise_free_time():
     # Scaling every velocity by f traverses the same curves f times faster; with a
     # 1/15 s sample the reach time scales by 1/f to within a few samples.
     ctrl = paper_controller(layout="rsminus")
-    nominal = simulate(ctrl, START, GOAL, time_limit=LIMIT).time_to_reach[0]
+    camp = Campaign(START, GOAL, time_limit=LIMIT)
+    nominal = simulate(ctrl, None, camp).time_to_reach[0]
     for f in (0.8, 1.2):
-        plant = mismatched_plant(ctrl, speed=f)
-        t = simulate(plant, START, GOAL, time_limit=LIMIT).time_to_reach[0]
+        robot = case_robot(nominal_robot(ctrl), RobustnessCase("s", "speed", f))
+        t = simulate(ctrl, robot, camp).time_to_reach[0]
         assert abs(t * f - nominal) < 3 * ctrl.sample_time
-
-
-def test_rmin_mismatch_changes_only_the_arc_radius():
-    ctrl = paper_controller()
-    plant = mismatched_plant(ctrl, rmin=1.2)
-    r = plant.modes["R"]
-    assert r.u1 / abs(r.u2) == pytest.approx(1.2 * ctrl.modes["R"].u1 / abs(ctrl.modes["R"].u2))
-    assert plant.modes["S+"].u1 == ctrl.modes["S+"].u1
-    assert plant.layout == ctrl.layout and plant.schedule == ctrl.schedule
 
 
 def test_wind_kick_cases_reach_noise_free_with_rsminus():

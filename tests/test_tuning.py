@@ -11,7 +11,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis.batchsim import NoiseGroup, simulate_groups
 from analysis.comparison import compare
 from analysis.evidence import export_controller, tuned_controller
 from analysis.parallel import mapper
@@ -29,7 +28,7 @@ from analysis.tuning_space import (
 )
 from hybrid.cli import main
 from hybrid.controller import load_controller, paper_controller
-from hybrid.guards import PAPER_SCHEDULE
+from hybrid.schedules import PAPER_SCHEDULE
 
 #: A cheap objective: the ends of the paper's noise range.
 CONDITIONS = (NoiseCondition("gauss", 0.01), NoiseCondition("gauss", 0.05),
@@ -120,21 +119,6 @@ def test_spec_campaign_seeds_and_scenario_checks():
         EvaluationSpec.make(0, runs=4, scenarios=(PAPER_SCENARIO, Scenario(goal=(6.0, 0.0))))
 
 
-def test_stacked_starts_match_separate_loops():
-    ctrl = PAPER_RSMINUS
-    starts = [s.start for s in TRAINING_SCENARIOS[:3]]
-    groups = [NoiseGroup("gauss", 0.03, 11 + i) for i in range(3)]
-    limit = PAPER_SCENARIO.limit
-    stacked = simulate_groups(ctrl, starts, PAPER_SCENARIO.goal, groups, runs=6, time_limit=limit)
-    for start, group, res in zip(starts, groups, stacked, strict=True):
-        alone = simulate_groups(ctrl, start, PAPER_SCENARIO.goal, [group], runs=6,
-                                time_limit=limit)[0]
-        assert res.reached.tolist() == alone.reached.tolist()
-        assert res.time_to_reach.tolist() == pytest.approx(alone.time_to_reach.tolist(),
-                                                           nan_ok=True)
-        assert res.config["start"] == pytest.approx(list(start))
-
-
 def test_the_paper_point_decodes_to_the_paper_controller():
     space = SearchSpace()
     ctrl = space.decode(space.encode(PAPER), name="paper")
@@ -143,7 +127,6 @@ def test_the_paper_point_decodes_to_the_paper_controller():
     assert ctrl.content() == PAPER.content()
     cand = Candidate.of(PAPER)
     assert cand == Candidate("paper", PAPER_SCHEDULE, 0.0)
-    assert cand.controller().content() == PAPER.content()
 
 
 @given(st.floats(0.02, 0.8), st.floats(0.02, 0.8), st.floats(0.05, 0.95), st.floats(0.0, 3.0),

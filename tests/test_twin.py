@@ -14,29 +14,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from hardware.executor import LOG_COLUMNS
-from hardware.twin import SCENARIOS, TwinRobot, Wind, run_scenario
+from hardware.runlog import LOG_COLUMNS
+from hardware.twin import SCENARIOS, run_scenario
 from hybrid.cli import main
 from hybrid.controller import paper_controller, save_controller
 
 CTRL = paper_controller(layout="rsminus")
-
-
-def test_robot_moves_only_with_the_output_on_at_a_mode_frequency():
-    import numpy as np
-
-    robot = TwinRobot(pose=np.zeros(3), velocities={30.0: (0.37, 0.0), 50.0: (0.37, -0.37)},
-                      noise=(0.0, 0.0, 0.0), winds=(Wind(1.0, dx=1.0, dtheta=0.5),),
-                      rng=np.random.default_rng(0))
-    robot.step(0.5, 0.5, False, 30.0)
-    assert robot.pose.tolist() == [0.0, 0.0, 0.0]
-    robot.step(0.5, 0.5, True, 42.0)  # not a mode frequency: no motion
-    assert robot.pose.tolist() == [0.0, 0.0, 0.0]
-    robot.step(0.5, 0.5, True, 30.0)
-    assert robot.pose == pytest.approx([0.185, 0.0, 0.0])
-    robot.step(1.0, 0.5, True, 50.0)  # right turn: heading decreases; wind at t=1
-    assert robot.pose[2] == pytest.approx(-0.185 + 0.5)
-    assert robot.pose[0] > 1.185 and robot.pose[1] < 0
 
 
 @pytest.mark.slow

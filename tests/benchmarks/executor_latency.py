@@ -19,7 +19,7 @@ import pandas as pd
 
 from hardware.camera import RobotRenderer
 from hardware.tracker import Tracker
-from hardware.twin import SCENARIOS, Scenario, run_twin, twin_calibration
+from hardware.twin import SCENARIOS, TwinScenario, run_twin, twin_calibration
 from hybrid.controller import paper_controller
 
 
@@ -32,7 +32,7 @@ def main() -> None:
     ctrl = paper_controller(layout="rsminus")
     cases = [("wind, 960x720", SCENARIOS["wind"], (960, 720))]
     if args.full_resolution:
-        short = Scenario("short", starts=((0.0, 0.0, 2.5),), goals=((3.0, 0.0),))
+        short = TwinScenario("short", starts=((0.0, 0.0, 2.5),), goals=((3.0, 0.0),))
         cases.append(("short, 2448x2048", short, (2448, 2048)))
     for name, scenario, size in cases:
         path = f"{args.out}-{size[0]}.csv"

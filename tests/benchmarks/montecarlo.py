@@ -4,7 +4,8 @@ Campaign: start (0, 0, π/6), goal (10, 0), Gaussian state noise of amplitude 0.
 the paper's controller (Table III layout, eq. 19 schedule, goal radius 0.25 R_min,
 Δt = 1/15 s, Euler step eq. 20), default time limit, N = 5000 runs.
 
-* ours — :func:`hybrid.simulate.simulate` on all N runs at once.
+* ours — :func:`hybrid.simulate.simulate` on all N runs at once (the controller's
+  nominal robot with the noise above).
 * python-control — the same closed loop (``analysis.iosys.closed_loop``: the
   eq. (20) plant as a discrete ``control.nlsys`` interconnected with the same
   controller) run with ``control.input_output_response``, one run at a time, fed the
@@ -27,7 +28,9 @@ import numpy as np
 
 from analysis.iosys import closed_loop, run_closed_loop
 from hybrid.controller import paper_controller
-from hybrid.simulate import simulate, state_noise, stream_key
+from hybrid.noise import state_noise, stream_key
+from hybrid.robot import nominal_robot
+from hybrid.simulate import Campaign, simulate
 
 START = (0.0, 0.0, math.pi / 6)
 GOAL = (10.0, 0.0)
@@ -44,8 +47,8 @@ def main() -> None:
     ctrl = paper_controller()
     dt = ctrl.sample_time
     t0 = time.perf_counter()
-    result = simulate(ctrl, START, GOAL, runs=args.runs, noise="gauss", amplitude=AMPLITUDE,
-                      seed=SEED)
+    robot = nominal_robot(ctrl, noise="gauss", amplitude=AMPLITUDE)
+    result = simulate(ctrl, robot, Campaign(START, GOAL, runs=args.runs, seed=SEED))
     ours = time.perf_counter() - t0
     limit_steps = math.ceil(result.config["time_limit"] / dt - 1e-9)
     steps = np.where(result.reached, np.round(result.time_to_reach / dt), limit_steps)

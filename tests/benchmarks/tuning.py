@@ -1,9 +1,10 @@
 """Benchmark: one tuning candidate, batched conditions vs one simulate call per condition.
 
 Prints the CPU time of scoring a candidate on the paper's six noise conditions with
-:func:`analysis.tuning_space.evaluate_controller` (all conditions in one loop, noise table
-cached) against the baseline of six :func:`hybrid.simulate.simulate` calls, measured
-in the same process, and checks that both give the same reach counts.
+:func:`analysis.tuning_space.evaluate_controller` (all conditions in one loop of
+:func:`hybrid.simulate.simulate_batch`) against the baseline of six
+:func:`hybrid.simulate.simulate` calls, measured in the same process, and checks that
+both give the same reach counts.
 
 Run: ``python tests/benchmarks/tuning.py [runs]``.
 """
@@ -13,19 +14,20 @@ from __future__ import annotations
 import sys
 import time
 
-from analysis.stability import PAPER_SCENARIO, rate_row
+from analysis.stability import PAPER_SCENARIO, rate_row, with_noise
 from analysis.tuning_space import EvaluationSpec, evaluate_controller
 from hybrid.controller import Controller, paper_controller
-from hybrid.guards import PowerSchedule
-from hybrid.simulate import simulate
+from hybrid.robot import nominal_robot
+from hybrid.schedules import PowerSchedule
+from hybrid.simulate import Campaign, simulate
 
 
 def _baseline(ctrl: Controller, spec: EvaluationSpec) -> list[int]:
     out = []
     for cond, seed in zip(spec.conditions, spec.seeds, strict=True):
-        res = simulate(ctrl, PAPER_SCENARIO.start, PAPER_SCENARIO.goal, runs=spec.runs,
-                       noise=cond.noise, amplitude=cond.amplitude,  # type: ignore[arg-type]
-                       seed=seed, time_limit=PAPER_SCENARIO.limit)
+        res = simulate(ctrl, with_noise(nominal_robot(ctrl), cond),
+                       Campaign(PAPER_SCENARIO.start, PAPER_SCENARIO.goal, runs=spec.runs,
+                                seed=seed, time_limit=PAPER_SCENARIO.limit))
         out.append(rate_row(res, cond, seed).reached)
     return out
 
@@ -33,7 +35,6 @@ def _baseline(ctrl: Controller, spec: EvaluationSpec) -> list[int]:
 def main(runs: int = 128) -> None:
     spec = EvaluationSpec.make(0, runs=runs, scenarios=PAPER_SCENARIO)
     paper = paper_controller()
-    evaluate_controller(paper, spec)  # builds the cached noise table
     rsminus = paper_controller(layout="rsminus", schedule=PowerSchedule(0.1, 0.2, 0.9, 0.30103))
     for ctrl in (paper, rsminus):
         t0 = time.process_time()

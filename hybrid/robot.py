@@ -1,0 +1,487 @@
+"""The robot model: what the robot really does, apart from what the controller believes.
+
+A :class:`Robot` is the plant of the closed loop.  The controller (its modes, guards
+and schedule) only chooses a drive frequency; the robot answers with a motion.  Two
+files keep the two apart: ``controller.toml`` says what we decide, ``robot.toml``
+what the robot does.  The nominal robot of a controller (:func:`nominal_robot`)
+moves exactly as the controller's modes say; a mismatched robot (slower, wider
+turns, noisier, late) is another robot, never another controller.
+
+What a robot holds:
+
+* **motions** — per drive frequency, the velocities ``u1`` (R_min per second along
+  the heading, + forward) and ``u2`` (rad/s, counter-clockwise positive: a right
+  turn is negative), keyed by a mode name for readers.  The simulator and the twin
+  look a motion up by the frequency the controller (or the instrument) drives.
+* **rmin_mm** — the robot's length unit, mm: the nominal minimum turning radius in
+  which ``u1``, the noise, the kicks and the drift are expressed (as in the
+  controller file).  A turning motion's radius is ``|u1/u2|`` of that unit.
+* **integrator** — ``"euler"`` (paper eq. 20) or ``"exact"`` arcs
+  (:func:`hybrid.modes.propagate`) over one sample.
+* **process noise** — ``"none"``, ``"gauss"`` (``a·N(0, 1)``) or ``"uniform"``
+  (``a·U[-1, 1]``) added to x, y (R_min units) and θ (rad) after every driven sample.
+* **disturbances** (:class:`Disturbance`) — pose kicks at given times (the paper's
+  air blower, §V-C) and a constant drift velocity.
+* **latency** — ``latency_frames`` samples between a command and the motion it
+  selects (the robot stands still until its first command arrives).
+
+File format (schema version 1)::
+
+    schema_version = 1
+    name = "nominal"
+    description = "..."
+    rmin_mm = 30.0            # mm, the length unit of this file
+    integrator = "euler"      # or "exact"
+    latency_frames = 0        # samples
+    content_hash = "sha256:..."
+
+    [motions."S+"]
+    frequency_hz = 30.0
+    u1 = 0.37                 # R_min/s, + forward
+    u2 = 0.0                  # rad/s, CCW positive
+
+    [noise]
+    kind = "gauss"            # none | gauss | uniform
+    amplitude = 0.01          # per sample: R_min units on x, y; rad on theta
+
+    [disturbance]
+    drift = [0.0, 0.0]        # R_min/s, world frame
+    [[disturbance.kicks]]
+    time = 10.0               # s
+    dx = 0.0                  # R_min units
+    dy = 1.5
+    dtheta = 0.0              # rad
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Final
+
+import numpy as np
+import tomli_w
+from numpy.typing import NDArray
+
+from hybrid.checks import (
+    check_choice,
+    check_int,
+    check_number,
+    check_table,
+    check_text,
+    content_hash,
+)
+
+__all__ = [
+    "INTEGRATORS",
+    "NOISE_KINDS",
+    "ROBOT_SCHEMA_VERSION",
+    "Disturbance",
+    "Kick",
+    "Motion",
+    "Robot",
+    "check_noise",
+    "load_robot",
+    "nominal_robot",
+    "robot_from_dict",
+    "save_robot",
+]
+
+ROBOT_SCHEMA_VERSION: Final = 1
+NOISE_KINDS: Final = ("none", "gauss", "uniform")
+INTEGRATORS: Final = ("euler", "exact")
+_LIMITS: Final[Mapping[str, tuple[float, float]]] = MappingProxyType({
+    "u1": (-10.0, 10.0), "u2": (-10.0, 10.0), "frequency_hz": (1e-3, 1e5),
+    "rmin_mm": (1e-3, 1e5), "amplitude": (0.0, 10.0), "drift": (-10.0, 10.0),
+})
+_TOP_FIELDS: Final = ("schema_version", "name", "description", "rmin_mm", "integrator",
+                      "latency_frames", "motions", "noise", "disturbance", "content_hash")
+#: Frequencies closer than this (relative) are the same drive frequency.
+FREQ_RTOL: Final = 1e-6
+
+
+def check_noise(noise: str, amplitude: float) -> float:
+    """Validate a noise model of eq. (20); returns the amplitude as a float.
+
+    Parameters
+    ----------
+    noise : {"none", "gauss", "uniform"}
+        Noise kind.
+    amplitude : float
+        a ≥ 0 (R_min units on x, y; rad on θ).
+    """
+    check_choice("noise", noise, NOISE_KINDS)
+    return check_number("amplitude", amplitude, _LIMITS["amplitude"])
+
+
+@dataclass(frozen=True)
+class Motion:
+    """What the robot does while it is driven at one frequency.
+
+    Parameters
+    ----------
+    frequency_hz : float
+        Drive frequency, Hz.
+    u1 : float
+        Velocity along the heading, R_min per second (+ forward, - backward).
+    u2 : float
+        Yaw rate, rad/s, counter-clockwise positive (a right turn is negative).
+    """
+
+    frequency_hz: float
+    u1: float
+    u2: float
+
+    def __post_init__(self) -> None:
+        for key in ("frequency_hz", "u1", "u2"):
+            object.__setattr__(self, key, check_number(key, getattr(self, key), _LIMITS[key],
+                                                       low_open=key == "frequency_hz"))
+
+    def to_dict(self) -> dict[str, float]:
+        """Return ``{"frequency_hz", "u1", "u2"}``."""
+        return {"frequency_hz": self.frequency_hz, "u1": self.u1, "u2": self.u2}
+
+
+@dataclass(frozen=True)
+class Kick:
+    """An instantaneous pose jump (the paper's wind gust), applied once.
+
+    Parameters
+    ----------
+    time : float
+        When it acts, s, ≥ 0; applied after the sample step that crosses this time.
+    dx, dy : float
+        Position jump, world frame, R_min units.
+    dtheta : float
+        Heading jump, rad (counter-clockwise positive).
+    """
+
+    time: float
+    dx: float = 0.0
+    dy: float = 0.0
+    dtheta: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("time", "dx", "dy", "dtheta"):
+            object.__setattr__(self, name, check_number(f"kick.{name}", getattr(self, name)))
+        if self.time < 0.0:
+            raise ValueError(f"kick.time must be >= 0 s, got {self.time!r}")
+
+    def to_dict(self) -> dict[str, float]:
+        """Return ``{"time", "dx", "dy", "dtheta"}``."""
+        return {"time": self.time, "dx": self.dx, "dy": self.dy, "dtheta": self.dtheta}
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """What pushes the robot besides its own motion: kicks and a constant drift.
+
+    Parameters
+    ----------
+    kicks : sequence of Kick, optional
+        Pose jumps at given times.
+    drift : tuple of float, optional
+        Constant velocity ``(vx, vy)`` added to the position, world frame, R_min/s.
+    """
+
+    kicks: tuple[Kick, ...] = ()
+    drift: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        kicks = tuple(self.kicks)
+        for k in kicks:
+            if not isinstance(k, Kick):
+                raise ValueError(f"kicks must hold Kick objects, got {k!r}")
+        drift = tuple(self.drift)
+        if len(drift) != 2:
+            raise ValueError(f"drift must be (vx, vy), got {self.drift!r}")
+        object.__setattr__(self, "kicks", kicks)
+        object.__setattr__(self, "drift", tuple(check_number("drift", v, _LIMITS["drift"])
+                                                for v in drift))
+
+    @property
+    def none(self) -> bool:
+        """True when nothing disturbs the robot."""
+        return not self.kicks and not any(self.drift)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"drift", "kicks"}``."""
+        return {"drift": list(self.drift), "kicks": [k.to_dict() for k in self.kicks]}
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """The plant: motions per drive frequency, integrator, noise, disturbance, latency.
+
+    Parameters
+    ----------
+    motions : mapping of str to Motion
+        Motion per mode name; frequencies must be distinct.
+    rmin_mm : float
+        Length unit of this robot (its nominal R_min), mm.
+    integrator : {"euler", "exact"}, optional
+        Euler step of eq. (20) or exact arcs, over one sample.
+    noise : {"none", "gauss", "uniform"}, optional
+        Process noise kind, added after each driven sample.
+    amplitude : float, optional
+        Noise amplitude a ≥ 0: R_min units on x, y, rad on θ, per sample.
+    disturbance : Disturbance, optional
+        Kicks and drift.
+    latency_frames : int, optional
+        Samples between a command and the motion it selects, ≥ 0.
+    name, description : str, optional
+        Identification.
+    source : str, optional
+        The file it was loaded from (not part of its content or hash; None for a
+        robot built in code).
+    """
+
+    motions: Mapping[str, Motion]
+    rmin_mm: float
+    integrator: str = "euler"
+    noise: str = "none"
+    amplitude: float = 0.0
+    disturbance: Disturbance = field(default_factory=Disturbance)
+    latency_frames: int = 0
+    name: str = "robot"
+    description: str = ""
+    source: str | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        motions = dict(self.motions)
+        if not motions:
+            raise ValueError("motions must not be empty")
+        for key, motion in motions.items():
+            check_text("motions name", key)
+            if not isinstance(motion, Motion):
+                raise ValueError(f"motions.{key} must be a Motion, got {motion!r}")
+        names = list(motions)
+        for i, a in enumerate(names):
+            for b in names[:i]:
+                if math.isclose(motions[a].frequency_hz, motions[b].frequency_hz,
+                                rel_tol=FREQ_RTOL):
+                    raise ValueError(f"motions.{a}.frequency_hz equals that of {b} "
+                                     f"({motions[a].frequency_hz!r} Hz): frequencies must be "
+                                     "distinct")
+        object.__setattr__(self, "motions", MappingProxyType(motions))
+        object.__setattr__(self, "rmin_mm", check_number("rmin_mm", self.rmin_mm,
+                                                         _LIMITS["rmin_mm"], low_open=True))
+        check_choice("integrator", self.integrator, INTEGRATORS)
+        object.__setattr__(self, "amplitude", check_noise(self.noise, self.amplitude))
+        if not isinstance(self.disturbance, Disturbance):
+            raise ValueError(f"disturbance must be a Disturbance, got {self.disturbance!r}")
+        object.__setattr__(self, "latency_frames",
+                           check_int("latency_frames", self.latency_frames, 0, 1000))
+        check_text("name", self.name)
+        check_text("description", self.description, empty=True)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # MappingProxyType does not pickle: rebuild from plain fields (for worker processes).
+        return (_rebuild, (dict(self.motions), {**self._fields(), "source": self.source}))
+
+    def _fields(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in ("rmin_mm", "integrator", "noise", "amplitude",
+                                               "disturbance", "latency_frames", "name",
+                                               "description")}
+
+    @property
+    def noisy(self) -> bool:
+        """Whether any process noise is added."""
+        return self.noise != "none" and self.amplitude > 0.0
+
+    def motion_at(self, frequency_hz: float) -> Motion | None:
+        """The motion driven at ``frequency_hz`` (relative tolerance 1e-6), or None."""
+        hz = check_number("frequency_hz", frequency_hz)
+        for motion in self.motions.values():
+            if math.isclose(motion.frequency_hz, hz, rel_tol=FREQ_RTOL):
+                return motion
+        return None
+
+    def velocities_for(self, frequencies_hz: Sequence[float], unit_mm: float
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(u1, u2)`` of the motions at ``frequencies_hz``, in lengths of ``unit_mm``.
+
+        Parameters
+        ----------
+        frequencies_hz : sequence of float
+            The drive frequency of each controller mode, in code order.
+        unit_mm : float
+            The length unit of the caller's frame (the controller's R_min, mm).
+
+        Returns
+        -------
+        u1, u2 : numpy.ndarray
+            One entry per frequency, then two zeros (DONE and SAFE: output off).
+
+        Raises
+        ------
+        ValueError
+            If the robot has no motion at one of the frequencies.
+        """
+        scale = self.rmin_mm / unit_mm
+        u1, u2 = [], []
+        for hz in frequencies_hz:
+            motion = self.motion_at(hz)
+            if motion is None:
+                raise ValueError(f"robot {self.name!r} has no motion at {hz:g} Hz; it moves at "
+                                 f"{sorted(m.frequency_hz for m in self.motions.values())} Hz")
+            u1.append(motion.u1 * scale)
+            u2.append(motion.u2)
+        return np.array([*u1, 0.0, 0.0]), np.array([*u2, 0.0, 0.0])
+
+    def replace(self, **changes: Any) -> Robot:
+        """A copy with some constructor fields changed (no longer from its file)."""
+        fields = {"motions": dict(self.motions), **self._fields()}
+        fields.update(changes)
+        return Robot(**fields)
+
+    def scaled(self, *, speed: float = 1.0, rmin: float = 1.0) -> Robot:
+        """A mismatched robot: every u1, u2 times ``speed``; turning radii times ``rmin``.
+
+        Parameters
+        ----------
+        speed : float, optional
+            Factor on every velocity (same radii, faster or slower robot), > 0.
+        rmin : float, optional
+            Factor on every turning radius (yaw rates divided by it), > 0.
+        """
+        for name, value in (("speed", speed), ("rmin", rmin)):
+            check_number(f"{name} scale", value, (0.0, 100.0), low_open=True)
+        motions = {n: Motion(m.frequency_hz, m.u1 * speed, m.u2 * speed / rmin)
+                   for n, m in self.motions.items()}
+        return self.replace(motions=motions)
+
+    # --------------------------------------------------------------- record
+    def content(self) -> dict[str, Any]:
+        """Every field except the hash, as plain TOML-compatible data."""
+        return {
+            "schema_version": ROBOT_SCHEMA_VERSION, "name": self.name,
+            "description": self.description, "rmin_mm": self.rmin_mm,
+            "integrator": self.integrator, "latency_frames": self.latency_frames,
+            "motions": {n: m.to_dict() for n, m in self.motions.items()},
+            "noise": {"kind": self.noise, "amplitude": self.amplitude},
+            "disturbance": self.disturbance.to_dict(),
+        }
+
+    @property
+    def content_hash(self) -> str:
+        """``"sha256:<hex>"`` of the canonical JSON of :meth:`content`."""
+        return content_hash(self.content())
+
+    def to_dict(self) -> dict[str, Any]:
+        """:meth:`content` plus ``content_hash``."""
+        return {**self.content(), "content_hash": self.content_hash}
+
+    def record(self) -> dict[str, Any]:
+        """Which robot a result was obtained on: ``{"path", "content_hash", "name"}``
+        (path None for a robot built in code, such as a nominal robot)."""
+        return {"path": self.source, "content_hash": self.content_hash, "name": self.name}
+
+
+def _rebuild(motions: dict[str, Motion], fields: dict[str, Any]) -> Robot:
+    return Robot(motions=motions, **fields)
+
+
+def nominal_robot(controller: Any, **changes: Any) -> Robot:
+    """The robot that moves exactly as ``controller``'s modes say.
+
+    Parameters
+    ----------
+    controller : hybrid.controller.Controller
+        Its modes (u1, u2, frequency) and R_min in mm become the robot's motions.
+    **changes
+        Robot fields to set (noise, amplitude, integrator, disturbance, ...).
+    """
+    motions = {n: Motion(m.frequency_hz, m.u1, m.u2) for n, m in controller.modes.items()}
+    fields: dict[str, Any] = {"motions": motions, "rmin_mm": controller.rmin_mm,
+                              "name": f"{controller.name}-nominal",
+                              "description": f"the nominal robot of controller "
+                                             f"{controller.name!r}"}
+    fields.update(changes)
+    return Robot(**fields)
+
+
+# ----------------------------------------------------------------------- file I/O
+
+def save_robot(robot: Robot, path: str | Path) -> Path:
+    """Write ``robot`` as TOML (with its content hash); returns the path."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("wb") as fh:
+        tomli_w.dump(robot.to_dict(), fh)
+    return out
+
+
+def load_robot(path: str | Path) -> Robot:
+    """Read and validate a robot file.
+
+    Raises
+    ------
+    ValueError
+        Naming the field, for a malformed, out-of-range or tampered file.
+    OSError
+        If the file cannot be read.
+    """
+    with Path(path).open("rb") as fh:
+        try:
+            data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    return robot_from_dict(data, source=str(path))
+
+
+def robot_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True,
+                    source: str | None = None) -> Robot:
+    """Build a robot from file data, validating every field by name."""
+    check_table("", data, _TOP_FIELDS, ("schema_version", "rmin_mm", "motions",
+                                        "content_hash"))
+    version = data["schema_version"]
+    if isinstance(version, bool) or version != ROBOT_SCHEMA_VERSION:
+        raise ValueError(f"schema_version must be {ROBOT_SCHEMA_VERSION}, got {version!r}")
+    noise = check_table("noise", data.get("noise", {}), ("kind", "amplitude"))
+    robot = Robot(
+        motions=_motions_from_dict(data["motions"]), rmin_mm=data["rmin_mm"],
+        integrator=data.get("integrator", "euler"), noise=noise.get("kind", "none"),
+        amplitude=noise.get("amplitude", 0.0),
+        disturbance=_disturbance_from_dict(data.get("disturbance", {})),
+        latency_frames=data.get("latency_frames", 0), name=data.get("name", "robot"),
+        description=data.get("description", ""), source=source)
+    stored = data["content_hash"]
+    if verify_hash and stored != robot.content_hash:
+        raise ValueError(f"content_hash {stored!r} does not match the file's contents "
+                         f"({robot.content_hash}): the file was edited or damaged")
+    return robot
+
+
+def _motions_from_dict(data: Any) -> dict[str, Motion]:
+    table = check_table("motions", data)
+    out = {}
+    for name, spec in table.items():
+        where = f"motions.{name}"
+        spec = check_table(where, spec, ("frequency_hz", "u1", "u2"),
+                           ("frequency_hz", "u1", "u2"))
+        try:
+            out[name] = Motion(spec["frequency_hz"], spec["u1"], spec["u2"])
+        except ValueError as exc:
+            raise ValueError(f"{where}.{exc}") from None
+    return out
+
+
+def _disturbance_from_dict(data: Any) -> Disturbance:
+    table = check_table("disturbance", data, ("drift", "kicks"))
+    drift = table.get("drift", [0.0, 0.0])
+    if not isinstance(drift, list) or len(drift) != 2:
+        raise ValueError(f"disturbance.drift must be [vx, vy], got {drift!r}")
+    kicks = table.get("kicks", [])
+    if not isinstance(kicks, list):
+        raise ValueError(f"disturbance.kicks must be an array of tables, got {kicks!r}")
+    out = []
+    for i, k in enumerate(kicks):
+        k = check_table(f"disturbance.kicks[{i}]", k, ("time", "dx", "dy", "dtheta"), ("time",))
+        out.append(Kick(**k))
+    return Disturbance(kicks=tuple(out), drift=(drift[0], drift[1]))
+

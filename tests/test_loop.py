@@ -1,0 +1,86 @@
+"""Tests of hybrid.loop: the one closed-loop step and its waypoint and s0 semantics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hybrid.controller import paper_controller
+from hybrid.loop import LoopState, Mission, control_step
+
+CTRL = paper_controller(layout="rsminus")
+DONE = CTRL.automaton.done_code
+SAFE = CTRL.automaton.safe_code
+
+
+def _step(mission, state, poses):
+    return control_step(CTRL, mission, state, np.asarray(poses, dtype=float))
+
+
+def test_s0_is_the_distance_from_the_start_pose():
+    mission = Mission.of((3.0, 4.0))
+    state = LoopState.start(mission, np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 1.0]]))
+    assert state.s0.tolist() == [5.0, 4.0]
+    d = _step(mission, state, [[0.0, 0.0, 0.0], [3.0, 0.0, 1.0]])
+    assert d.observation.s_ratio.tolist() == [1.0, 1.0]
+    assert d.threshold == pytest.approx(CTRL.threshold(np.ones(2)))
+
+
+def test_reaching_a_waypoint_moves_on_in_the_same_sample_and_resets_s0():
+    mission = Mission.of((10.0, 0.0), waypoints=[(1.0, 0.0)])
+    state = LoopState.start(mission, np.array([[0.0, 0.0, 0.0]]))
+    _step(mission, state, [[0.0, 0.0, 0.0]])
+    d = _step(mission, state, [[0.9, 0.0, 0.0]])  # inside the first goal radius
+    assert state.index.tolist() == [1] and state.goals_reached.tolist() == [1]
+    assert state.s0 == pytest.approx([9.1])
+    assert d.code[0] < DONE and not d.finished[0]      # selected again, for the next goal
+    assert d.observation.s == pytest.approx([9.1])
+
+
+def test_a_pose_inside_several_goal_radii_passes_them_all_at_once():
+    mission = Mission.of((0.2, 0.1), waypoints=[(0.1, 0.0), (0.0, 0.1)])
+    state = LoopState.start(mission, np.array([[0.0, 0.0, 0.0]]))
+    d = _step(mission, state, [[0.0, 0.0, 0.0]])
+    assert d.finished.tolist() == [True] and state.goals_reached.tolist() == [3]
+
+
+def test_lost_tracking_selects_safe_and_resumes():
+    mission = Mission.of((10.0, 0.0))
+    state = LoopState.start(mission, np.array([[0.0, 0.0, 0.0]]))
+    first = _step(mission, state, [[0.0, 0.0, 0.0]]).code[0]
+    assert _step(mission, state, [[math.nan] * 3]).code.tolist() == [SAFE]
+    assert _step(mission, state, [[0.0, 0.0, 0.0]]).code[0] == first
+
+
+def test_switches_count_changes_between_actuated_modes_only():
+    mission = Mission.of((10.0, 0.0))
+    state = LoopState.start(mission, np.array([[0.0, 0.0, 0.0]]))
+    ahead, right = [[0.0, 0.0, 0.0]], [[0.0, 0.0, 1.5]]  # goal ahead: S+; goal right: R
+    codes = [_step(mission, state, p).code[0] for p in (ahead, [[math.nan] * 3], ahead, right,
+                                                         right, ahead)]
+    names = [CTRL.automaton.names[c] for c in codes]
+    assert names == ["S+", "SAFE", "S+", "R", "R", "S+"]
+    assert state.switches.tolist() == [2]
+
+
+def test_done_is_absorbing_for_the_destination():
+    mission = Mission.of((0.1, 0.0))
+    state = LoopState.start(mission, np.array([[0.0, 0.0, 0.0]]))
+    assert _step(mission, state, [[0.0, 0.0, 0.0]]).finished.tolist() == [True]
+    assert _step(mission, state, [[5.0, 0.0, 0.0]]).code.tolist() == [DONE]
+
+
+def test_mission_length_is_the_polyline():
+    m = Mission(np.array([[3.0, 4.0], [3.0, 10.0], [0.0, 0.0]]))
+    assert m.length([0.0, 0.0]) == pytest.approx(5 + 6 + math.hypot(3, 10))
+
+
+def test_bad_missions_are_named():
+    with pytest.raises(ValueError, match="goal"):
+        Mission.of((1.0, 2.0, 3.0))
+    with pytest.raises(ValueError, match="waypoints"):
+        Mission.of((1.0, 2.0), waypoints=[[math.nan, 0.0]])
+    with pytest.raises(ValueError, match="goals"):
+        Mission(np.zeros((0, 2)))
