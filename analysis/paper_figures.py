@@ -45,6 +45,7 @@ from analysis.figures import (
     plot_two_segment_increase,
     save,
 )
+from hybrid.checks import check_int
 from hybrid.controller import Controller, paper_controller
 from hybrid.geometry import Pose
 from hybrid.planner import plan
@@ -352,8 +353,7 @@ def make_figures(out_dir: str | Path, *, runs: int = 1000, seed: int = 0, worker
     progress : callable, optional
         Called with each :class:`FigureFile` as it is written.
     """
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    check_int("runs", runs, 1)
     t0 = time.perf_counter()
     out = Path(out_dir)
     write = _Writer(out, progress)

@@ -53,8 +53,6 @@ R_min = 30 mm; calibrate both on the bench and override them.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -68,6 +66,7 @@ import tomli_w
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid.automaton import DONE, SAFE, Automaton, Observation, observe
+from hybrid.checks import check_int, check_number, check_table, check_text, content_hash
 from hybrid.guards import LAYOUTS, Layout, PartitionError, layout_from_dict
 from hybrid.modes import PAPER_MODES, Mode
 from hybrid.schedules import PAPER_SCHEDULE, Schedule, schedule_from_dict
@@ -115,26 +114,6 @@ _TOP_FIELDS: Final = ("schema_version", "name", "description", "sample_time", "g
 _EVIDENCE_FIELDS: Final = {"metric", "value", "ci", "runs", "source", "note", "conditions"}
 
 
-def _number(name: str, value: Any, limits: tuple[float, float] | None = None, *,
-            low_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if limits is not None:
-        lo, hi = limits
-        if number < lo or number > hi or (low_open and number <= lo):
-            raise ValueError(f"{name} must be in [{lo:g}, {hi:g}], got {value!r}")
-    return number
-
-
-def _text(name: str, value: Any, *, empty: bool = False) -> str:
-    if not isinstance(value, str) or (not empty and not value):
-        raise ValueError(f"{name} must be a {'' if empty else 'non-empty '}string, got {value!r}")
-    return value
-
-
 @dataclass(frozen=True)
 class ModeSpec:
     """One actuated mode of the controller.
@@ -158,11 +137,11 @@ class ModeSpec:
 
     def __post_init__(self) -> None:
         where = f"modes.{self.name}"
-        _text("modes name", self.name)
+        check_text("modes name", self.name)
         if self.name in (DONE, SAFE):
             raise ValueError(f"modes: the name {self.name!r} is reserved")
         for key in ("u1", "u2", "frequency_hz"):
-            object.__setattr__(self, key, _number(f"{where}.{key}", getattr(self, key),
+            object.__setattr__(self, key, check_number(f"{where}.{key}", getattr(self, key),
                                                   LIMITS[key]))
 
     @property
@@ -185,24 +164,22 @@ def _evidence_entry(i: int, entry: Any) -> dict[str, Any]:
     for key in ("metric", "value"):
         if key not in entry:
             raise ValueError(f"{where}.{key} is missing")
-    out: dict[str, Any] = {"metric": _text(f"{where}.metric", entry["metric"]),
-                           "value": _number(f"{where}.value", entry["value"])}
+    out: dict[str, Any] = {"metric": check_text(f"{where}.metric", entry["metric"]),
+                           "value": check_number(f"{where}.value", entry["value"])}
     if "ci" in entry:
         ci = entry["ci"]
         if not isinstance(ci, list | tuple) or len(ci) != 2:
             raise ValueError(f"{where}.ci must be [low, high], got {ci!r}")
-        lo, hi = (_number(f"{where}.ci", c) for c in ci)
+        lo, hi = (check_number(f"{where}.ci", c) for c in ci)
         if not lo <= out["value"] <= hi:
             raise ValueError(f"{where}.ci must satisfy low <= value <= high, got {ci!r}")
         out["ci"] = [lo, hi]
     if "runs" in entry:
         runs = entry["runs"]
-        if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
-            raise ValueError(f"{where}.runs must be an integer >= 1, got {runs!r}")
-        out["runs"] = int(runs)
+        out["runs"] = check_int(f"{where}.runs", runs, 1)
     for key in ("source", "note"):
         if key in entry:
-            out[key] = _text(f"{where}.{key}", entry[key], empty=True)
+            out[key] = check_text(f"{where}.{key}", entry[key], empty=True)
     if "conditions" in entry:
         out["conditions"] = _conditions(f"{where}.conditions", entry["conditions"])
     return out
@@ -216,9 +193,9 @@ def _conditions(where: str, data: Any) -> dict[str, Any]:
         if isinstance(value, bool | str):
             out[key] = value
         elif isinstance(value, int | float):
-            out[key] = _number(f"{where}.{key}", value)
+            out[key] = check_number(f"{where}.{key}", value)
         elif isinstance(value, list | tuple):
-            out[key] = [_number(f"{where}.{key}", x) for x in value]
+            out[key] = [check_number(f"{where}.{key}", x) for x in value]
         else:
             raise ValueError(f"{where}.{key} must be a string, number, boolean or list of "
                              f"numbers, got {value!r}")
@@ -279,12 +256,12 @@ class Controller:
                                      f"{names[j]} ({f!r} Hz): frequencies must be distinct")
         object.__setattr__(self, "modes", MappingProxyType(modes))
         for key in ("goal_radius", "sample_time", "rmin_mm"):
-            object.__setattr__(self, key, _number(key, getattr(self, key), LIMITS[key],
+            object.__setattr__(self, key, check_number(key, getattr(self, key), LIMITS[key],
                                                   low_open=True))
         object.__setattr__(self, "hysteresis",
-                           _number("hysteresis", self.hysteresis, (0.0, math.pi / 2)))
-        _text("name", self.name)
-        _text("description", self.description, empty=True)
+                           check_number("hysteresis", self.hysteresis, (0.0, math.pi / 2)))
+        check_text("name", self.name)
+        check_text("description", self.description, empty=True)
         object.__setattr__(self, "evidence",
                            tuple(_evidence_entry(i, e) for i, e in enumerate(self.evidence)))
         try:
@@ -361,7 +338,7 @@ class Controller:
 
     def mode_of_frequency(self, hz: float, *, rel_tol: float = 1e-6) -> str:
         """Name of the mode driven at ``hz`` Hz (within ``rel_tol``); ValueError if none."""
-        hz = _number("hz", hz)
+        hz = check_number("hz", hz)
         for spec in self.modes.values():
             if math.isclose(spec.frequency_hz, hz, rel_tol=rel_tol):
                 return spec.name
@@ -394,7 +371,7 @@ class Controller:
     @property
     def content_hash(self) -> str:
         """``"sha256:<hex>"`` of the canonical JSON of :meth:`content`."""
-        return _hash(self.content())
+        return content_hash(self.content())
 
     def to_dict(self) -> dict[str, Any]:
         """:meth:`content` plus ``content_hash``."""
@@ -426,11 +403,6 @@ class Controller:
 def _controller_of(fields: dict[str, Any]) -> Controller:
     """Rebuild a pickled :class:`Controller` from its constructor fields."""
     return Controller(**fields)
-
-
-def _hash(content: Mapping[str, Any]) -> str:
-    text = json.dumps(content, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
 
 
 def _named_layout(name: str) -> Layout:
@@ -514,7 +486,7 @@ def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -
     ctrl = Controller(
         modes=_modes_from_dict(data["modes"]),
         layout=layout_from_dict(data["layout"]),
-        schedule=schedule_from_dict(_table("schedule", data["schedule"])),
+        schedule=schedule_from_dict(check_table("schedule", data["schedule"])),
         goal_radius=data["goal_radius"],
         sample_time=data["sample_time"],
         rmin_mm=data["rmin_mm"],
@@ -530,12 +502,6 @@ def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -
     return ctrl
 
 
-def _table(name: str, value: Any) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ValueError(f"{name} must be a table, got {value!r}")
-    return value
-
-
 def _list(name: str, value: Any) -> Sequence[Any]:
     if not isinstance(value, list):
         raise ValueError(f"{name} must be an array of tables, got {value!r}")
@@ -543,13 +509,13 @@ def _list(name: str, value: Any) -> Sequence[Any]:
 
 
 def _modes_from_dict(data: Any) -> dict[str, ModeSpec]:
-    table = _table("modes", data)
+    table = check_table("modes", data)
     if not table:
         raise ValueError("modes must not be empty")
     modes = {}
     for name, spec in table.items():
         where = f"modes.{name}"
-        spec = _table(where, spec)
+        spec = check_table(where, spec)
         for key in spec:
             if key not in ("u1", "u2", "frequency_hz"):
                 raise ValueError(f"{where}.{key} is not a known field")

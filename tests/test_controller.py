@@ -158,11 +158,11 @@ def test_hash_depends_on_content() -> None:
 def _write(tmp_path: Path, data: dict[str, Any], rehash: bool = True) -> Path:
     """Write file data; with ``rehash`` the hash is recomputed so only the mutation is wrong."""
     if rehash:
-        from hybrid.controller import _hash
+        from hybrid.checks import content_hash
 
         content = {k: v for k, v in data.items() if k != "content_hash"}
         with contextlib.suppress(ValueError):   # NaN/inf cannot be hashed; fields come first
-            data = {**data, "content_hash": _hash(content)}
+            data = {**data, "content_hash": content_hash(content)}
     path = tmp_path / "bad.toml"
     path.write_bytes(tomli_w.dumps(data).encode())
     return path
