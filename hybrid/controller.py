@@ -336,15 +336,6 @@ class Controller:
             raise ValueError(f"unknown mode {name!r}; expected one of {list(self.modes)}")
         return self.modes[name].frequency_hz
 
-    def mode_of_frequency(self, hz: float, *, rel_tol: float = 1e-6) -> str:
-        """Name of the mode driven at ``hz`` Hz (within ``rel_tol``); ValueError if none."""
-        hz = check_number("hz", hz)
-        for spec in self.modes.values():
-            if math.isclose(spec.frequency_hz, hz, rel_tol=rel_tol):
-                return spec.name
-        raise ValueError(f"no mode is driven at {hz!r} Hz; configured: "
-                         f"{ {n: m.frequency_hz for n, m in self.modes.items()} }")
-
     def velocities(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(u1, u2)`` arrays indexed by code; DONE and SAFE have zero velocity."""
         u1 = np.array([m.u1 for m in self.modes.values()] + [0.0, 0.0])

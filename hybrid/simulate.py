@@ -461,12 +461,19 @@ class _Run:
             else:
                 new[driven] += rows[self.ids[driven]]
             return
+        if len(self.robots) == 1:  # one campaign: scalar key, amplitude and scale
+            robot = self.robots[0]
+            if robot.noisy:
+                sel: slice | NDArray[np.bool_] = slice(None) if bool(driven.all()) else driven
+                eps = robot.amplitude * state_noise(self.keys[0], self.ids[sel], k, robot.noise)
+                if self.rescaled:
+                    eps[:, :2] *= self.scale[0]
+                new[sel] += eps
+            return
         for kind, code in (("gauss", 1), ("uniform", 2)):
             if code not in self.kinds:
                 continue
-            sel: slice | NDArray[np.bool_] = driven & (self.kind == code)
-            if self.kinds == {code} and bool(driven.all()):
-                sel = slice(None)   # the common case: one kind, every run driven
+            sel = driven & (self.kind == code)
             local = self.local[sel]
             if local.size == 0:
                 continue

@@ -27,6 +27,7 @@ from hybrid.controller import (
 )
 from hybrid.guards import LAYOUTS
 from hybrid.modes import PAPER_MODES
+from hybrid.robot import nominal_robot
 from hybrid.schedules import PAPER_SCHEDULE, KnotSchedule, PowerSchedule
 
 
@@ -55,13 +56,13 @@ def test_paper_controller_overrides() -> None:
 
 def test_frequency_lookup_is_a_bijection() -> None:
     ctrl = paper_controller()
+    robot = nominal_robot(ctrl)
     for name in ctrl.mode_names:
-        assert ctrl.mode_of_frequency(ctrl.frequency_of(name)) == name
+        assert robot.motion_at(ctrl.frequency_of(name)) == robot.motions[name]
     for name in ("DONE", "SAFE", "L"):
         with pytest.raises(ValueError):
             ctrl.frequency_of(name)
-    with pytest.raises(ValueError, match="Hz"):
-        ctrl.mode_of_frequency(1234.5)
+    assert robot.motion_at(1234.5) is None
 
 
 @settings(max_examples=100, deadline=None)
