@@ -16,6 +16,7 @@ from scipy import stats
 from hybrid.controller import paper_controller
 from hybrid.loop import Mission
 from hybrid.noise import state_noise, stream_key
+from hybrid.results import wilson_interval
 from hybrid.robot import Disturbance, Kick, nominal_robot
 from hybrid.simulate import (
     Campaign,
@@ -23,7 +24,6 @@ from hybrid.simulate import (
     noise_table,
     simulate,
     simulate_batch,
-    wilson_interval,
 )
 
 GOAL = (10.0, 0.0)
