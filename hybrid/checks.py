@@ -1,4 +1,4 @@
-"""Argument and file-field checks shared by every layer, and small JSON helpers.
+"""Argument and file-field checks shared by every layer, record files, small JSON helpers.
 
 Each check returns the value converted to a plain Python type, or raises
 :class:`ValueError` naming the argument (or file field) and the value, so that bad
@@ -11,7 +11,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import tomllib
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,6 +28,9 @@ __all__ = [
     "check_vector",
     "content_hash",
     "none_if_nan",
+    "read_record",
+    "verify_hash",
+    "write_record",
 ]
 
 
@@ -120,3 +125,30 @@ def check_vector(name: str, value: ArrayLike, size: int, what: str) -> NDArray[n
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {value!r}")
     return arr
+
+
+def write_record(data: Mapping[str, Any], path: str | Path) -> Path:
+    """Write a record (a controller or robot file's data) as TOML; returns the path."""
+    import tomli_w
+
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("wb") as fh:
+        tomli_w.dump(data, fh)
+    return out
+
+
+def read_record(path: str | Path) -> dict[str, Any]:
+    """Read a TOML record; ValueError naming the file if it is not valid TOML."""
+    with Path(path).open("rb") as fh:
+        try:
+            return tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+
+
+def verify_hash(stored: Any, actual: str) -> None:
+    """Refuse a record whose stored content hash is not that of its contents."""
+    if stored != actual:
+        raise ValueError(f"content_hash {stored!r} does not match the file's contents "
+                         f"({actual}): the file was edited or damaged")

@@ -54,7 +54,6 @@ R_min = 30 mm; calibrate both on the bench and override them.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,11 +61,19 @@ from types import MappingProxyType
 from typing import Any, Final
 
 import numpy as np
-import tomli_w
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid.automaton import DONE, SAFE, Automaton, Observation, observe
-from hybrid.checks import check_int, check_number, check_table, check_text, content_hash
+from hybrid.checks import (
+    check_int,
+    check_number,
+    check_table,
+    check_text,
+    content_hash,
+    read_record,
+    write_record,
+)
+from hybrid.checks import verify_hash as check_hash
 from hybrid.guards import LAYOUTS, Layout, PartitionError, layout_from_dict
 from hybrid.modes import PAPER_MODES, Mode
 from hybrid.schedules import PAPER_SCHEDULE, Schedule, schedule_from_dict
@@ -436,11 +443,7 @@ def paper_controller(**overrides: Any) -> Controller:
 
 def save_controller(ctrl: Controller, path: str | Path) -> Path:
     """Write ``ctrl`` as TOML (with its content hash); returns the path."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("wb") as fh:
-        tomli_w.dump(ctrl.to_dict(), fh)
-    return out
+    return write_record(ctrl.to_dict(), path)
 
 
 def load_controller(path: str | Path) -> Controller:
@@ -454,12 +457,7 @@ def load_controller(path: str | Path) -> Controller:
     OSError
         If the file cannot be read.
     """
-    with Path(path).open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    return controller_from_dict(data)
+    return controller_from_dict(read_record(path))
 
 
 def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -> Controller:
@@ -486,10 +484,8 @@ def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -
         description=data.get("description", ""),
         evidence=tuple(_list("evidence", data.get("evidence", []))),
     )
-    stored = data["content_hash"]
-    if verify_hash and stored != ctrl.content_hash:
-        raise ValueError(f"content_hash {stored!r} does not match the file's contents "
-                         f"({ctrl.content_hash}): the file was edited or damaged")
+    if verify_hash:
+        check_hash(data["content_hash"], ctrl.content_hash)
     return ctrl
 
 

@@ -56,7 +56,6 @@ File format (schema version 1)::
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,7 +63,6 @@ from types import MappingProxyType
 from typing import Any, Final
 
 import numpy as np
-import tomli_w
 from numpy.typing import NDArray
 
 from hybrid.checks import (
@@ -74,7 +72,10 @@ from hybrid.checks import (
     check_table,
     check_text,
     content_hash,
+    read_record,
+    write_record,
 )
+from hybrid.checks import verify_hash as check_hash
 
 __all__ = [
     "INTEGRATORS",
@@ -409,11 +410,7 @@ def nominal_robot(controller: Any, **changes: Any) -> Robot:
 
 def save_robot(robot: Robot, path: str | Path) -> Path:
     """Write ``robot`` as TOML (with its content hash); returns the path."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("wb") as fh:
-        tomli_w.dump(robot.to_dict(), fh)
-    return out
+    return write_record(robot.to_dict(), path)
 
 
 def load_robot(path: str | Path) -> Robot:
@@ -426,12 +423,7 @@ def load_robot(path: str | Path) -> Robot:
     OSError
         If the file cannot be read.
     """
-    with Path(path).open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    return robot_from_dict(data, source=str(path))
+    return robot_from_dict(read_record(path), source=str(path))
 
 
 def robot_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True,
@@ -450,10 +442,8 @@ def robot_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True,
         disturbance=_disturbance_from_dict(data.get("disturbance", {})),
         latency_frames=data.get("latency_frames", 0), name=data.get("name", "robot"),
         description=data.get("description", ""), source=source)
-    stored = data["content_hash"]
-    if verify_hash and stored != robot.content_hash:
-        raise ValueError(f"content_hash {stored!r} does not match the file's contents "
-                         f"({robot.content_hash}): the file was edited or damaged")
+    if verify_hash:
+        check_hash(data["content_hash"], robot.content_hash)
     return robot
 
 
