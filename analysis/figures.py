@@ -154,12 +154,7 @@ def plot_free_heading_optimum(d_values: Sequence[float], *, n_alpha: int = 180) 
         ax_beta.plot(alpha, opt.beta, ".", ms=3, label=f"d = {d:g}")
     ax_len.set_ylabel("L* / R_min")
     ax_beta.set_ylabel("β* (rad, planning frame)")
-    for ax in (ax_len, ax_beta):
-        ax.set_xlabel("start heading α (rad, planning frame)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="small")
-    fig.suptitle("Free-heading optimum over β of min(RS+R, RS-R)")
-    return fig
+    return _alpha_panels(fig, (ax_len, ax_beta), "Free-heading optimum over β of min(RS+R, RS-R)")
 
 
 def plot_two_segment_increase(d_values: Sequence[float], *, n_alpha: int = 360) -> Figure:
@@ -177,11 +172,17 @@ def plot_two_segment_increase(d_values: Sequence[float], *, n_alpha: int = 360) 
     ax_paper.set_title("paper's rule: RS+ if α < π else RS-")
     ax_best.set_title("best of RS+, RS-, S+R, S-R")
     ax_paper.set_ylabel("L_two-segment - L*  (R_min)")
-    for ax in (ax_paper, ax_best):
+    return _alpha_panels(fig, (ax_paper, ax_best),
+                         "Two-segment path length minus L* (gaps: the word cannot reach the goal)")
+
+
+def _alpha_panels(fig: Figure, axes: Sequence[Axes], title: str) -> Figure:
+    """Label, grid and legend panels drawn against the start heading α; set the title."""
+    for ax in axes:
         ax.set_xlabel("start heading α (rad, planning frame)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
-    fig.suptitle("Two-segment path length minus L* (gaps: the word cannot reach the goal)")
+    fig.suptitle(title)
     return fig
 
 

@@ -19,6 +19,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hybrid.checks import check_int
 from hybrid.geometry import TWO_PI, check_finite, check_positive, mod2pi
 from hybrid.planner import TIE_TOLERANCE, free_word_lengths, prescribed_word_lengths
 
@@ -70,8 +71,7 @@ def critical_angles(alpha: float, d: float, *, resolution: int = 4096) -> list[f
     d = float(check_finite("d", d))
     if d < 0.0:
         raise ValueError(f"d must be >= 0, got {d!r}")
-    if resolution < 8:
-        raise ValueError(f"resolution must be >= 8, got {resolution!r}")
+    check_int("resolution", resolution, 8)
     grid = np.linspace(0.0, TWO_PI, resolution + 1)
     labels = shortest_word_label(alpha, grid, d)
     changes = np.flatnonzero(labels[1:] != labels[:-1])

@@ -37,7 +37,7 @@ from analysis.stability import (
     run_condition,
     study_robot,
 )
-from hybrid.checks import check_int
+from hybrid.checks import check_choice, check_int
 from hybrid.controller import Controller
 from hybrid.geometry import check_finite
 from hybrid.robot import Disturbance, Kick, Robot
@@ -85,8 +85,7 @@ class RobustnessCase:
     kicks: tuple[Kick, ...] = field(default=())
 
     def __post_init__(self) -> None:
-        if self.kind not in _KINDS:
-            raise ValueError(f"kind must be one of {_KINDS}, got {self.kind!r}")
+        check_choice("kind", self.kind, _KINDS)
         value = float(check_finite("value", self.value))
         if self.kind in ("speed", "rmin") and value <= 0.0:
             raise ValueError(f"value (scale factor) must be > 0, got {self.value!r}")

@@ -43,9 +43,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis.parallel import check_workers, mapper
-from hybrid.checks import check_int, none_if_nan
+from hybrid.checks import check_int, check_number, check_vector, none_if_nan
 from hybrid.controller import Controller, paper_controller
-from hybrid.geometry import check_finite
 from hybrid.loop import Mission
 from hybrid.robot import Robot, check_noise, nominal_robot
 from hybrid.simulate import (
@@ -116,20 +115,14 @@ class Scenario:
     time_limit: float | None = None
 
     def __post_init__(self) -> None:
-        start = tuple(float(v) for v in check_finite("start", self.start).ravel())
-        goal = tuple(float(v) for v in check_finite("goal", self.goal).ravel())
-        if len(start) != 3:
-            raise ValueError(f"start must be (x, y, theta), got {self.start!r}")
-        if len(goal) != 2:
-            raise ValueError(f"goal must be (x, y), got {self.goal!r}")
+        start = tuple(float(v) for v in check_vector("start", self.start, 3, "(x, y, theta)"))
+        goal = tuple(float(v) for v in check_vector("goal", self.goal, 2, "(x, y)"))
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "goal", goal)
         if self.time_limit is None:
             limit = default_time_limit(paper_controller(), start[:2], Mission(np.array([goal])))
         else:
-            limit = float(check_finite("time_limit", self.time_limit))
-            if limit <= 0.0:
-                raise ValueError(f"time_limit must be > 0 s, got {self.time_limit!r}")
+            limit = check_number("time_limit", self.time_limit, (0.0, math.inf), low_open=True)
         object.__setattr__(self, "time_limit", limit)
 
     @property
@@ -302,8 +295,7 @@ def trajectory_domain(result: SimulationResult, nominal: SimulationResult,
     cell : float, optional
         Cell side of the grid, R_min units, > 0.
     """
-    if not (math.isfinite(cell) and cell > 0.0):
-        raise ValueError(f"cell must be a finite number > 0, got {cell!r}")
+    check_number("cell", cell, (0.0, math.inf), low_open=True)
     if result.trajectory is None or nominal.trajectory is None:
         raise ValueError("result and nominal must carry recorded trajectories (record_runs > 0)")
     traj = result.trajectory

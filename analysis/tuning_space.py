@@ -65,7 +65,7 @@ from analysis.stability import (
     study_robot,
     with_noise,
 )
-from hybrid.checks import check_int, none_if_nan
+from hybrid.checks import check_choice, check_int, check_vector, none_if_nan
 from hybrid.controller import Controller, paper_controller
 from hybrid.guards import LAYOUTS
 from hybrid.robot import Robot
@@ -121,8 +121,7 @@ class Candidate:
     hysteresis: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.layout not in LAYOUTS:
-            raise ValueError(f"layout must be one of {sorted(LAYOUTS)}, got {self.layout!r}")
+        check_choice("layout", self.layout, sorted(LAYOUTS))
         if not isinstance(self.schedule, PowerSchedule):
             raise TypeError(f"schedule must be a PowerSchedule, got {self.schedule!r}")
         if not (math.isfinite(self.hysteresis) and 0.0 <= self.hysteresis < math.pi / 2):
@@ -198,9 +197,7 @@ class SearchSpace:
         name : str, optional
             Name of the controller.
         """
-        vec = np.asarray(x, dtype=float).ravel()
-        if vec.shape != (6,) or not np.isfinite(vec).all():
-            raise ValueError(f"x must be 6 finite numbers, got {x!r}")
+        vec = check_vector("x", x, 6, "6 finite numbers")
         lo, hi = np.array(self.bounds).T
         vec = np.clip(vec, lo, hi)
         far, near, knee, exponent, hysteresis = (float(v) for v in vec[:5])

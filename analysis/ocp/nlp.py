@@ -80,9 +80,6 @@ class _Nlp:
     solver: Any
     n_phases: int
     relaxed: bool
-    n_extra: tuple[int, ...]
-    n_x: int
-    n_g: int
     n_dur: int
     lbg: NDArray[np.float64]
     ubg: NDArray[np.float64]
@@ -107,7 +104,6 @@ def _build(transcription: Transcription, velocities: tuple[tuple[float, float], 
     weights = ca.SX.sym("w", 3 * n_phases if relaxed else 0)
     nodes = [ca.SX.sym(f"x{k}", 3) for k in range(n_phases + 1)]
     extra_vars: list[ca.SX] = []
-    n_extra = []
     g: list[ca.SX] = [nodes[0] - ca.vertcat(0.0, 0.0, p[0])]
     lb: list[float] = [0.0] * 3
     for k in range(n_phases):
@@ -123,7 +119,6 @@ def _build(transcription: Transcription, velocities: tuple[tuple[float, float], 
             h = dur[k]
         end, extra, eqs = transcription.phase(nodes[k], u1, u2, h)
         extra_vars.extend(extra)
-        n_extra.append(3 * len(extra))
         g.extend([eqs, nodes[k + 1] - end])
         lb.extend([0.0] * (eqs.numel() + 3))
     last = nodes[-1]
@@ -145,8 +140,7 @@ def _build(transcription: Transcription, velocities: tuple[tuple[float, float], 
     lbx[n_dur:n_dur + weights.numel()] = 0.0
     ubx[n_dur:n_dur + weights.numel()] = 1.0
     zeros = np.zeros(len(lb))
-    return _Nlp(solver, n_phases, relaxed, tuple(n_extra), n_x, len(lb), n_dur, zeros, zeros,
-                lbx, ubx)
+    return _Nlp(solver, n_phases, relaxed, n_dur, zeros, zeros, lbx, ubx)
 
 
 def _initial_guess(nlp: _Nlp, problem: OcpProblem, transcription: Transcription,

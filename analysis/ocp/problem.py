@@ -18,6 +18,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from hybrid.checks import check_choice
 from hybrid.geometry import TWO_PI, check_finite, mod2pi
 from hybrid.modes import PAPER_MODES, ModeSet, propagate
 
@@ -73,8 +74,7 @@ class OcpProblem:
         object.__setattr__(self, "d", d)
         if self.beta is not None:
             object.__setattr__(self, "beta", float(check_finite("beta", self.beta)))
-        if self.objective not in ("length", "time"):
-            raise ValueError(f"objective must be 'length' or 'time', got {self.objective!r}")
+        check_choice("objective", self.objective, ("length", "time"))
         if not isinstance(self.modes, ModeSet):
             raise TypeError(f"modes must be a ModeSet, got {self.modes!r}")
 

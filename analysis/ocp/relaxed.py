@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from analysis.ocp.nlp import Transcription, _build, _initial_guess, _run
 from analysis.ocp.problem import LETTERS, OcpProblem, Solution, integrate_word
 from analysis.ocp.shooting import SHOOTING
+from hybrid.checks import check_int
 from hybrid.geometry import TWO_PI, check_finite
 
 __all__ = ["RelaxedSolution", "combinatorial_integral_approximation", "solve_relaxed"]
@@ -96,8 +97,7 @@ def solve_relaxed(
     RelaxedSolution or None
         The best local optimum found (see the module notes on what it bounds).
     """
-    if intervals < 2:
-        raise ValueError(f"intervals must be >= 2, got {intervals!r}")
+    check_int("intervals", intervals, 2)
     rng = np.random.default_rng(seed)
     nlp = _build(transcription, problem.scaled_velocities(), None, intervals,
                  problem.free_heading)
@@ -220,9 +220,8 @@ def combinatorial_integral_approximation(
     w = check_finite("weights", weights)
     if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 2:
         raise ValueError(f"weights must have shape (N >= 2, 3), got {w.shape}")
-    if min_dwell < 1 or max_switches < 0:
-        raise ValueError(f"min_dwell must be >= 1 and max_switches >= 0, got {min_dwell}, "
-                         f"{max_switches}")
+    check_int("min_dwell", min_dwell, 1)
+    check_int("max_switches", max_switches, 0)
     problem, (target, dt), b = _cia_problem(w.shape[0], min_dwell, max_switches)
     target.value = w * float(interval)
     dt.value = float(interval)

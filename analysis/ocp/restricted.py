@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from analysis.ocp.nlp import NlpSolver, Transcription, _build, _initial_guess, _run
 from analysis.ocp.problem import LETTERS, OcpProblem, Solution, _letters, _solution, format_word
 from analysis.ocp.shooting import SHOOTING, Shooting
+from hybrid.checks import check_choice, check_int
 from hybrid.geometry import TWO_PI
 
 __all__ = ["solve_word"]
@@ -114,8 +115,7 @@ def solve_word(
         is within :data:`END_TOLERANCE` of the goal; ``None`` if no start succeeds.
     """
     letters = _letters(word)
-    if starts < 0:
-        raise ValueError(f"starts must be >= 0, got {starts!r}")
+    check_int("starts", starts, 0)
     needed = 2 if problem.free_heading else 3
     if len(letters) < needed:
         raise ValueError(f"word {format_word(letters)!r} has {len(letters)} segments but the goal "
@@ -123,8 +123,7 @@ def solve_word(
                          "may have zero length")
     rng = np.random.default_rng(seed)
     index = tuple(LETTERS.index(x) for x in letters)
-    if solver not in ("ipopt", "sqpmethod"):
-        raise ValueError(f"solver must be 'ipopt' or 'sqpmethod', got {solver!r}")
+    check_choice("solver", solver, ("ipopt", "sqpmethod"))
     nlp = _build(transcription, problem.scaled_velocities(), index, 0, problem.free_heading,
                  solver)
     one_hot = np.eye(3)[list(index)]
