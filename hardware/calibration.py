@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hybrid.checks import check_table
 from hybrid.geometry import check_finite, check_positive
 
 __all__ = [
@@ -191,14 +192,9 @@ class Calibration:
         if data.get("format_version") != FORMAT_VERSION:
             version = data.get("format_version")
             raise ValueError(f"unsupported calibration format_version {version!r}")
-        allowed = {"format_version", "kind", "image_size", "homography", "camera_matrix",
-                   "dist_coeffs", "reference"}
-        unknown = set(data) - allowed
-        if unknown:
-            raise ValueError(f"unknown calibration keys: {sorted(unknown)}")
-        for key in ("image_size", "homography"):
-            if key not in data:
-                raise ValueError(f"calibration file lacks {key!r}")
+        check_table("calibration", data, ("format_version", "kind", "image_size", "homography",
+                                          "camera_matrix", "dist_coeffs", "reference"),
+                    required=("image_size", "homography"))
         size = data["image_size"]
         if not isinstance(size, list | tuple) or len(size) != 2 or not all(
                 isinstance(s, int) and not isinstance(s, bool) for s in size):
@@ -326,28 +322,28 @@ def save_calibration(calibration: Calibration, path: str | Path,
     data = calibration.to_dict()
     if reference is not None:
         data["reference"] = dict(reference)
-    if path.suffix == ".json":
+    if _suffix(path) == ".json":
         path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-    elif path.suffix == ".toml":
+    else:
         import tomli_w
 
         path.write_text(tomli_w.dumps(data), encoding="utf-8")
-    else:
-        raise ValueError(f"calibration file must end in .json or .toml, got {str(path)!r}")
     return path
+
+
+def _suffix(path: Path) -> str:
+    if path.suffix not in (".json", ".toml"):
+        raise ValueError(f"calibration file must end in .json or .toml, got {str(path)!r}")
+    return path.suffix
 
 
 def load_calibration(path: str | Path) -> Calibration:
     """Read and validate a calibration file written by :func:`save_calibration`."""
     path = Path(path)
     text = path.read_text(encoding="utf-8")
+    suffix = _suffix(path)
     try:
-        if path.suffix == ".json":
-            data = json.loads(text)
-        elif path.suffix == ".toml":
-            data = tomllib.loads(text)
-        else:
-            raise ValueError(f"calibration file must end in .json or .toml, got {str(path)!r}")
+        data = json.loads(text) if suffix == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"calibration file {str(path)!r} is malformed: {exc}") from None
     return Calibration.from_dict(data)

@@ -217,8 +217,7 @@ def _twin(args: argparse.Namespace) -> CommandResult:
     result = run_scenario(ctrl, args.scenario, out_dir=out, seed=args.seed, robot=robot)
     full = result.to_dict()
     summary = {k: full[k] for k in ("scenario", "reached", "time", "frames",
-                                     "max_tracking_error_mm", "robot")}
-    summary["reasons"] = full["reasons"]
+                                     "max_tracking_error_mm", "robot", "reasons")}
     summary["output_off"] = not full["output_on_after"]
     if out is not None:
         from hardware.figures import plot_runs, save

@@ -31,7 +31,7 @@ import shlex
 import shutil
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -301,12 +301,11 @@ def _export_check(result: StepResult, ctrl: Path, tune: StepResult | None) -> St
     try:
         loaded = load_checked_controller(ctrl, expected)
     except (OSError, ValueError) as exc:
-        return StepResult(result.step, result.exit_code or 1, result.seconds, result.result,
-                          result.log, str(exc), "bench loader refused the file")
-    note = (f"bench loader accepted {ctrl.name} ({loaded.content_hash[:19]}...), "
-            f"{'hash matches tune' if expected else 'hash not compared (tune failed)'}")
-    return StepResult(result.step, result.exit_code, result.seconds, result.result,
-                      result.log, result.error, note)
+        return replace(result, exit_code=result.exit_code or 1, error=str(exc),
+                       note="bench loader refused the file")
+    compared = "hash matches tune" if expected else "hash not compared (tune failed)"
+    return replace(result, note=f"bench loader accepted {ctrl.name} "
+                                f"({loaded.content_hash[:19]}...), {compared}")
 
 
 def _fallback_twin(step: Step) -> Step:
@@ -407,13 +406,7 @@ def check_out_dir(out_dir: str | Path) -> Path:
 
 def _refresh(out: Path) -> None:
     """Create the folder, or empty one an earlier demo wrote, so that the report never
-    links a stale file.
-
-    Raises
-    ------
-    ValueError
-        ``out`` exists, is not empty and was not written by the demo (nothing is touched).
-    """
+    links a stale file (:func:`check_out_dir` first: a foreign folder is not touched)."""
     check_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     for name in GENERATED:
@@ -426,7 +419,7 @@ def _refresh(out: Path) -> None:
 def _write_outputs(demo: DemoResult) -> DemoResult:
     out = demo.out_dir
     md, html = out / "report.md", out / "report.html"
-    done = DemoResult(demo.out_dir, demo.quick, demo.steps, demo.seconds, demo.machine, md, html)
+    done = replace(demo, report_md=md, report_html=html)
     summary = done.to_dict()
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str),
                                       encoding="utf-8")

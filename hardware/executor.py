@@ -31,6 +31,7 @@ v_t, mode, command, frequency, output state, tracking quality and latency.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -52,6 +53,7 @@ from hardware.camera import Frame, FrameSource
 from hardware.generator import DG822, GeneratorError
 from hardware.runlog import CsvLog as _CsvLog
 from hardware.tracker import Detection, Tracker
+from hybrid.checks import check_number
 from hybrid.controller import Controller, load_controller
 from hybrid.geometry import check_finite, check_positive, wrap_pi
 from hybrid.loop import Decision, LoopState, Mission, control_step
@@ -124,9 +126,7 @@ class ExecutorConfig:
         object.__setattr__(self, "goals_mm", tuple((float(x), float(y)) for x, y in goals))
         for name in ("max_run_time_s", "lost_timeout_s", "frame_timeout_s"):
             check_positive(name, getattr(self, name))
-        alpha = check_positive("filter_alpha", self.filter_alpha)
-        if alpha > 1:
-            raise ValueError(f"filter_alpha must be in (0, 1], got {alpha!r}")
+        check_number("filter_alpha", self.filter_alpha, (0.0, 1.0), low_open=True)
 
 
 @dataclass(frozen=True)
@@ -167,9 +167,7 @@ class RunResult:
 
     def to_dict(self) -> dict[str, Any]:
         """Return the fields as a dictionary."""
-        return {k: getattr(self, k) for k in ("reason", "reached", "frames", "time_s", "armed",
-                                               "output_off", "log_path", "detail",
-                                               "controller_hash")}
+        return dataclasses.asdict(self)
 
 
 def load_checked_controller(path: str | Path, expected_hash: str | None = None) -> Controller:

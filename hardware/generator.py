@@ -29,9 +29,9 @@ import math
 import threading
 from dataclasses import dataclass
 from importlib import resources
-from types import TracebackType
 from typing import Any, Protocol
 
+from hybrid.checks import check_number, check_text
 from hybrid.geometry import check_finite, check_positive
 
 __all__ = [
@@ -129,16 +129,13 @@ class GeneratorConfig:
         if not freqs:
             raise ValueError("frequencies_hz must list at least one frequency")
         for f in freqs:
-            if not 0.0 < f <= 25e6:
-                raise ValueError(f"frequencies_hz must be in (0, 25e6] Hz, got {f!r}")
+            check_number("frequencies_hz", f, (0.0, 25e6), low_open=True)
             if round(f, 6) != f:
                 raise ValueError(f"frequencies_hz must have µHz resolution (6 decimals), got {f!r}")
         object.__setattr__(self, "frequencies_hz", freqs)
         amp = check_positive("amplitude_vpp", self.amplitude_vpp)
         offset = float(check_finite("offset_v", self.offset_v))
-        limit = check_positive("limit_v", self.limit_v)
-        if limit > 10.0:
-            raise ValueError(f"limit_v must be <= 10 V (DG822 high-Z range), got {limit!r}")
+        limit = check_number("limit_v", self.limit_v, (0.0, 10.0), low_open=True)  # high-Z range
         if abs(offset) + amp / 2.0 > limit:
             raise ValueError(f"the sine (amplitude_vpp={amp}, offset_v={offset}) exceeds "
                              f"limit_v={limit}")
@@ -189,10 +186,8 @@ class DG822:
                  backend: str | None = None) -> None:
         if not isinstance(config, GeneratorConfig):
             raise TypeError(f"config must be a GeneratorConfig, got {type(config).__name__}")
-        if not isinstance(resource_name, str) or not resource_name:
-            raise ValueError(f"resource_name must be a non-empty string, got {resource_name!r}")
         self.config = config
-        self.resource_name = resource_name
+        self.resource_name = check_text("resource_name", resource_name)
         self._rm = resource_manager
         self._backend = backend
         self._res: Resource | None = None
@@ -211,8 +206,7 @@ class DG822:
         self.connect()
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.shutdown()
 
     @property
@@ -429,26 +423,24 @@ class DG822:
 
     def _io(self, action: str, message: str) -> Any:
         with self._lock:
-            return self._io_locked(action, message)
-
-    def _io_locked(self, action: str, message: str) -> Any:
-        if self._res is None:
-            raise GeneratorError("not connected")
-        if self._dirty:
-            self._resync()
-        try:
-            return getattr(self._res, action)(message)
-        except Exception as exc:
-            if _is_timeout(exc):
-                self._dirty = True  # a late reply may still arrive
-                raise GeneratorTimeout(f"timeout on {message!r}") from exc
-            raise GeneratorError(f"I/O error on {message!r}: {exc}") from exc
-        except BaseException:
-            # Interrupted (Ctrl-C, a signal) between the write and the read of a query:
-            # the reply is left in the instrument's output queue and would be read as
-            # the answer to the next query.  Resynchronise before the next exchange.
-            self._dirty = True
-            raise
+            if self._res is None:
+                raise GeneratorError("not connected")
+            if self._dirty:
+                self._resync()
+            try:
+                return getattr(self._res, action)(message)
+            except Exception as exc:
+                if _is_timeout(exc):
+                    self._dirty = True  # a late reply may still arrive
+                    raise GeneratorTimeout(f"timeout on {message!r}") from exc
+                raise GeneratorError(f"I/O error on {message!r}: {exc}") from exc
+            except BaseException:
+                # Interrupted (Ctrl-C, a signal) between the write and the read of a
+                # query: the reply is left in the instrument's output queue and would be
+                # read as the answer to the next query.  Resynchronise before the next
+                # exchange.
+                self._dirty = True
+                raise
 
     def _resync(self) -> None:
         """Discard a stale reply: device clear, or else one short read."""

@@ -228,35 +228,32 @@ def build_report(summary: dict[str, Any], out: Path) -> list[Block]:
               + links.link(out / "controller.toml") + "."),
     ]
     by_name = {s["name"]: s for s in steps}
-    sections = [("plan", "Plan (paper §III)"), ("verify", "Verify: closed forms against "
-                "numerical optimal control"), ("stability", "Stability (paper §IV-C, Figs. 8-9)"),
-                ("tune", "Tune and export"), ("export", "Exported controller")]
-    for name, title in sections:
+
+    def step_section(name: str, title: str) -> list[Block]:
         s = by_name.get(name)
         if s is None:
-            continue
-        blocks.append(("h2", title))
-        blocks.append(("p", f"`{s['command']}` — {s['status']}" + (f": {s['error']}"
-                                                                  if s["error"] else "")))
+            return []
+        head: list[Block] = [("h2", title), ("p", f"`{s['command']}` — {s['status']}"
+                                                  + (f": {s['error']}" if s["error"] else ""))]
         r = s["result"]
         if r is None or (s["status"] != "ok" and name != "verify"):
-            continue
-        blocks += _section(name, functools.partial(_SECTIONS[name], r, out, links, s), s,
-                           links)
+            return head
+        return head + _section(name, functools.partial(_SECTIONS[name], r, out, links, s), s,
+                               links)
+
+    for name, title in [("plan", "Plan (paper §III)"),
+                        ("verify", "Verify: closed forms against numerical optimal control"),
+                        ("stability", "Stability (paper §IV-C, Figs. 8-9)"),
+                        ("tune", "Tune and export"), ("export", "Exported controller")]:
+        blocks += step_section(name, title)
     twins = [s for s in steps if s["name"].startswith("twin")]
     blocks += [("h2", "Digital twin (paper §V, Fig. 10)"),
                ("p", "The unchanged executor runs on a simulated robot, a rendered camera and a "
                      "simulated DG822; every frame is logged. Commands: "
                      + "; ".join(f"`{s['command']}`" for s in twins) + "."),
-               *_section("twin", lambda: _twin(twins, out, links), twins[0], links)]
-    fig = by_name.get("figures")
-    if fig is not None:
-        blocks += [("h2", "The paper's figures"),
-                   ("p", f"`{fig['command']}` — {fig['status']}"
-                         + (f": {fig['error']}" if fig["error"] else ""))]
-        if fig["result"] is not None and fig["status"] == "ok":
-            blocks += _section("figures", lambda: _figures(fig["result"], links), fig, links)
-    blocks += [("h2", "All files"), _all_files(out, links)]
+               *_section("twin", lambda: _twin(twins, out, links), twins[0], links),
+               *step_section("figures", "The paper's figures"),
+               ("h2", "All files"), _all_files(out, links)]
     return blocks
 
 

@@ -37,8 +37,7 @@ TEXT_COLUMNS = ("mode", "command", "search")
 
 
 class CsvLog:
-    """Append-only CSV log: each row is formatted first, then written with a single
-    ``os.write`` (so a killed process leaves only whole rows), header first."""
+    """Append-only CSV log, header first, one ``os.write`` per formatted row."""
 
     def __init__(self, path: Path | None, fsync: bool) -> None:
         self.path = path

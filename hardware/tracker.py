@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hardware.calibration import Calibration
+from hybrid.checks import check_int, check_number
 from hybrid.geometry import check_positive
 
 __all__ = ["Detection", "HSVRange", "Tracker", "TrackerConfig"]
@@ -71,7 +72,7 @@ class HSVRange:
         return cv2.bitwise_or(cv2.inRange(hsv, lo, hi_a), cv2.inRange(hsv, lo_b, hi))
 
 
-#: Default marker colours of :class:`~hardware.camera.RobotAppearance`.
+#: Default marker colours of :class:`~hardware.render.RobotAppearance`.
 RED = HSVRange((170, 120, 70), (10, 255, 255))
 BLUE = HSVRange((95, 120, 70), (130, 255, 255))
 
@@ -113,14 +114,9 @@ class TrackerConfig:
         if not 0 <= lo < hi:
             raise ValueError(
                 f"foot_distance_mm must be 0 <= min < max, got {self.foot_distance_mm}")
-        if not isinstance(self.min_area_px, int) or self.min_area_px < 1:
-            raise ValueError(f"min_area_px must be an int >= 1, got {self.min_area_px!r}")
-        if not isinstance(self.kernel_px, int) or self.kernel_px < 1:
-            raise ValueError(f"kernel_px must be an int >= 1, got {self.kernel_px!r}")
-        if not isinstance(self.coarse_factor, int) or self.coarse_factor < 1:
-            raise ValueError(f"coarse_factor must be an int >= 1, got {self.coarse_factor!r}")
-        if not math.isfinite(self.roi_margin_mm):
-            raise ValueError(f"roi_margin_mm must be finite, got {self.roi_margin_mm!r}")
+        for name in ("min_area_px", "kernel_px", "coarse_factor"):
+            check_int(name, getattr(self, name), 1)
+        check_number("roi_margin_mm", self.roi_margin_mm)
 
 
 @dataclass(frozen=True)

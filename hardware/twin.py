@@ -8,8 +8,7 @@ that frequency (plus its process noise, drift and kicks, after its latency); wit
 the output OFF, or at a frequency it does not respond to, it stays put.  A
 :class:`~hardware.camera.SyntheticSource` renders it through a calibration, and the
 unchanged :class:`~hardware.executor.Executor` closes the loop.  Without a robot
-file the twin's robot is :func:`twin_robot`: the controller's nominal robot on exact
-arcs with Gaussian noise 0.005 (R_min units and rad per frame).
+file the twin's robot is :func:`twin_robot`.
 
 Scenarios (paper §V): ``quadrants`` (one goal from four initial headings, one in
 each quadrant), ``maze`` (intermediate waypoints), ``wind`` (two wind kicks that
@@ -19,7 +18,6 @@ failures for the safety tests.
 
 from __future__ import annotations
 
-import logging
 import math
 import time
 from collections.abc import Callable
@@ -31,9 +29,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hardware.calibration import Calibration, scale_calibration
-from hardware.camera import RenderNoise, RobotRenderer, SyntheticSource
+from hardware.camera import SyntheticSource
 from hardware.executor import Executor, ExecutorConfig, RunResult
 from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
+from hardware.render import RenderNoise, RobotRenderer
 from hybrid.controller import Controller
 from hybrid.geometry import check_finite
 from hybrid.plant import Plant
@@ -50,8 +49,6 @@ __all__ = [
     "run_twin",
     "twin_robot",
 ]
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)

@@ -14,15 +14,12 @@ from hardware.camera import (
     Frame,
     GenICamSource,
     ImageFolderSource,
-    RenderNoise,
-    RobotAppearance,
-    RobotRenderer,
     SyntheticSource,
     VideoCaptureSource,
     VideoReplaySource,
-    foot_positions,
     open_source,
 )
+from hardware.render import RenderNoise, RobotAppearance, RobotRenderer, foot_positions
 
 CAL = scale_calibration(0.5, (320, 240))
 

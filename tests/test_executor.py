@@ -81,7 +81,8 @@ def test_tampered_or_unexpected_controller_is_refused(tmp_path):
 
 def test_checks_fail_before_anything_is_driven(tmp_path):
     cal = twin_calibration(SHORT, CTRL.rmin_mm, SMALL)
-    from hardware.camera import RobotRenderer, SyntheticSource
+    from hardware.camera import SyntheticSource
+    from hardware.render import RobotRenderer
 
     camera = SyntheticSource(RobotRenderer(cal), [[0.0, 0.0, 0.0]] * 5)
     wrong = DG822(GeneratorConfig((1.0, 2.0, 3.0)))  # not the controller's frequencies

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hardware.calibration import scale_calibration
-from hardware.camera import RenderNoise, RobotAppearance, RobotRenderer, foot_positions
+from hardware.render import RenderNoise, RobotAppearance, RobotRenderer, foot_positions
 from hardware.tracker import HSVRange, Tracker, TrackerConfig
 
 CAL = scale_calibration(0.5, (640, 512))

@@ -54,7 +54,7 @@ def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
     import numpy as np
 
     from hardware.calibration import save_calibration, scale_calibration
-    from hardware.camera import RobotRenderer
+    from hardware.render import RobotRenderer
 
     cal = scale_calibration(0.5, (320, 240))
     save_calibration(cal, tmp_path / "cal.toml")

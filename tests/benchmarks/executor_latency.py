@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from hardware.camera import RobotRenderer
+from hardware.render import RobotRenderer
 from hardware.tracker import Tracker
 from hardware.twin import SCENARIOS, TwinScenario, run_twin, twin_calibration
 from hybrid.controller import paper_controller

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from hardware.calibration import scale_calibration
-from hardware.camera import RenderNoise, RobotAppearance, RobotRenderer
+from hardware.render import RenderNoise, RobotAppearance, RobotRenderer
 from hardware.tracker import Tracker, TrackerConfig
 
 WIDTH, HEIGHT = 2448, 2048

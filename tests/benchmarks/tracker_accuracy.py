@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from hardware.calibration import scale_calibration
-from hardware.camera import RenderNoise, RobotRenderer
+from hardware.render import RenderNoise, RobotRenderer
 from hardware.tracker import Tracker
 
 CONDITIONS = {
