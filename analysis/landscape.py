@@ -19,7 +19,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hybrid.checks import check_int
+from hybrid.checks import check_choice, check_int
 from hybrid.geometry import TWO_PI, check_finite, check_positive, mod2pi
 from hybrid.planner import TIE_TOLERANCE, free_word_lengths, prescribed_word_lengths
 
@@ -205,14 +205,13 @@ def two_segment_increase(
     """
     alpha, d = (check_finite(n, v) for n, v in (("alpha", alpha), ("d", d)))
     alpha, d = np.broadcast_arrays(alpha, d)
+    check_choice("rule", rule, ("paper", "best"))
     words = free_word_lengths(alpha, d)
     if rule == "paper":
         forward = mod2pi(alpha) < math.pi
         two = np.where(forward, words["RS+"].length, words["RS-"].length)
-    elif rule == "best":
-        two = np.min(np.stack([w.length for w in words.values()]), axis=0)
     else:
-        raise ValueError(f"rule must be 'paper' or 'best', got {rule!r}")
+        two = np.min(np.stack([w.length for w in words.values()]), axis=0)
     opt = optimum if optimum is not None else free_heading_optimum(alpha, d)
     return np.asarray(two - opt.length)
 
