@@ -40,7 +40,6 @@ from analysis.tuning_space import (
     campaign_rows,
     objective_value,
 )
-from hybrid.checks import none_if_nan
 from hybrid.controller import Controller
 from hybrid.robot import Robot
 
@@ -98,20 +97,14 @@ class Comparison:
 
     def table(self) -> list[dict[str, Any]]:
         """One row per noise condition and robustness case: each controller's rate and CI."""
-        out: list[dict[str, Any]] = []
-        for j, row in enumerate(self.stability[0].rows):
-            out.append({"case": f"{row.noise} {row.amplitude:g}", "group": "noise",
-                        **{n: _cell(s.rows[j]) for n, s in zip(self.names, self.stability,
-                                                               strict=True)}})
-        for j, case in enumerate(self.cases):
-            out.append({"case": case.name, "group": "robustness",
-                        **{n: _cell(r[j]) for n, r in zip(self.names, self.robustness,
-                                                          strict=True)}})
-        for j in range(len(self.quadrant_scenarios)):
-            out.append({"case": self.quadrant_label(j), "group": "quadrant",
-                        **{n: _cell(q[j]) for n, q in zip(self.names, self.quadrants,
-                                                          strict=True)}})
-        return out
+        noise = [f"{r.noise} {r.amplitude:g}" for r in self.stability[0].rows]
+        quadrants = [self.quadrant_label(j) for j in range(len(self.quadrant_scenarios))]
+        groups = (("noise", noise, [s.rows for s in self.stability]),
+                  ("robustness", [c.name for c in self.cases], self.robustness),
+                  ("quadrant", quadrants, self.quadrants))
+        return [{"case": label, "group": group,
+                 **{n: rows[j].summary() for n, rows in zip(self.names, per, strict=True)}}
+                for group, labels, per in groups for j, label in enumerate(labels)]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict: the table, the studies and the robustness rows."""
@@ -140,12 +133,6 @@ class Comparison:
 
 def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:.1f}"
-
-
-def _cell(row: RateRow) -> dict[str, Any]:
-    return {"reach_rate": row.reach_rate, "ci": list(row.ci), "runs": row.runs,
-            "mean_time": none_if_nan(row.mean_time),
-            "mean_switches": none_if_nan(row.mean_switches)}
 
 
 def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,

@@ -216,6 +216,12 @@ class RateRow:
                 "reached": self.reached, "mean_time": none_if_nan(self.mean_time),
                 "mean_switches": none_if_nan(self.mean_switches), "seed": self.seed}
 
+    def summary(self) -> dict[str, Any]:
+        """Rate, CI, runs, mean time and mean switches (NaN → None), for tables."""
+        return {"reach_rate": self.reach_rate, "ci": list(self.ci), "runs": self.runs,
+                "mean_time": none_if_nan(self.mean_time),
+                "mean_switches": none_if_nan(self.mean_switches)}
+
 
 def rate_row(result: SimulationResult, condition: NoiseCondition, seed: int,
              case: str = "") -> RateRow:

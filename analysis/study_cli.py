@@ -109,15 +109,12 @@ def _stability(args: argparse.Namespace) -> CommandResult:
 
 
 def _study_summary(study: Any) -> dict[str, Any]:
-    from hybrid.checks import none_if_nan
-
     robot = {k: study.robot[k] for k in ("path", "content_hash", "name")}
     return {"layout": study.layout, "controller": study.controller,
             "controller_hash": study.controller_hash, "robot": robot,
             "assumptions": study.assumptions(),
-            "rates": [{"noise": r.noise, "amplitude": r.amplitude, "reach_rate": r.reach_rate,
-                       "ci": list(r.ci), "runs": r.runs, "mean_time": none_if_nan(r.mean_time),
-                       "mean_switches": none_if_nan(r.mean_switches)} for r in study.rows]}
+            "rates": [{"noise": r.noise, "amplitude": r.amplitude, **r.summary()}
+                      for r in study.rows]}
 
 
 def _write_study(out: Path, studies: list[Any], goal: tuple[float, float]) -> list[str]:

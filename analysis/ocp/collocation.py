@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from hybrid.checks import check_int
 from hybrid.modes import propagate
 
 __all__ = ["Collocation"]
@@ -43,16 +44,12 @@ class Collocation:
     tolerance: float = 1e-4
 
     def __post_init__(self) -> None:
-        if self.intervals < 1 or self.degree < 1:
-            raise ValueError(f"intervals and degree must be >= 1, got {self.intervals}, "
-                             f"{self.degree}")
-
-    def _coefficients(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return _radau_coefficients(self.degree)
+        check_int("intervals", self.intervals, 1)
+        check_int("degree", self.degree, 1)
 
     def phase(self, x: ca.SX, u1: Any, u2: Any, h: ca.SX) -> tuple[ca.SX, list[ca.SX], ca.SX]:
         """End state, collocation state variables and collocation equations of a phase."""
-        C, D = self._coefficients()
+        C, D = _radau_coefficients(self.degree)
         dt = h / self.intervals
         extra: list[ca.SX] = []
         eqs: list[ca.SX] = []

@@ -1,8 +1,9 @@
 """Multiple-shooting transcription: exact arcs between the shooting nodes.
 
-Every phase of a word (or interval of the relaxed grid) has a constant input, so
-the closed-form arc of :func:`hybrid.modes.propagate`, written in CasADi, integrates
-it without error.  :data:`SHOOTING` is the default transcription of every solver.
+Every phase (a segment of a word, or an interval of the relaxed grid) has a
+constant input, so the closed-form arc of :func:`hybrid.modes.propagate`, written
+in CasADi, integrates it without error.  :data:`SHOOTING` is the default
+transcription of every solver.
 """
 
 from __future__ import annotations
@@ -39,12 +40,7 @@ def _arc(x: ca.SX, u1: Any, u2: Any, h: ca.SX) -> ca.SX:
 
 @dataclass(frozen=True)
 class Shooting:
-    """Multiple shooting with exact arc integration between the nodes.
-
-    Each phase (a segment of a word, or an interval of the relaxed grid) has a
-    constant input, so the exact arc of :func:`hybrid.modes.propagate` (written in
-    CasADi) integrates it without error.
-    """
+    """Multiple shooting with exact arc integration between the nodes (see the module)."""
 
     name: str = "shooting"
     #: Accepted end-pose error of a solution integrated exactly.
