@@ -17,7 +17,8 @@ For every case of a grid of (α, β, d) in the planning frame (R_min = 1):
   list where the fastest and the shortest sequences differ.
 
 Each case is a pure function of its inputs (:func:`verify_case`,
-:func:`verify_free_case`), so the grid can run on several processes.
+:func:`verify_free_case`), so the grid can run on several processes.  The records
+and the report they make up are in :mod:`analysis.verify_report`.
 """
 
 from __future__ import annotations
