@@ -58,11 +58,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from hybrid.checks import check_number
 from hybrid.geometry import wrap_pi
-
-# PAPER_EXPONENT and PowerSchedule are re-exported only for analysis/tuning.py, until it
-# imports them from hybrid.schedules; nothing else should import schedules from here.
-from hybrid.schedules import PAPER_EXPONENT as PAPER_EXPONENT
-from hybrid.schedules import PowerSchedule as PowerSchedule
 from hybrid.schedules import Schedule
 
 __all__ = [
