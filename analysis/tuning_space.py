@@ -1,7 +1,7 @@
 """What the tuner searches and how it scores: search space, training starts, objective.
 
 **Search space** (:class:`SearchSpace`): the power family of
-:class:`hybrid.guards.PowerSchedule` — ``far`` (v_t for s/s0 > knee), ``near``
+:class:`hybrid.schedules.PowerSchedule` — ``far`` (v_t for s/s0 > knee), ``near``
 (v_t at the goal), ``knee`` and ``exponent`` — plus the controller's hysteresis
 margin and the guard layout (an integer index into ``layouts``).  The paper's
 controller is the point (0.1, 0.2, 0.9, ln2/ln10, 0, "paper").
