@@ -199,9 +199,8 @@ def noise_table(controller: Controller, jobs: Sequence[tuple[Robot | None, Campa
     campaigns = [c for _, c in jobs]
     run = _Run(controller, robots, campaigns, campaigns[0].mission)
     table = np.zeros((int(run.limit_steps.max()), int(run.offset[-1]), 3))
-    everyone = np.ones(run.ids.size, dtype=bool)
     for k in range(table.shape[0]):
-        run._add_noise(table[k], k, everyone)
+        run._add_noise(table[k], k, None)
     return table
 
 
@@ -226,6 +225,7 @@ class _Run:
         self.lat = np.array([r.latency_frames for r in robots], dtype=np.intp)
         integrators = {r.integrator for r in robots}
         self.integrator = integrators.pop() if len(integrators) == 1 else None
+        self.disturbed = [g for g, r in enumerate(robots) if not r.disturbance.none]
         self.kicks = [[(math.floor(k.time / dt + 1e-9), k) for k in r.disturbance.kicks]
                       for r in robots]
         # Per-run arrays of the live runs (compacted as runs finish).
@@ -294,8 +294,8 @@ class _Run:
         """One zero-order-hold sample of every live run (in place)."""
         group = self.group
         single = len(self.robots) == 1
-        u1 = self.u1[0, code] if single else self.u1[group, code]
-        u2 = self.u2[0, code] if single else self.u2[group, code]
+        u1 = self.u1[0][code] if single else self.u1[group, code]
+        u2 = self.u2[0][code] if single else self.u2[group, code]
         if self.integrator is not None:
             new = step_poses(self.pose, u1, u2, dt, self.integrator)
         else:
@@ -303,19 +303,21 @@ class _Run:
             for g, robot in enumerate(self.robots):
                 sel = group == g
                 new[sel] = step_poses(self.pose[sel], u1[sel], u2[sel], dt, robot.integrator)
-        driven = code < self.ctrl.automaton.done_code
+        done = self.ctrl.automaton.done_code
+        # Runs not driven (SAFE, or a command still in the latency pipeline) get no noise.
+        driven = None if code.size == 0 or int(code.max()) < done else code < done
         self._add_noise(new, k, driven)
-        for g, robot in enumerate(self.robots):
-            if not robot.disturbance.none:
-                self._disturb(new, g, robot, k, dt)
+        for g in self.disturbed:
+            self._disturb(new, g, self.robots[g], k, dt)
         self.path += np.hypot(new[:, 0] - self.pose[:, 0], new[:, 1] - self.pose[:, 1])
         self.pose = new
 
-    def _add_noise(self, new: NDArray[np.float64], k: int, driven: NDArray[np.bool_]) -> None:
-        """Process noise of the driven runs (in place): one draw per noise kind."""
+    def _add_noise(self, new: NDArray[np.float64], k: int,
+                   driven: NDArray[np.bool_] | None) -> None:
+        """Process noise of the driven runs (None: all) in place, one draw per noise kind."""
         if self.table is not None:
             rows = self.table[k]
-            if bool(driven.all()):
+            if driven is None:
                 new += rows[self.ids]
             else:
                 new[driven] += rows[self.ids[driven]]
@@ -323,7 +325,7 @@ class _Run:
         if len(self.robots) == 1:  # one campaign: scalar key, amplitude and scale
             robot = self.robots[0]
             if robot.noisy:
-                sel: slice | NDArray[np.bool_] = slice(None) if bool(driven.all()) else driven
+                sel: slice | NDArray[np.bool_] = slice(None) if driven is None else driven
                 eps = robot.amplitude * state_noise(self.keys[0], self.ids[sel], k, robot.noise)
                 if self.rescaled:
                     eps[:, :2] *= self.scale[0]
@@ -332,7 +334,7 @@ class _Run:
         for kind, code in (("gauss", 1), ("uniform", 2)):
             if code not in self.kinds:
                 continue
-            sel = driven & (self.kind == code)
+            sel = self.kind == code if driven is None else driven & (self.kind == code)
             local = self.local[sel]
             if local.size == 0:
                 continue
