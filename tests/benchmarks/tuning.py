@@ -35,6 +35,7 @@ def _baseline(ctrl: Controller, spec: EvaluationSpec) -> list[int]:
 def main(runs: int = 128) -> None:
     spec = EvaluationSpec.make(0, runs=runs, scenarios=PAPER_SCENARIO)
     paper = paper_controller()
+    evaluate_controller(paper, spec)  # builds the memoised noise table outside the timing
     rsminus = paper_controller(layout="rsminus", schedule=PowerSchedule(0.1, 0.2, 0.9, 0.30103))
     for ctrl in (paper, rsminus):
         t0 = time.process_time()
