@@ -187,7 +187,8 @@ def _verify(args: argparse.Namespace) -> CommandResult:
     if args.out:
         from pathlib import Path
 
-        from analysis.figures import plot_verification_gap, save
+        from analysis.figures import save
+        from analysis.study_figures import plot_verification_gap
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

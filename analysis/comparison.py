@@ -7,7 +7,7 @@ the robustness cases of :func:`analysis.robustness.run_robustness`, and one row 
 quadrant start (:data:`analysis.tuning_space.QUADRANT_SCENARIOS`, under the
 robustness noise, seed role :data:`QUADRANT_ROLE`).  The result, :class:`Comparison`,
 renders the before/after table (:meth:`Comparison.to_markdown`); its figure is
-:func:`analysis.figures.plot_before_after`.
+:func:`analysis.study_figures.plot_before_after`.
 """
 
 from __future__ import annotations

@@ -1,8 +1,10 @@
-"""Figures: every plot of the toolkit lives here, never inside a computation.
+"""Figures of paths and the planning landscape, and what every figure shares.
 
-Functions take result objects and return a :class:`matplotlib.figure.Figure`; the
-caller decides where to save it (:func:`save`).  matplotlib is imported lazily with
-the non-interactive Agg backend, so importing this module is cheap.
+Every plot of the toolkit lives in this module or in :mod:`analysis.study_figures`
+(the closed-loop studies), never inside a computation.  Functions take result objects
+and return a :class:`matplotlib.figure.Figure`; the caller decides where to save it
+(:func:`save`).  matplotlib is imported lazily with the non-interactive Agg backend,
+so importing this module is cheap.
 """
 
 from __future__ import annotations
@@ -18,27 +20,17 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from analysis.comparison import Comparison
-    from analysis.stability import StabilityResult, TrajectoryDomain
-    from analysis.verify import VerificationReport
     from hybrid.planner import Path
-    from hybrid.simulate import SimulationResult
 
 __all__ = [
     "add_caption",
-    "plot_before_after",
-    "plot_closed_loop",
     "plot_critical",
     "plot_free_heading_optimum",
     "plot_increase_map",
     "plot_path",
     "plot_path_grid",
-    "plot_reach_rates",
     "plot_threshold_schedules",
-    "plot_trajectory_domains",
-    "plot_twin_runs",
     "plot_two_segment_increase",
-    "plot_verification_gap",
     "save",
 ]
 
@@ -46,7 +38,8 @@ __all__ = [
 MODE_COLOURS = {"R": "tab:red", "S+": "tab:blue", "S-": "tab:green"}
 
 
-def _pyplot() -> Any:
+def pyplot() -> Any:
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -60,11 +53,11 @@ def save(fig: Figure, filename: str | FilePath, *, dpi: int = 150) -> FilePath:
     path = FilePath(filename)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return path
 
 
-def _draw_pose(ax: Axes, x: float, y: float, theta: float, colour: str, size: float) -> None:
+def draw_pose(ax: Axes, x: float, y: float, theta: float, colour: str, size: float) -> None:
     ax.annotate(
         "",
         xy=(x + size * math.cos(theta), y + size * math.sin(theta)),
@@ -90,7 +83,7 @@ def plot_path(path: Path, *, goal: Sequence[float] | None = None, title: str | N
     """
     from hybrid.planner import Path as PathType
 
-    plt = _pyplot()
+    plt = pyplot()
     if ax is None:
         fig, ax = plt.subplots(figsize=(6, 5))
     else:
@@ -106,11 +99,11 @@ def plot_path(path: Path, *, goal: Sequence[float] | None = None, title: str | N
                 label=f"{seg.mode.name}  {seg.length:.3g}")
         pose = piece.end_pose()
     size = 0.6 * path.rmin
-    _draw_pose(ax, path.start.x, path.start.y, path.start.theta, "black", size)
+    draw_pose(ax, path.start.x, path.start.y, path.start.theta, "black", size)
     if goal is not None:
         ax.plot(goal[0], goal[1], marker="*", color="gold", ms=14, mec="black", zorder=5)
         if len(goal) > 2:
-            _draw_pose(ax, goal[0], goal[1], goal[2], "gray", size)
+            draw_pose(ax, goal[0], goal[1], goal[2], "gray", size)
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("x (world units)")
@@ -125,7 +118,7 @@ def plot_critical(alpha: float, d: float, *, resolution: int = 1000) -> Figure:
     from analysis.landscape import critical_angles
     from hybrid.planner import prescribed_word_lengths
 
-    plt = _pyplot()
+    plt = pyplot()
     beta = np.linspace(0.0, 2.0 * math.pi, resolution)
     words = prescribed_word_lengths(alpha, beta, d)
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -145,7 +138,7 @@ def plot_free_heading_optimum(d_values: Sequence[float], *, n_alpha: int = 180) 
     """Paper Fig. 3(k)/(l): L*(α, d) and β*(α, d) against α for several d."""
     from analysis.landscape import free_heading_optimum
 
-    plt = _pyplot()
+    plt = pyplot()
     alpha = np.linspace(0.0, 2.0 * math.pi, n_alpha, endpoint=False)
     fig, (ax_len, ax_beta) = plt.subplots(1, 2, figsize=(10, 4))
     for d in d_values:
@@ -161,7 +154,7 @@ def plot_two_segment_increase(d_values: Sequence[float], *, n_alpha: int = 360) 
     """Paper Fig. 5: extra length of the paper's two-segment rule and of the best word."""
     from analysis.landscape import free_heading_optimum, two_segment_increase
 
-    plt = _pyplot()
+    plt = pyplot()
     alpha = np.linspace(0.0, 2.0 * math.pi, n_alpha, endpoint=False)
     fig, (ax_paper, ax_best) = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for d in d_values:
@@ -183,217 +176,6 @@ def _alpha_panels(fig: Figure, axes: Sequence[Axes], title: str) -> Figure:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
     fig.suptitle(title)
-    return fig
-
-
-def _typical_run(result: SimulationResult) -> int | None:
-    """Index of the recorded reaching run whose time is closest to the median time."""
-    if result.trajectory is None:
-        return None
-    n = result.trajectory.shape[0]
-    reached = np.flatnonzero(result.reached[:n])
-    if reached.size == 0:
-        return None
-    times = result.time_to_reach[reached]
-    return int(reached[np.argmin(np.abs(times - np.median(times)))])
-
-
-def plot_closed_loop(nominal: SimulationResult, campaign: SimulationResult, *,
-                     goal: Sequence[float], waypoints: Sequence[Sequence[float]] | None = None,
-                     title: str | None = None) -> Figure:
-    """Paper Fig. 8: nominal trajectory (red), a typical noisy one (blue) and, in grey,
-    the region swept by the recorded runs that reach the goal.
-
-    Parameters
-    ----------
-    nominal : hybrid.simulate.SimulationResult
-        A noise-free run with a recorded trajectory.
-    campaign : hybrid.simulate.SimulationResult
-        The Monte Carlo campaign, with recorded trajectories of its first runs.
-    goal : sequence of float
-        Goal position, world frame, R_min units.
-    waypoints : sequence of (x, y), optional
-        Intermediate goals to mark.
-    title : str, optional
-        Axes title; defaults to the noise, the reach rate and the layout.
-    """
-    from matplotlib.collections import LineCollection
-
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 5))
-    if campaign.trajectory is not None:
-        n = campaign.trajectory.shape[0]
-        swept = [t[np.isfinite(t[:, 0]), :2] for t, ok in
-                 zip(campaign.trajectory, campaign.reached[:n], strict=True) if ok]
-        ax.add_collection(LineCollection(swept, colors="0.75", linewidths=6, alpha=0.5,
-                                         capstyle="round", label="runs that reach"))
-    typical = _typical_run(campaign)
-    if typical is not None and campaign.trajectory is not None:
-        t = campaign.trajectory[typical]
-        ax.plot(t[:, 0], t[:, 1], color="tab:blue", lw=1.2, label="typical noisy run")
-    if nominal.trajectory is not None:
-        t = nominal.trajectory[0]
-        ax.plot(t[:, 0], t[:, 1], color="tab:red", lw=2.0, label="noise-free")
-        start = t[0]
-        _draw_pose(ax, float(start[0]), float(start[1]), float(start[2]), "black", 0.8)
-    for wp in waypoints or ():
-        ax.plot(wp[0], wp[1], "o", color="gold", mec="black", ms=8, zorder=5)
-    radius = campaign.config["goal_radius"]
-    ax.add_patch(plt.Circle((goal[0], goal[1]), radius, fill=False, color="black", lw=1))
-    ax.plot(goal[0], goal[1], marker="*", color="gold", ms=14, mec="black", zorder=5)
-    ax.autoscale_view()
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.set_xlabel("x / R_min")
-    ax.set_ylabel("y / R_min")
-    lo, hi = campaign.reach_rate_ci
-    cfg = campaign.config
-    ax.set_title(title or f"{cfg['noise']} noise a={cfg['amplitude']:g}, layout {cfg['layout']}: "
-                          f"reach {campaign.reach_rate:.3f} [{lo:.3f}, {hi:.3f}], "
-                          f"N={campaign.runs}", fontsize=9)
-    ax.legend(loc="best", fontsize="small")
-    return fig
-
-
-def plot_verification_gap(report: VerificationReport) -> Figure:
-    """Map of the gain of the best sequence over RS+R/RS-R, over (α, β), one panel per d.
-
-    Parameters
-    ----------
-    report : analysis.verify.VerificationReport
-        A verification run; the colour is ``closed - best`` in the report's
-        objective (normalised length or s), 0 where the closed form is optimal.
-    """
-    plt = _pyplot()
-    ds = sorted({c.d for c in report.prescribed})
-    fig, axes = plt.subplots(1, len(ds), figsize=(3.2 * len(ds) + 1.0, 3.4), squeeze=False)
-    angles = sorted({c.alpha for c in report.prescribed})
-    step = math.degrees(angles[1] - angles[0]) if len(angles) > 1 else 360.0
-    extent = (-step / 2, math.degrees(angles[-1]) + step / 2,
-              -step / 2, math.degrees(angles[-1]) + step / 2)
-    maps = [report.gap_map(d) for d in ds]
-    top = max((float(np.nanmax(m)) for m in maps if np.isfinite(m).any()), default=1.0) or 1.0
-    image = None
-    for ax, d, gap in zip(axes[0], ds, maps, strict=True):
-        image = ax.imshow(gap, origin="lower", extent=extent, vmin=0.0, vmax=top,
-                          cmap="magma_r", aspect="equal")
-        ax.set_title(f"d = {d:g}")
-        ax.set_xlabel("β (deg)")
-    axes[0][0].set_ylabel("α (deg)")
-    unit = "R_min" if report.settings.objective == "length" else "s"
-    fig.colorbar(image, ax=axes[0].tolist(), label=f"closed form − best ({unit})", shrink=0.8)
-    fig.suptitle(f"Gain of the best mode sequence over min(RS+R, RS−R), "
-                 f"objective {report.settings.objective}")
-    return fig
-
-
-def plot_trajectory_domains(domains: Sequence[TrajectoryDomain], *, goal: Sequence[float],
-                            goal_radius: float, suptitle: str = "") -> Figure:
-    """Paper Figs. 8 and 9(a–b): per noise condition, the domain swept by the reaching
-    runs (grey cells), the noise-free trajectory (red) and a typical noisy one (blue).
-
-    Parameters
-    ----------
-    domains : sequence of analysis.stability.TrajectoryDomain
-        One panel each.
-    goal : sequence of float
-        Goal (x, y), world frame, R_min units.
-    goal_radius : float
-        Reach radius, R_min units.
-    suptitle : str, optional
-        Figure title.
-    """
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, len(domains), figsize=(5.5 * len(domains), 4.5), squeeze=False)
-    for ax, dom in zip(axes[0], domains, strict=True):
-        nx, ny = dom.occupied.shape
-        extent = (dom.origin[0], dom.origin[0] + nx * dom.cell,
-                  dom.origin[1], dom.origin[1] + ny * dom.cell)
-        ax.imshow(np.where(dom.occupied.T, 0.75, 1.0), origin="lower", extent=extent,
-                  cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest")
-        if dom.typical.size:
-            ax.plot(dom.typical[:, 0], dom.typical[:, 1], color="tab:blue", lw=1.0,
-                    label="typical noisy run")
-        ax.plot(dom.nominal[:, 0], dom.nominal[:, 1], color="tab:red", lw=2.0,
-                label="noise-free")
-        start = dom.nominal[0]
-        _draw_pose(ax, float(start[0]), float(start[1]), float(start[2]), "black", 0.8)
-        ax.add_patch(plt.Circle((goal[0], goal[1]), goal_radius, fill=False, color="black"))
-        ax.plot(goal[0], goal[1], marker="*", color="gold", ms=14, mec="black", zorder=5)
-        ax.set_title(f"{dom.condition.noise} a={dom.condition.amplitude:g}: domain "
-                     f"{dom.area:.1f} R_min² ({dom.recorded_reached}/{dom.recorded} reach)",
-                     fontsize=9)
-        ax.set_xlabel("x / R_min")
-        ax.set_ylabel("y / R_min")
-        ax.set_aspect("equal")
-        ax.legend(loc="best", fontsize="small")
-    if suptitle:
-        fig.suptitle(suptitle)
-    return fig
-
-
-def plot_reach_rates(studies: Sequence[StabilityResult], *,
-                     labels: Sequence[str] | None = None) -> Figure:
-    """Paper Fig. 9(c): reach rate against Gaussian amplitude with 95 % CIs, one line per
-    study; uniform-noise rates as separate markers.
-
-    Parameters
-    ----------
-    studies : sequence of analysis.stability.StabilityResult
-        The studies (e.g. one per layout).
-    labels : sequence of str, optional
-        Legend labels; default the layouts.
-    """
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    names = labels or [s.layout for s in studies]
-    for i, (study, name) in enumerate(zip(studies, names, strict=True)):
-        colour = f"C{i}"
-        for noise, style in (("gauss", "-o"), ("uniform", "s")):
-            rows = sorted((r for r in study.rows if r.noise == noise), key=lambda r: r.amplitude)
-            if not rows:
-                continue
-            amp = np.array([r.amplitude for r in rows])
-            rate = np.array([r.reach_rate for r in rows])
-            err = np.array([[r.reach_rate - r.ci[0] for r in rows],
-                            [r.ci[1] - r.reach_rate for r in rows]])
-            ax.errorbar(amp, rate, yerr=err, fmt=style, color=colour, capsize=3,
-                        mfc="white" if noise == "uniform" else colour,
-                        label=f"{name} ({noise})")
-    ax.set_xlabel("noise amplitude a (R_min, rad)")
-    ax.set_ylabel("reach rate (95% Wilson CI)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small")
-    scen = studies[0].assumptions()
-    ax.set_title(f"start {tuple(round(v, 3) for v in scen['start'])}, goal {tuple(scen['goal'])}, "
-                 f"radius {scen['goal_radius']:g}, limit {scen['time_limit']:.0f} s, "
-                 f"{studies[0].rows[0].runs} runs", fontsize=8)
-    return fig
-
-
-def plot_before_after(comparison: Comparison) -> Figure:
-    """Reach rate of each controller for every noise condition and robustness case
-    (held-out seeds), with 95 % CIs."""
-    plt = _pyplot()
-    table = comparison.table()
-    fig, ax = plt.subplots(figsize=(max(7.0, 0.7 * len(table)), 4.5))
-    x = np.arange(len(table))
-    width = 0.8 / len(comparison.names)
-    for i, name in enumerate(comparison.names):
-        rate = np.array([row[name]["reach_rate"] for row in table])
-        lo = np.array([row[name]["ci"][0] for row in table])
-        hi = np.array([row[name]["ci"][1] for row in table])
-        ax.bar(x + (i - (len(comparison.names) - 1) / 2) * width, rate, width,
-               yerr=[rate - lo, hi - rate], capsize=2, label=name, color=f"C{i}")
-    ax.set_xticks(x, [row["case"] for row in table], rotation=45, ha="right", fontsize=8)
-    ax.set_ylabel("reach rate (95% CI)")
-    ax.set_ylim(0.0, 1.05)
-    ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize="small")
-    noise = comparison.robustness_noise
-    ax.set_title(f"held-out seeds; robustness cases under {noise.noise} {noise.amplitude:g}",
-                 fontsize=9)
     return fig
 
 
@@ -424,7 +206,7 @@ def plot_path_grid(paths: Sequence[Path], *, goals: Sequence[Sequence[float]],
     suptitle : str, optional
         Figure title.
     """
-    plt = _pyplot()
+    plt = pyplot()
     nrows = math.ceil(len(paths) / ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.6 * nrows), squeeze=False)
     for ax, path, goal, title in zip(axes.ravel(), paths, goals, titles, strict=False):
@@ -449,7 +231,7 @@ def plot_threshold_schedules(schedules: Sequence[tuple[str, Any]], *,
     resolution : int, optional
         Points on s/s0 in [0, 1].
     """
-    plt = _pyplot()
+    plt = pyplot()
     r = np.linspace(0.0, 1.0, resolution)
     fig, ax = plt.subplots(figsize=(6, 4))
     for i, (label, schedule) in enumerate(schedules):
@@ -478,7 +260,7 @@ def plot_increase_map(d_values: Sequence[float], *, n_alpha: int = 360,
     """
     from analysis.landscape import two_segment_increase
 
-    plt = _pyplot()
+    plt = pyplot()
     alpha = np.linspace(0.0, 2.0 * math.pi, n_alpha, endpoint=False)
     d = np.asarray(d_values, dtype=float)
     inc = two_segment_increase(alpha[None, :], d[:, None], rule)  # type: ignore[arg-type]
@@ -489,60 +271,4 @@ def plot_increase_map(d_values: Sequence[float], *, n_alpha: int = 360,
     ax.set_xlabel("start heading α (deg, planning frame)")
     ax.set_ylabel("d = distance / R_min")
     ax.set_title(f"rule: {rule} (white: the rule's word cannot reach the goal)", fontsize=9)
-    return fig
-
-
-def plot_twin_runs(runs: Sequence[dict[str, Any]], *, goal_radius_mm: float,
-                   deviation: Sequence[int] = (), suptitle: str = "") -> Figure:
-    """Twin version of paper Fig. 10: tracked trajectories, and v(t) for chosen runs.
-
-    Parameters
-    ----------
-    runs : sequence of dict
-        One per run: ``"title"`` (with its panel letter), and arrays ``"t"`` (s),
-        ``"x_mm"``, ``"y_mm"`` (world frame, mm), ``"v"``, ``"v_t"`` (rad) and
-        ``"goals_mm"`` (waypoints then destination).
-    goal_radius_mm : float
-        Reach radius, mm.
-    deviation : sequence of int, optional
-        Indices of runs whose deviation angle v(t) gets a panel of its own.
-    suptitle : str, optional
-        Figure title.
-    """
-    plt = _pyplot()
-    n = len(runs) + len(deviation)
-    ncols = min(4, n)
-    nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.8 * ncols, 3.4 * nrows), squeeze=False)
-    flat = axes.ravel()
-    letters = "abcdefghijklmnopqrstuvwxyz"
-    for k, (ax, run) in enumerate(zip(flat, runs, strict=False)):
-        goals = np.asarray(run["goals_mm"], dtype=float).reshape(-1, 2)
-        ax.plot(run["x_mm"], run["y_mm"], color="tab:blue", lw=1.2)
-        ax.plot(run["x_mm"][0], run["y_mm"][0], "ko", ms=4)
-        if len(goals) > 1:
-            ax.plot(goals[:-1, 0], goals[:-1, 1], "o", color="gold", mec="k", ms=7)
-        ax.add_patch(plt.Circle(tuple(goals[-1]), goal_radius_mm, color="r", alpha=0.3))
-        ax.plot(goals[-1, 0], goals[-1, 1], "r*", ms=10)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(True, alpha=0.3)
-        ax.set_title(run.get("title", f"({letters[k]})"), fontsize=9)
-        ax.set_xlabel("x (mm)")
-        ax.set_ylabel("y (mm)")
-    for j, idx in enumerate(deviation):
-        ax = flat[len(runs) + j]
-        run = runs[idx]
-        ax.plot(run["t"], np.degrees(run["v"]), color="tab:blue", lw=1.0, label="v")
-        ax.fill_between(run["t"], -np.degrees(run["v_t"]), np.degrees(run["v_t"]),
-                        color="0.8", label="|v| ≤ v_t")
-        ax.set_title(f"({letters[8 + j]}) v(t), {run.get('title', '')}", fontsize=9)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("deviation angle v (deg)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="small")
-    for ax in flat[n:]:
-        ax.set_visible(False)
-    if suptitle:
-        fig.suptitle(suptitle)
-    fig.tight_layout()
     return fig

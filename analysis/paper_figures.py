@@ -6,7 +6,8 @@ Fig. 10), each with the assumptions it used printed under its axes, and returns
 what it wrote.  The computations are the planner's closed forms
 (:mod:`hybrid.planner`), the landscape (:mod:`analysis.landscape`), the threshold
 schedules (:mod:`hybrid.schedules`) and the Monte Carlo study
-(:mod:`analysis.stability`); the plotting is :mod:`analysis.figures`.
+(:mod:`analysis.stability`); the plotting is :mod:`analysis.figures` and
+:mod:`analysis.study_figures`.
 
 Figure 10 needs bench runs.  This layer does not import the hardware layer, so it
 asks the hardware layer's commands through the dispatcher
@@ -38,13 +39,11 @@ from analysis.figures import (
     plot_free_heading_optimum,
     plot_increase_map,
     plot_path_grid,
-    plot_reach_rates,
     plot_threshold_schedules,
-    plot_trajectory_domains,
-    plot_twin_runs,
     plot_two_segment_increase,
     save,
 )
+from analysis.study_figures import plot_reach_rates, plot_trajectory_domains, plot_twin_runs
 from hybrid.checks import check_int
 from hybrid.controller import Controller, paper_controller
 from hybrid.geometry import Pose

@@ -139,7 +139,8 @@ def _simulate(args: argparse.Namespace) -> CommandResult:
     out = {key: summary[key] for key in JSON_KEYS}
     lines = _text(out, result)
     if args.plot:
-        from analysis.figures import plot_closed_loop, save
+        from analysis.figures import save
+        from analysis.study_figures import plot_closed_loop
 
         calm = robot.replace(noise="none", amplitude=0.0)
         nominal = simulate(ctrl, calm, Campaign(start, goal, record_every=1, record_runs=1,

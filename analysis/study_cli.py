@@ -118,7 +118,8 @@ def _study_summary(study: Any) -> dict[str, Any]:
 
 
 def _write_study(out: Path, studies: list[Any], goal: tuple[float, float]) -> list[str]:
-    from analysis.figures import plot_reach_rates, plot_trajectory_domains, save
+    from analysis.figures import save
+    from analysis.study_figures import plot_reach_rates, plot_trajectory_domains
 
     out.mkdir(parents=True, exist_ok=True)
     files = []
@@ -221,7 +222,8 @@ def _tune(args: argparse.Namespace) -> CommandResult:
 
 
 def _write_tune_report(out: Path, result: Any, comparison: Any) -> list[str]:
-    from analysis.figures import plot_before_after, plot_reach_rates, save
+    from analysis.figures import save
+    from analysis.study_figures import plot_before_after, plot_reach_rates
 
     out.mkdir(parents=True, exist_ok=True)
     files = [str(save(plot_before_after(comparison), out / "before_after.png")),

@@ -113,7 +113,7 @@ def test_mini_grid_report(mini_report) -> None:  # type: ignore[no-untyped-def]
 
 
 def test_gap_figure(mini_report) -> None:  # type: ignore[no-untyped-def]
-    from analysis.figures import plot_verification_gap
+    from analysis.study_figures import plot_verification_gap
 
     fig = plot_verification_gap(mini_report)
     assert len(fig.axes) == 2  # one panel and its colour bar
