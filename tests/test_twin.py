@@ -101,10 +101,14 @@ def test_signal_to_a_running_twin_process(tmp_path, sig, code):
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == code, stderr
     reply = json.loads(stdout)
-    assert reply["reasons"] == [signal.Signals(sig).name]
+    # On a loaded machine the first start may finish before the signal lands: the signal
+    # ends the run in progress, and no later run starts.
+    *before, last = reply["reasons"]
+    assert last == signal.Signals(sig).name and all(r == "done" for r in before)
     assert reply["output_off"] and not reply["reached"]
-    df = pd.read_csv(log)
-    assert list(df.columns) == list(LOG_COLUMNS) and len(df) == reply["frames"]
+    logs = [pd.read_csv(log.with_name(f"quadrants_{k}.csv")) for k in range(len(before) + 1)]
+    assert all(list(df.columns) == list(LOG_COLUMNS) for df in logs)
+    assert sum(len(df) for df in logs) == reply["frames"]
 
 
 def test_kill_9_leaves_a_readable_log(tmp_path):
