@@ -116,7 +116,7 @@ def plot_path(path: Path, *, goal: Sequence[float] | None = None, title: str | N
 def plot_critical(alpha: float, d: float, *, resolution: int = 1000) -> Figure:
     """Paper Fig. 3(a)/(b): L_RS+R and L_RS-R against β, with the critical angles."""
     from analysis.landscape import critical_angles
-    from hybrid.planner import prescribed_word_lengths
+    from hybrid.words import prescribed_word_lengths
 
     plt = pyplot()
     beta = np.linspace(0.0, 2.0 * math.pi, resolution)

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hybrid.checks import check_choice, check_int
 from hybrid.geometry import TWO_PI, check_finite, check_positive, mod2pi
-from hybrid.planner import TIE_TOLERANCE, free_word_lengths, prescribed_word_lengths
+from hybrid.words import TIE_TOLERANCE, free_word_lengths, prescribed_word_lengths
 
 __all__ = [
     "FreeHeadingOptimum",

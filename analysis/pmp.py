@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid.geometry import check_finite, mod2pi
-from hybrid.planner import prescribed_word_lengths
+from hybrid.words import prescribed_word_lengths
 
 __all__ = ["family_shortest_length", "straight_arc_straight"]
 

@@ -50,7 +50,7 @@ from analysis.verify_report import (
 from hybrid.checks import check_choice, check_int
 from hybrid.geometry import TWO_PI, check_finite
 from hybrid.modes import PAPER_MODES
-from hybrid.planner import (
+from hybrid.words import (
     FREE_WORDS,
     PRESCRIBED_WORDS,
     free_word_lengths,

@@ -25,38 +25,16 @@ from hybrid.geometry import (
 )
 from hybrid.modes import PAPER_MODES, Mode, ModeSet, propagate
 from hybrid.words import (
-    FREE_WORDS,
-    PRESCRIBED_WORDS,
     TIE_TOLERANCE,
-    WORDS,
     WordBatch,
-    free_word_lengths,
     parse_word,
-    prescribed_word_lengths,
-    shortest_prescribed_length,
     word_lengths,
 )
 
 #: How :func:`plan` chooses a free-heading word: the shortest, or the paper's rule.
 Rule = Literal["best", "paper"]
 
-# The closed forms of the words are re-exported: this module is the planning facade.
-__all__ = [
-    "FREE_WORDS",
-    "PRESCRIBED_WORDS",
-    "TIE_TOLERANCE",
-    "WORDS",
-    "Path",
-    "Segment",
-    "WordBatch",
-    "free_word_lengths",
-    "paper_rule_word",
-    "parse_word",
-    "plan",
-    "prescribed_word_lengths",
-    "shortest_prescribed_length",
-    "word_lengths",
-]
+__all__ = ["Path", "Segment", "paper_rule_word", "plan"]
 
 # --------------------------------------------------------------------------- paths
 

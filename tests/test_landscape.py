@@ -16,7 +16,8 @@ from analysis.landscape import (
     two_segment_increase,
 )
 from hybrid.geometry import Pose
-from hybrid.planner import free_word_lengths, plan
+from hybrid.planner import plan
+from hybrid.words import free_word_lengths
 
 
 @pytest.mark.parametrize(("alpha", "d"), [(math.pi / 6, 10.0), (7 * math.pi / 6, 10.0),

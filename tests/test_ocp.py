@@ -23,7 +23,7 @@ from analysis.ocp import (
     solve_unrestricted,
     solve_word,
 )
-from hybrid.planner import free_word_lengths, parse_word, prescribed_word_lengths
+from hybrid.words import free_word_lengths, parse_word, prescribed_word_lengths
 
 angles = st.floats(0.0, 2.0 * math.pi, allow_nan=False)
 distances = st.floats(1.0, 20.0, allow_nan=False)

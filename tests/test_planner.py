@@ -11,15 +11,12 @@ from hypothesis import strategies as st
 
 from hybrid.geometry import TWO_PI, Pose, planning_frame, wrap_pi
 from hybrid.modes import PAPER_MODES
-from hybrid.planner import (
+from hybrid.planner import Path, Segment, paper_rule_word, plan
+from hybrid.words import (
     FREE_WORDS,
     PRESCRIBED_WORDS,
-    Path,
-    Segment,
     free_word_lengths,
-    paper_rule_word,
     parse_word,
-    plan,
     prescribed_word_lengths,
     shortest_prescribed_length,
 )

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from analysis.pmp import family_shortest_length, straight_arc_straight
 from hybrid.modes import propagate
-from hybrid.planner import prescribed_word_lengths
+from hybrid.words import prescribed_word_lengths
 
 angles = st.floats(0.0, 2.0 * math.pi, allow_nan=False)
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from hybrid.geometry import Pose
-from hybrid.planner import free_word_lengths, plan, prescribed_word_lengths
+from hybrid.planner import plan
+from hybrid.words import free_word_lengths, prescribed_word_lengths
 
 ob = pytest.importorskip("ompl.base")
 

@@ -20,7 +20,7 @@ from analysis.verify import (
 )
 from hybrid.cli import main
 from hybrid.modes import PAPER_MODES, propagate
-from hybrid.planner import parse_word, prescribed_word_lengths
+from hybrid.words import parse_word, prescribed_word_lengths
 
 SUMMARY_KEYS = {"cases", "restricted_max_rel_err", "unrestricted_not_optimal",
                 "free_heading_not_optimal", "seconds"}

@@ -22,7 +22,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from hybrid.planner import prescribed_word_lengths, shortest_prescribed_length
+from hybrid.words import prescribed_word_lengths, shortest_prescribed_length
 
 
 def _best_time(fn: Callable[[], object], repeat: int) -> float:

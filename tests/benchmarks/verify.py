@@ -19,7 +19,7 @@ import numpy as np
 
 from analysis.ocp import OcpProblem, solve_word
 from analysis.verify import GRIDS, verify_case
-from hybrid.planner import prescribed_word_lengths
+from hybrid.words import prescribed_word_lengths
 
 
 def _cpu(func, repeats: int) -> float:  # type: ignore[no-untyped-def]
