@@ -322,7 +322,9 @@ def _map(jobs: list[tuple[str, tuple[float, ...], Settings]], processes: int,
     else:
         import multiprocessing as mp
 
-        with mp.get_context("fork").Pool(processes) as pool:
+        # forkserver, not fork: a process that has already run a HiGHS MILP (its solver
+        # threads) forks children that can spin forever inside HiGHS.
+        with mp.get_context("forkserver").Pool(processes) as pool:
             for done, (k, res) in enumerate(pool.imap_unordered(_indexed, enumerate(jobs)), 1):
                 results[k] = res
                 if progress:

@@ -152,6 +152,17 @@ def test_restricted_free_words_match_the_closed_form(alpha: float, d: float) -> 
             assert sum(sol.lengths) == pytest.approx(float(batch.length), rel=1e-6)
 
 
+@pytest.mark.xfail(strict=True, reason="known solver gap: with 3 starts, solve_word misses RS+ "
+                   "when its first arc is nearly a full turn (alpha near 2 pi): it returns a "
+                   "path 2 pi longer, or none")
+@pytest.mark.parametrize(("alpha", "d"), [(5.75, 4.0), (6.0, 8.0), (5.625, 5.0)])
+def test_restricted_rs_plus_with_a_nearly_full_first_arc(alpha: float, d: float) -> None:
+    # Cases found by random exploration of the property test above, kept as fixed cases.
+    closed = float(free_word_lengths(alpha, d)["RS+"].length)
+    sol = solve_word(OcpProblem(alpha, d), parse_word("RS+"), starts=3)
+    assert sol is not None and sum(sol.lengths) == pytest.approx(closed, rel=1e-6)
+
+
 def test_time_objective_scales_segment_by_its_speed() -> None:
     problem = OcpProblem(0.0, 3.0, 0.0, objective="time")
     sol = solve_word(problem, "RS+R")
