@@ -423,7 +423,10 @@ def load_robot(path: str | Path) -> Robot:
     OSError
         If the file cannot be read.
     """
-    return robot_from_dict(read_record(path), source=str(path))
+    try:
+        return robot_from_dict(read_record(path), source=str(path))
+    except ValueError as exc:
+        raise ValueError(f"robot file {str(path)!r}: {exc}") from None
 
 
 def robot_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True,
