@@ -160,6 +160,20 @@ def test_stability_command_json():
     assert data["assumptions"]["goal_radius"] == 0.25
 
 
+def test_stability_command_on_a_robot_file(tmp_path):
+    robot = tmp_path / "late.toml"
+    with redirect_stdout(io.StringIO()):
+        assert main(["robot", "--out", str(robot), "--latency", "2"]) == 0
+    out = io.StringIO()
+    with redirect_stdout(out):
+        code = main(["stability", "--layout", "rsminus", "--runs", "20", "--workers", "1",
+                     "--robot", str(robot), "--json"])
+    assert code == 0
+    data = json.loads(out.getvalue())
+    assert data["robot"]["path"] == str(robot)
+    assert data["assumptions"]["latency_frames"] == 2
+
+
 @pytest.mark.slow
 def test_full_paper_study_with_figures(tmp_path):
     out = io.StringIO()

@@ -47,6 +47,21 @@ def test_twin_command_json_and_plot(tmp_path, capsys):
     assert Path(reply["plot"]).stat().st_size > 1000
     df = pd.read_csv(tmp_path / "out" / "wind_0.csv")
     assert len(df) == reply["frames"]
+    assert reply["robot"]["path"] is None and reply["robot"]["name"] == "paper-rsminus-twin"
+
+
+def test_twin_moves_the_robot_of_a_robot_file(tmp_path, capsys):
+    # A robot file that turns its right arcs 20 % wider: the same controller (same
+    # hash) reaches, and the JSON names the robot it ran on.
+    robot = tmp_path / "wide.toml"
+    assert main(["robot", "--out", str(robot), "--rmin-scale", "1.2", "--noise", "none"]) == 0
+    capsys.readouterr()
+    path = save_controller(CTRL, tmp_path / "c.toml")
+    code = main(["twin", "--scenario", "wind", "--controller", str(path), "--robot",
+                 str(robot), "--json"])
+    reply = json.loads(capsys.readouterr().out)
+    assert code == 0 and reply["reached"] and reply["output_off"]
+    assert reply["robot"]["path"] == str(robot)
 
 
 def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
