@@ -143,12 +143,25 @@ def test_signal_mid_run_turns_the_output_off(tmp_path, sig):
             sent.append(True)
             os.kill(os.getpid(), sig)
 
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     run = run_twin(CTRL, SHORT, log_path=path, image_size=SMALL, on_frame=kick)
     assert run.result.reason == signal.Signals(sig).name
     assert not run.output_on_after and run.result.output_off
     assert len(pd.read_csv(path)) == 16
-    # the previous handlers are back
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # the handlers the process had before the run are back (whatever they were)
+    assert {s: signal.getsignal(s) for s in before} == before
+
+
+def test_a_process_started_with_sigint_ignored_keeps_it_ignored(tmp_path):
+    # A background shell starts Python with SIGINT ignored: the run must restore that,
+    # not install the default handler.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        run = run_twin(CTRL, SHORT, log_path=tmp_path / "bg.csv", image_size=SMALL)
+        assert run.result.reason == "done" and run.result.output_off
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_unexpected_exception_propagates_after_the_output_is_off(tmp_path):
