@@ -21,6 +21,12 @@ One :class:`Executor` run:
    handlers).  A watchdog thread also switches the output off if no frame arrives
    for ``frame_timeout_s`` of wall time (a camera that hangs).
 
+Every frame is checked before it is used: its size and format must be the
+calibration's (a cropped, binned or re-sized image maps pixels to the wrong
+millimetres), and its content must change (a camera that keeps delivering the same
+image with advancing timestamps is frozen: a real sensor's noise makes two frames
+differ, so identical content for longer than ``frozen_timeout_s`` ends the run).
+
 Without ``arm=True`` the run is a *dry run*: the instrument is set up and checked,
 commands are computed and logged, but the output is never switched on.
 
@@ -102,6 +108,8 @@ class ExecutorConfig:
     frame_timeout_s : float
         Watchdog: switch the output off if no frame arrives for this long (wall
         time), s.
+    frozen_timeout_s : float
+        End the run if the frames' content stays identical this long (frame time), s.
     filter_alpha : float
         Exponential smoothing weight of the newest pose in (0, 1] (1: no filter).
     expected_hash : str, optional
@@ -115,6 +123,7 @@ class ExecutorConfig:
     max_run_time_s: float = 300.0
     lost_timeout_s: float = 1.0
     frame_timeout_s: float = 2.0
+    frozen_timeout_s: float = 0.5
     filter_alpha: float = 1.0
     expected_hash: str | None = None
     fsync: bool = False
@@ -124,7 +133,8 @@ class ExecutorConfig:
         if goals.ndim != 2 or goals.shape[1] != 2 or len(goals) < 1:
             raise ValueError(f"goals_mm must be a list of (x, y) pairs, got shape {goals.shape}")
         object.__setattr__(self, "goals_mm", tuple((float(x), float(y)) for x, y in goals))
-        for name in ("max_run_time_s", "lost_timeout_s", "frame_timeout_s"):
+        for name in ("max_run_time_s", "lost_timeout_s", "frame_timeout_s",
+                     "frozen_timeout_s"):
             check_positive(name, getattr(self, name))
         check_number("filter_alpha", self.filter_alpha, (0.0, 1.0), low_open=True)
 
@@ -137,8 +147,9 @@ class RunResult:
     ----------
     reason : str
         ``"done"``, ``"camera_stopped"``, ``"camera_error"``, ``"camera_timeout"``,
-        ``"tracking_lost"``, ``"instrument_error"``, ``"max_time"``, ``"SIGINT"``,
-        ``"SIGTERM"``, ``"check_failed"``.
+        ``"camera_frozen"``, ``"frame_geometry"``, ``"tracking_lost"``,
+        ``"instrument_error"``, ``"max_time"``, ``"SIGINT"``, ``"SIGTERM"``,
+        ``"check_failed"``.
     reached : bool
         The destination was reached.
     frames : int
@@ -196,6 +207,8 @@ class _State:
     t_last: float = math.nan
     frames: int = 0
     reached: bool = False
+    last_image: NDArray[np.uint8] | None = None
+    unchanged_since: float = math.nan
 
 
 @dataclass
@@ -356,7 +369,27 @@ class Executor:
             raise _Stop("camera_error", str(exc)) from None
         if frame is None:
             raise _Stop("camera_stopped", "the camera stream ended")
+        self._check_frame(frame)
         return frame
+
+    def _check_frame(self, frame: Frame) -> None:
+        """Refuse a frame of another size or format than the calibration's, and a frozen
+        camera (identical content for longer than ``frozen_timeout_s``)."""
+        image = frame.image
+        width, height = self.calibration.image_size
+        if image.dtype != np.uint8 or image.ndim != 3 or image.shape != (height, width, 3):
+            raise _Stop("frame_geometry",
+                        f"frame {frame.frame_id} is {image.shape[1::-1]} px "
+                        f"{image.dtype} with {image.shape[2:] or (1,)} channel(s); the "
+                        f"calibration is for {width}x{height} px, 3-channel uint8")
+        st = self._state
+        if st.last_image is not None and np.array_equal(image, st.last_image):
+            if frame.timestamp - st.unchanged_since > self.config.frozen_timeout_s:
+                raise _Stop("camera_frozen",
+                            f"identical frames since t = {st.unchanged_since:.3f} s")
+            return
+        st.last_image = image.copy()
+        st.unchanged_since = frame.timestamp
 
     @functools.cached_property
     def _mission(self) -> Mission:

@@ -107,6 +107,11 @@ class Faults:
         The camera raises ``OSError`` at this frame.
     camera_hang_frame : int, optional
         Reading this frame blocks for ``hang_s`` (a hung camera).
+    camera_freeze_frame : int, optional
+        From this frame on the camera keeps delivering this frame's image, with
+        advancing timestamps (a frozen driver); the robot goes on moving.
+    crop_left_px : int, optional
+        Every image loses this many columns at the left (a mis-set region of interest).
     hang_s : float
     occlude : tuple, optional
         ``(first_frame, last_frame, which)`` with ``which`` in front/back/both.
@@ -119,10 +124,35 @@ class Faults:
     camera_stop_frame: int | None = None
     camera_error_frame: int | None = None
     camera_hang_frame: int | None = None
+    camera_freeze_frame: int | None = None
+    crop_left_px: int = 0
     hang_s: float = 30.0
     occlude: tuple[int, int, str] | None = None
     instrument_timeout_on: int | None = None
     instrument_error_on: int | None = None
+
+
+class _FaultySource(SyntheticSource):
+    """The synthetic camera with the image faults of :class:`Faults` (frozen, cropped)."""
+
+    def __init__(self, *args: Any, faults: Faults, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.faults = faults
+        self._frozen: NDArray[np.uint8] | None = None
+
+    def _read(self) -> tuple[NDArray[np.uint8], float] | None:
+        got = super()._read()
+        if got is None:
+            return None
+        image, t = got
+        freeze = self.faults.camera_freeze_frame
+        if freeze is not None and self._next_id >= freeze:
+            if self._frozen is None:
+                self._frozen = image
+            image = self._frozen
+        if self.faults.crop_left_px:
+            image = image[:, self.faults.crop_left_px:]
+        return image, t
 
 
 class FaultyResource:
@@ -351,7 +381,8 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
                 return faults.occlude[2]
             return None
 
-        camera = SyntheticSource(renderer, pose_at, dt=dt, seed=rng, occlusion_at=occlusion_at)
+        camera = _FaultySource(renderer, pose_at, dt=dt, seed=rng, occlusion_at=occlusion_at,
+                               faults=faults)
 
         def record(row: dict[str, Any]) -> None:
             truth = camera.truth

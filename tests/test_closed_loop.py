@@ -31,8 +31,13 @@ GOAL = (5.0, 0.0)
 SEED = 21
 
 
+#: Size of the scripted frames (and of the calibration they are checked against), px.
+SIZE = (64, 48)
+
+
 class _PlantCamera(FrameSource):
-    """Frames without a picture: between frames the plant moves under the instrument."""
+    """Frames whose picture is only a frame counter: between frames the plant moves under
+    the instrument."""
 
     def __init__(self, plant: Plant, probe: InstrumentProbe) -> None:
         self.plant, self.probe = plant, probe
@@ -47,8 +52,10 @@ class _PlantCamera(FrameSource):
         if self.k > 0:
             self.plant.step(*self.probe.state())
         stamp = self.k * self.plant.dt
+        image = np.zeros((SIZE[1], SIZE[0], 3), dtype=np.uint8)
+        image.reshape(-1)[:4] = np.frombuffer(self.k.to_bytes(4, "little"), dtype=np.uint8)
         self.k += 1
-        return np.zeros((4, 4, 3), dtype=np.uint8), stamp
+        return image, stamp
 
 
 class _TruthTracker:
@@ -79,7 +86,7 @@ def test_executor_and_simulator_choose_the_same_modes(tmp_path, latency):
                             arm=True, max_run_time_s=120.0, frame_timeout_s=30.0)
     with InstrumentProbe() as probe:
         executor = Executor(ctrl, _PlantCamera(plant, probe), DG822(GeneratorConfig(freqs)),
-                            twin_calibration(scenario, r), config,
+                            twin_calibration(scenario, r, SIZE), config,
                             tracker=_TruthTracker(plant),  # type: ignore[arg-type]
                             log_path=tmp_path / "run.csv")
         result = executor.run()

@@ -126,6 +126,25 @@ def test_short_occlusion_is_safe_then_resumes(tmp_path):
     assert run.result.reason == "done" and run.result.reached
 
 
+def test_a_frozen_camera_ends_the_run_with_the_output_off(tmp_path):
+    # The same image keeps coming with advancing timestamps while the robot drives on.
+    run, df, outputs = _run(tmp_path, faults=Faults(camera_freeze_frame=10))
+    res = run.result
+    assert res.reason == "camera_frozen" and not res.reached and res.output_off
+    assert not run.output_on_after and any(outputs)
+    frozen_for = df["t"].iloc[-1] - df["t"].iloc[9]
+    assert frozen_for <= ExecutorConfig(goals_mm=((0.0, 0.0),)).frozen_timeout_s + 0.1
+
+
+@pytest.mark.parametrize("crop", [60, 1])
+def test_frames_of_another_size_than_the_calibration_are_refused(tmp_path, crop):
+    run, df, outputs = _run(tmp_path, faults=Faults(crop_left_px=crop))
+    res = run.result
+    assert res.reason == "frame_geometry" and "calibration is for" in res.detail
+    assert not res.reached and res.output_off and not run.output_on_after
+    assert len(df) == 0 and not any(outputs)   # refused before anything was driven
+
+
 def test_hung_camera_trips_the_watchdog(tmp_path):
     run, df, _ = _run(tmp_path, faults=Faults(camera_hang_frame=20, hang_s=20.0),
                       frame_timeout_s=0.3)
