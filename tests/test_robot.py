@@ -134,3 +134,4 @@ def test_euler_step_is_eq_20_and_exact_step_is_the_arc(u1, u2, x, theta):
     exact = step_poses(pose, np.array([u1]), np.array([u2]), dt, "exact")
     assert np.array_equal(exact, propagate(pose, u1, u2, dt))
     assert np.abs(exact - euler).max() <= abs(u1 * u2) * dt * dt + 1e-15
+
