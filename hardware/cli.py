@@ -198,6 +198,19 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
 _SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
 
 
+def run_exit(data: dict[str, Any], text: str, reasons: list[str], reached: bool,
+             output_off: bool) -> CommandResult:
+    """The result of a bench run: exit 1 with an error line whenever the output is not
+    confirmed OFF (whatever else happened), 130/143 for a signal, else 0 if reached."""
+    if not output_off:
+        return CommandResult(data, text, 1, "the generator output is NOT confirmed OFF: "
+                                            "switch the amplifier off by hand")
+    for reason in reasons:
+        if reason in _SIGNAL_EXIT:
+            return CommandResult(data, text, _SIGNAL_EXIT[reason])
+    return CommandResult(data, text, 0 if reached else 1)
+
+
 def _twin_controller(path: str | None) -> Any:
     from hybrid.controller import paper_controller
 
@@ -234,10 +247,7 @@ def _twin(args: argparse.Namespace) -> CommandResult:
             f"{summary['frames']} frames, max tracking error "
             f"{summary['max_tracking_error_mm']:.3g} mm, output "
             f"{'OFF' if summary['output_off'] else 'ON (!)'}")
-    for reason in summary["reasons"]:
-        if reason in _SIGNAL_EXIT:
-            return CommandResult(summary, text, _SIGNAL_EXIT[reason])
-    return CommandResult(summary, text, 0 if summary["reached"] else 1)
+    return run_exit(summary, text, summary["reasons"], summary["reached"], summary["output_off"])
 
 
 def _runlog(args: argparse.Namespace) -> CommandResult:
@@ -317,9 +327,7 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
             f"{result['frames']} frames, {result['time_s']:.1f} s, reached "
             f"{result['reached']}, output {'OFF' if result['output_off'] else 'NOT CONFIRMED OFF'}"
             f"; log {result['log_path']}")
-    if result["reason"] in _SIGNAL_EXIT:
-        return CommandResult(result, text, _SIGNAL_EXIT[result["reason"]])
-    return CommandResult(result, text, 0 if result["reached"] else 1)
+    return run_exit(result, text, [result["reason"]], result["reached"], result["output_off"])
 
 
 def _reference_points(spec: str) -> list[list[float]]:

@@ -119,6 +119,9 @@ class Faults:
         The n-th frequency command (1-based, after set-up) times out.
     instrument_error_on : int, optional
         The instrument reports an error after the n-th frequency command.
+    off_fails : bool, optional
+        Every ``:OUTP1 OFF`` times out once the output has been switched on (the
+        connection is lost with the output ON).
     """
 
     camera_stop_frame: int | None = None
@@ -130,6 +133,7 @@ class Faults:
     occlude: tuple[int, int, str] | None = None
     instrument_timeout_on: int | None = None
     instrument_error_on: int | None = None
+    off_fails: bool = False
 
 
 class _FaultySource(SyntheticSource):
@@ -163,6 +167,7 @@ class FaultyResource:
         self._faults = faults
         self._freq_writes = -1  # the set-up's own frequency write is number 0
         self._pending_error = False
+        self._on_once = False
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
@@ -174,6 +179,12 @@ class FaultyResource:
             setattr(self._inner, name, value)
 
     def write(self, message: str) -> Any:
+        if message == ":OUTP1 ON":
+            self._on_once = True
+        if message == ":OUTP1 OFF" and self._faults.off_fails and self._on_once:
+            from pyvisa import constants, errors
+
+            raise errors.VisaIOError(constants.StatusCode.error_timeout)
         if message.startswith(":SOUR1:FREQ "):
             self._freq_writes += 1
             if self._freq_writes == self._faults.instrument_timeout_on:
@@ -356,7 +367,8 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
     renderer = RobotRenderer(cal, noise=render_noise or RenderNoise())
     freqs = tuple(controller.modes[m].frequency_hz for m in controller.mode_names)
     manager: FaultyManager | None = None
-    if faults.instrument_timeout_on is not None or faults.instrument_error_on is not None:
+    if (faults.instrument_timeout_on is not None or faults.instrument_error_on is not None
+            or faults.off_fails):
         import pyvisa
 
         manager = FaultyManager(pyvisa.ResourceManager(sim_backend()), faults)

@@ -145,6 +145,22 @@ def test_frames_of_another_size_than_the_calibration_are_refused(tmp_path, crop)
     assert len(df) == 0 and not any(outputs)   # refused before anything was driven
 
 
+def test_a_failed_off_is_reported_honestly_and_exits_non_zero(tmp_path):
+    # The connection is lost with the output ON: the run must not claim it is off, and
+    # the command must not exit 0, even though the robot reached its goal.
+    from hardware.cli import run_exit
+
+    path = tmp_path / "off.csv"
+    run = run_twin(CTRL, SHORT, log_path=path, image_size=SMALL, faults=Faults(off_fails=True))
+    res = run.result
+    assert run.output_on_after and not res.output_off    # the instrument is still ON
+    out = run_exit(res.to_dict(), "", [res.reason], res.reached, res.output_off)
+    assert out.exit_code == 1 and "NOT confirmed OFF" in out.error
+    assert run_exit({}, "", ["done"], True, True).exit_code == 0
+    assert run_exit({}, "", ["SIGTERM"], False, True).exit_code == 143
+    assert run_exit({}, "", ["SIGTERM"], False, False).exit_code == 1
+
+
 def test_hung_camera_trips_the_watchdog(tmp_path):
     run, df, _ = _run(tmp_path, faults=Faults(camera_hang_frame=20, hang_s=20.0),
                       frame_timeout_s=0.3)
