@@ -189,6 +189,7 @@ class DG822:
         self.config = config
         self.resource_name = check_text("resource_name", resource_name)
         self._rm = resource_manager
+        self._manager: Any = None
         self._backend = backend
         self._res: Resource | None = None
         self._safe_to_drive = False
@@ -236,6 +237,7 @@ class DG822:
             import pyvisa
 
             rm = pyvisa.ResourceManager(sim_backend() if self._backend is None else self._backend)
+        self._manager = rm  # kept for a reconnect in shutdown()
         try:
             res: Any = rm.open_resource(self.resource_name)
         except Exception as exc:
@@ -287,21 +289,46 @@ class DG822:
         self._frequency = None
         self.set_frequency(cfg.frequencies_hz[0])
 
-    def shutdown(self) -> None:
-        """Switch the output OFF and close the port.  Idempotent; never raises."""
+    def shutdown(self, attempts: int = 3) -> None:
+        """Switch the output OFF and close the port.  Idempotent; never raises.
+
+        When OFF cannot be confirmed, the port is closed, reopened and OFF sent again,
+        up to ``attempts`` times in all; :attr:`confirmed_off` says how it ended.
+        """
         self._safe_to_drive = False
         with self._lock:
             if self._res is None:
                 return
-            self.confirmed_off = self._off_confirmed()
+            for attempt in range(attempts):
+                if attempt and not self._reopen():
+                    continue
+                self.confirmed_off = self._off_confirmed()
+                if self.confirmed_off:
+                    break
+                log.error("DG822: output OFF not confirmed (attempt %d of %d)", attempt + 1,
+                          attempts)
             self._close()
+
+    def _reopen(self) -> bool:
+        """Close and reopen the port (for another OFF); False if it cannot be reopened."""
+        self._close()
+        try:
+            res: Any = self._manager.open_resource(self.resource_name)
+            res.read_termination = "\n"
+            res.write_termination = "\n"
+            res.timeout = int(self.config.timeout_s * 1000)
+        except BaseException as exc:  # shutdown must never raise
+            log.error("DG822: reconnect for OFF failed: %s", exc)
+            return False
+        self._res, self._dirty = res, False
+        return True
 
     def _off_confirmed(self) -> bool:
         try:
             self._write(":OUTP1 OFF")
             state = self._query(":OUTP1?").strip().upper()
-        except Exception as exc:  # shutdown must never raise
-            log.error("DG822: could not confirm output OFF: %s", exc)
+        except BaseException as exc:  # shutdown must never raise, not even on Ctrl-C
+            log.error("DG822: could not confirm output OFF: %r", exc)
             return False
         if state not in ("OFF", "0"):
             log.error("DG822 output reads %r after OFF", state)

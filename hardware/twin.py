@@ -119,8 +119,9 @@ class Faults:
         The n-th frequency command (1-based, after set-up) times out.
     instrument_error_on : int, optional
         The instrument reports an error after the n-th frequency command.
-    off_fails : bool, optional
-        Every ``:OUTP1 OFF`` times out once the output has been switched on (the
+    off_fails : int, optional
+        This many ``:OUTP1 OFF`` commands time out once the output has been switched
+        on, across reconnects (1: a glitch a reconnect survives; a large number: the
         connection is lost with the output ON).
     """
 
@@ -133,7 +134,7 @@ class Faults:
     occlude: tuple[int, int, str] | None = None
     instrument_timeout_on: int | None = None
     instrument_error_on: int | None = None
-    off_fails: bool = False
+    off_fails: int = 0
 
 
 class _FaultySource(SyntheticSource):
@@ -160,14 +161,15 @@ class _FaultySource(SyntheticSource):
 
 
 class FaultyResource:
-    """Wraps a VISA resource; fails the n-th ``:SOUR1:FREQ`` command once."""
+    """Wraps a VISA resource; fails the n-th ``:SOUR1:FREQ`` command once, and OFF
+    commands as :attr:`Faults.off_fails` says (``shared`` outlives a reconnect)."""
 
-    def __init__(self, inner: Any, faults: Faults) -> None:
+    def __init__(self, inner: Any, faults: Faults, shared: dict[str, Any]) -> None:
         self._inner = inner
         self._faults = faults
+        self._shared = shared
         self._freq_writes = -1  # the set-up's own frequency write is number 0
         self._pending_error = False
-        self._on_once = False
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
@@ -180,10 +182,11 @@ class FaultyResource:
 
     def write(self, message: str) -> Any:
         if message == ":OUTP1 ON":
-            self._on_once = True
-        if message == ":OUTP1 OFF" and self._faults.off_fails and self._on_once:
+            self._shared["on"] = True
+        if message == ":OUTP1 OFF" and self._shared["on"] and self._shared["off_fails"] > 0:
             from pyvisa import constants, errors
 
+            self._shared["off_fails"] -= 1
             raise errors.VisaIOError(constants.StatusCode.error_timeout)
         if message.startswith(":SOUR1:FREQ "):
             self._freq_writes += 1
@@ -208,9 +211,11 @@ class FaultyManager:
     def __init__(self, inner: Any, faults: Faults) -> None:
         self._inner = inner
         self._faults = faults
+        self._shared: dict[str, Any] = {"on": False, "off_fails": faults.off_fails}
 
     def open_resource(self, resource_name: str, **kwargs: Any) -> Any:
-        return FaultyResource(self._inner.open_resource(resource_name, **kwargs), self._faults)
+        return FaultyResource(self._inner.open_resource(resource_name, **kwargs), self._faults,
+                              self._shared)
 
 
 class InstrumentProbe:

@@ -151,7 +151,7 @@ def test_a_failed_off_is_reported_honestly_and_exits_non_zero(tmp_path):
     from hardware.cli import run_exit
 
     path = tmp_path / "off.csv"
-    run = run_twin(CTRL, SHORT, log_path=path, image_size=SMALL, faults=Faults(off_fails=True))
+    run = run_twin(CTRL, SHORT, log_path=path, image_size=SMALL, faults=Faults(off_fails=100))
     res = run.result
     assert run.output_on_after and not res.output_off    # the instrument is still ON
     out = run_exit(res.to_dict(), "", [res.reason], res.reached, res.output_off)
@@ -159,6 +159,15 @@ def test_a_failed_off_is_reported_honestly_and_exits_non_zero(tmp_path):
     assert run_exit({}, "", ["done"], True, True).exit_code == 0
     assert run_exit({}, "", ["SIGTERM"], False, True).exit_code == 143
     assert run_exit({}, "", ["SIGTERM"], False, False).exit_code == 1
+
+
+@pytest.mark.parametrize("failures", [1, 2])
+def test_shutdown_reconnects_until_off_is_confirmed(tmp_path, failures):
+    # The first OFF commands time out (a connection glitch): shutdown reopens the port and
+    # sends OFF again, and the instrument, read by another session, is OFF.
+    run = run_twin(CTRL, SHORT, log_path=tmp_path / "g.csv", image_size=SMALL,
+                   faults=Faults(off_fails=failures))
+    assert run.result.output_off and not run.output_on_after
 
 
 def test_hung_camera_trips_the_watchdog(tmp_path):
