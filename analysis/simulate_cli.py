@@ -119,7 +119,7 @@ def _robot(args: argparse.Namespace, ctrl: Any) -> Any:
         changes["amplitude"] = args.amplitude
     if args.integrator is not None:
         changes["integrator"] = args.integrator
-    return robot.replace(**changes, source=robot.source) if changes else robot
+    return robot.replace(**changes) if changes else robot
 
 
 def _simulate(args: argparse.Namespace) -> CommandResult:

@@ -335,8 +335,7 @@ def study_robot(controller: Controller, robot: Robot | None) -> Robot:
 
 def with_noise(robot: Robot, condition: NoiseCondition) -> Robot:
     """``robot`` with the process noise of ``condition`` instead of its own."""
-    return robot.replace(noise=condition.noise, amplitude=condition.amplitude,
-                         source=robot.source)
+    return robot.replace(noise=condition.noise, amplitude=condition.amplitude)
 
 
 def _robot_summary(robot: Robot) -> dict[str, Any]:

@@ -266,8 +266,7 @@ def _scenario_robot(robot: Robot, scenario: TwinScenario, unit_mm: float) -> Rob
     f = unit_mm / robot.rmin_mm
     winds = tuple(Kick(k.time, k.dx * f, k.dy * f, k.dtheta) for k in scenario.winds)
     dist = robot.disturbance
-    return robot.replace(disturbance=Disturbance(dist.kicks + winds, dist.drift),
-                         source=robot.source)
+    return robot.replace(disturbance=Disturbance(dist.kicks + winds, dist.drift))
 
 
 @dataclass(frozen=True)

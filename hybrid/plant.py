@@ -101,7 +101,8 @@ class Plant:
                          robot.integrator)[0]
         if motion is not None and robot.noisy:
             new += robot.amplitude * state_noise(self.key, [0], k, robot.noise)[0]
-        new[:2] += np.array(robot.disturbance.drift) * self.dt
+        if not robot.disturbance.none:  # as the simulator: nothing added when undisturbed
+            new[:2] += np.array(robot.disturbance.drift) * self.dt
         for step, kick in self._kicks:
             if step == k:
                 new += np.array([kick.dx, kick.dy, kick.dtheta])

@@ -335,8 +335,9 @@ class Robot:
         return np.array([*u1, 0.0, 0.0]), np.array([*u2, 0.0, 0.0])
 
     def replace(self, **changes: Any) -> Robot:
-        """A copy with some constructor fields changed (no longer from its file)."""
-        fields = {"motions": dict(self.motions), **self._fields()}
+        """A copy with some constructor fields changed; ``source`` stays the file it
+        derives from unless given (its content hash tells whether it still is that file)."""
+        fields = {"motions": dict(self.motions), **self._fields(), "source": self.source}
         fields.update(changes)
         return Robot(**fields)
 

@@ -164,6 +164,33 @@ def simulate_batch(controller: Controller, jobs: Sequence[tuple[Robot | None, Ca
         of drawn in the loop (worth it when many controllers are scored on the same
         campaigns; the results are the same).
     """
+    run = _prepare(controller, jobs)
+    if noise is not None:
+        shape = (int(run.limit_steps.max()), int(run.offset[-1]), 3)
+        if noise.shape != shape:
+            raise ValueError(f"noise must be the noise_table of these jobs, shape {shape}, got "
+                             f"{noise.shape}")
+        run.table = noise
+    run.loop()
+    return [run.result(g) for g in range(len(run.campaigns))]
+
+
+def noise_table(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]]
+                ) -> NDArray[np.float64]:
+    """Every process-noise value :func:`simulate_batch` would draw for ``jobs``.
+
+    Returns an array (steps, N, 3): row k holds the noise of every run at sample k in
+    the controller's frame (amplitudes applied), runs in job order.
+    """
+    run = _prepare(controller, jobs)
+    table = np.zeros((int(run.limit_steps.max()), int(run.offset[-1]), 3))
+    for k in range(table.shape[0]):
+        run._add_noise(table[k], k, None)
+    return table
+
+
+def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]]) -> _Run:
+    """The checked time loop of ``jobs`` (None robots: the controller's nominal one)."""
     if not isinstance(controller, Controller):
         raise TypeError(f"controller must be a Controller, got {type(controller).__name__}")
     if not jobs:
@@ -177,31 +204,7 @@ def simulate_batch(controller: Controller, jobs: Sequence[tuple[Robot | None, Ca
     for c in campaigns[1:]:
         if not np.array_equal(c.mission.goals, mission.goals):
             raise ValueError("campaigns of one batch must share their goals and waypoints")
-    run = _Run(controller, robots, campaigns, mission)
-    if noise is not None:
-        shape = (int(run.limit_steps.max()), int(run.offset[-1]), 3)
-        if noise.shape != shape:
-            raise ValueError(f"noise must be the noise_table of these jobs, shape {shape}, got "
-                             f"{noise.shape}")
-        run.table = noise
-    run.loop()
-    return [run.result(g) for g in range(len(campaigns))]
-
-
-def noise_table(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]]
-                ) -> NDArray[np.float64]:
-    """Every process-noise value :func:`simulate_batch` would draw for ``jobs``.
-
-    Returns an array (steps, N, 3): row k holds the noise of every run at sample k in
-    the controller's frame (amplitudes applied), runs in job order.
-    """
-    robots = [nominal_robot(controller) if r is None else r for r, _ in jobs]
-    campaigns = [c for _, c in jobs]
-    run = _Run(controller, robots, campaigns, campaigns[0].mission)
-    table = np.zeros((int(run.limit_steps.max()), int(run.offset[-1]), 3))
-    for k in range(table.shape[0]):
-        run._add_noise(table[k], k, None)
-    return table
+    return _Run(controller, robots, campaigns, mission)
 
 
 class _Run:
@@ -260,14 +263,14 @@ class _Run:
     def loop(self) -> None:
         dt = self.ctrl.sample_time
         n_max = int(self.limit_steps.max())
-        self.first_limit = int(self.limit_steps.min())
+        first_limit = int(self.limit_steps.min())
         k = 0
         for k in range(n_max + 1):
             decision = control_step(self.ctrl, self.mission, self.state, self.pose)
             code = decision.code
             self._record(k, k * dt, code)
             stop = decision.finished
-            if k >= self.first_limit:
+            if k >= first_limit:
                 stop = stop | (self.limit_steps[self.group] <= k)
             if stop.any():
                 self.time_to_reach[self.ids[decision.finished]] = k * dt
