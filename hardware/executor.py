@@ -21,18 +21,21 @@ One :class:`Executor` run:
    handlers).  A watchdog thread also switches the output off if no frame arrives
    for ``frame_timeout_s`` of wall time (a camera that hangs).
 
-Every frame is checked before it is used: its size and format must be the
-calibration's (a cropped, binned or re-sized image maps pixels to the wrong
-millimetres), and its content must change (a camera that keeps delivering the same
-image with advancing timestamps is frozen: a real sensor's noise makes two frames
-differ, so identical content for longer than ``frozen_timeout_s`` ends the run).
+Every frame and every pose is checked before it is used
+(:mod:`hardware.plausibility`): the frame's size and format must be the calibration's,
+its content must change, a pose must be within the robot's reach of the last one,
+and the robot must move as the commanded modes predict.  A failed check ends the
+run with the output OFF and a reason of its own; the offending frame is logged as
+a row and saved as an image beside the log.
 
 Without ``arm=True`` the run is a *dry run*: the instrument is set up and checked,
 commands are computed and logged, but the output is never switched on.
 
-Every frame is appended to a CSV log (flushed after each row, so it stays readable
-after ``kill -9``): times, raw and filtered pose, distance, deviation v, threshold
-v_t, mode, command, frequency, output state, tracking quality and latency.
+Every frame is appended to a CSV log (one whole row per write, so it stays readable
+after ``kill -9`` or a full disk): times, raw and filtered pose, distance, deviation
+v, threshold v_t, mode, command, frequency, output state, tracking quality and
+latency.  The end of the run is a row of its own: its reason and whether the output
+was read back OFF.
 """
 
 from __future__ import annotations
@@ -57,10 +60,12 @@ from numpy.typing import NDArray
 from hardware.calibration import Calibration, normalise_pose
 from hardware.camera import Frame, FrameSource
 from hardware.generator import DG822, GeneratorError
+from hardware.plausibility import FrameCheck, MotionCheck, Refusal
 from hardware.runlog import CsvLog as _CsvLog
+from hardware.runlog import END_MODE, LogError, save_image
 from hardware.tracker import Detection, Tracker
 from hybrid.checks import check_number
-from hybrid.controller import Controller, load_controller
+from hybrid.controller import Controller, ModeSpec, load_controller
 from hybrid.geometry import check_finite, check_positive, wrap_pi
 from hybrid.loop import Decision, LoopState, Mission, control_step
 
@@ -112,6 +117,19 @@ class ExecutorConfig:
         End the run if the frames' content stays identical this long (frame time), s.
     filter_alpha : float
         Exponential smoothing weight of the newest pose in (0, 1] (1: no filter).
+    jump_speed_factor : float
+        A pose may move at most this many times the fastest mode's speed since the
+        last good pose (plus ``jump_margin_mm`` and ``jump_margin_rad``).
+    jump_margin_mm, jump_margin_rad : float
+        Tracking noise allowed on top of the robot's reach, mm and rad.
+    motion_window_s : float
+        Sliding window over which the robot's motion with the output ON is compared
+        with what the commanded modes predict, s (frame time).
+    motion_timeout_s : float
+        End the run if the robot keeps not moving as predicted for longer than this, s
+        (a gust passes; a stuck robot or a mirrored view does not).
+    motion_fraction : float
+        Least share of the predicted displacement and turn that must be observed.
     expected_hash : str, optional
         Refuse a controller whose content hash differs.
     fsync : bool
@@ -125,6 +143,12 @@ class ExecutorConfig:
     frame_timeout_s: float = 2.0
     frozen_timeout_s: float = 0.5
     filter_alpha: float = 1.0
+    jump_speed_factor: float = 3.0
+    jump_margin_mm: float = 10.0
+    jump_margin_rad: float = 0.5
+    motion_window_s: float = 1.0
+    motion_timeout_s: float = 3.0
+    motion_fraction: float = 0.3
     expected_hash: str | None = None
     fsync: bool = False
 
@@ -134,9 +158,11 @@ class ExecutorConfig:
             raise ValueError(f"goals_mm must be a list of (x, y) pairs, got shape {goals.shape}")
         object.__setattr__(self, "goals_mm", tuple((float(x), float(y)) for x, y in goals))
         for name in ("max_run_time_s", "lost_timeout_s", "frame_timeout_s",
-                     "frozen_timeout_s"):
+                     "frozen_timeout_s", "jump_speed_factor", "jump_margin_mm",
+                     "jump_margin_rad", "motion_window_s", "motion_timeout_s"):
             check_positive(name, getattr(self, name))
         check_number("filter_alpha", self.filter_alpha, (0.0, 1.0), low_open=True)
+        check_number("motion_fraction", self.motion_fraction, (0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -147,9 +173,10 @@ class RunResult:
     ----------
     reason : str
         ``"done"``, ``"camera_stopped"``, ``"camera_error"``, ``"camera_timeout"``,
-        ``"camera_frozen"``, ``"frame_geometry"``, ``"tracking_lost"``,
-        ``"instrument_error"``, ``"max_time"``, ``"SIGINT"``, ``"SIGTERM"``,
-        ``"check_failed"``.
+        ``"camera_frozen"``, ``"frame_geometry"``, ``"pose_jump"``,
+        ``"motion_implausible"``, ``"tracking_lost"``, ``"instrument_error"``,
+        ``"log_error"``, ``"max_time"``, ``"SIGINT"``, ``"SIGTERM"``, ``"check_failed"``,
+        ``"internal_error"`` (an unexpected exception; ``detail`` names it).
     reached : bool
         The destination was reached.
     frames : int
@@ -206,9 +233,10 @@ class _State:
     t_start: float = math.nan
     t_last: float = math.nan
     frames: int = 0
+    last_frame_id: int = -1
     reached: bool = False
-    last_image: NDArray[np.uint8] | None = None
-    unchanged_since: float = math.nan
+    frame_check: FrameCheck | None = None
+    motion_check: MotionCheck | None = None
 
 
 @dataclass
@@ -266,17 +294,26 @@ class Executor:
         Returns
         -------
         RunResult
-            Signals (SIGINT, SIGTERM) and expected failures end the run with a reason;
-            unexpected exceptions propagate, after the output is switched off.
+            Whatever ended the run — signals (SIGINT, SIGTERM), failed checks, device
+            errors, an unexpected exception (reason ``"internal_error"``) — it ends with
+            a result, after the output is switched off and the end row is logged.
         """
         ctrl, cfg = self.controller, self.config
-        self._state = _State()
+        self._state = _State(
+            frame_check=FrameCheck(self.calibration.image_size, cfg.frozen_timeout_s),
+            motion_check=MotionCheck(
+                tuple(ctrl.modes.values()), ctrl.rmin_mm, cfg.jump_speed_factor,
+                cfg.jump_margin_mm, cfg.jump_margin_rad, cfg.motion_window_s,
+                cfg.motion_timeout_s, cfg.motion_fraction))
         logfile = _CsvLog(None if self.log_path is None else Path(self.log_path), cfg.fsync)
         reason, detail = "done", ""
         with _signals_raise() as shield:
             try:
                 self._check_controller()
-                logfile.open()
+                try:
+                    logfile.open()
+                except OSError as exc:
+                    raise _Stop("check_failed", f"log: {exc}") from None
                 try:
                     self.generator.connect()
                 except GeneratorError as exc:
@@ -285,7 +322,7 @@ class Executor:
                     self.camera.open()
                 except (OSError, RuntimeError) as exc:
                     raise _Stop("check_failed", f"camera: {exc}") from None
-                first = self._first_frame()
+                first = self._first_frame(logfile)
                 log.info("checks passed; %s", "ARMED" if cfg.arm else "dry run")
                 with self._watchdog():
                     self._loop(first, logfile)
@@ -295,11 +332,16 @@ class Executor:
                 reason = "camera_timeout" if self._watchdog_fired.is_set() else sig.name
             except KeyboardInterrupt:
                 reason = "camera_timeout" if self._watchdog_fired.is_set() else "SIGINT"
+            except LogError as exc:
+                reason, detail = "log_error", str(exc)
+            except Exception as exc:
+                log.exception("executor: unexpected error")
+                reason, detail = "internal_error", f"{type(exc).__name__}: {exc}"
             finally:
                 shield.set()  # from here on, signals are recorded, not raised
                 self.generator.shutdown()
-                self.camera.close()
-                logfile.close()
+                self._close_camera()
+                self._log_end(logfile, reason)
         output_off = self.generator.confirmed_off
         st = self._state
         result = RunResult(reason=reason, reached=st.reached, frames=st.frames,
@@ -309,6 +351,28 @@ class Executor:
                            detail=detail, controller_hash=ctrl.content_hash)
         log.info("run ended: %s", result.to_dict())
         return result
+
+    def _close_camera(self) -> None:
+        try:
+            self.camera.close()
+        except Exception as exc:  # the result must still be returned
+            log.error("closing the camera failed: %s", exc)
+
+    def _log_end(self, logfile: _CsvLog, reason: str) -> None:
+        """Log the end of the run as a row of its own, then close the log."""
+        off = self.generator.confirmed_off
+        st = self._state
+        row = {"frame_id": st.last_frame_id, "t": st.t_last, "wall_time": time.time(),
+               "mode": END_MODE, "output_on": 0 if off else 1,
+               "frequency_hz": self.generator.frequency_hz,
+               "command": f"END {reason}: OUTPUT OFF " + ("confirmed" if off
+                                                         else "NOT CONFIRMED")}
+        try:
+            logfile.write(row)
+        except LogError as exc:
+            log.error("the end of the run could not be logged: %s", exc)
+        finally:
+            logfile.close()
 
     # ---------------------------------------------------------------- checks
 
@@ -323,8 +387,8 @@ class Executor:
             raise _Stop("check_failed", f"generator frequencies {allowed} differ from the "
                                         f"controller's mode frequencies {wanted}")
 
-    def _first_frame(self) -> tuple[Frame, Detection, float]:
-        frame = self._read()
+    def _first_frame(self, logfile: _CsvLog) -> tuple[Frame, Detection, float]:
+        frame = self._read(logfile)
         t_in = self.clock()
         assert self.tracker is not None
         det = self.tracker.track(frame.image)
@@ -357,44 +421,53 @@ class Executor:
                 raise _Stop("max_time")
             if frame.timestamp - st.last_good_t > cfg.lost_timeout_s:
                 raise _Stop("tracking_lost", f"no good pose for {cfg.lost_timeout_s} s")
-            frame = self._read()
+            frame = self._read(logfile)
             t_in = self.clock()  # latency: from the frame in hand to the command sent
             assert self.tracker is not None
             det = self.tracker.track(frame.image)
 
-    def _read(self) -> Frame:
+    def _read(self, logfile: _CsvLog | None = None) -> Frame:
+        """The next frame, checked against the calibration; a refused one is logged."""
         try:
             frame = self.camera.read()
         except OSError as exc:
             raise _Stop("camera_error", str(exc)) from None
         if frame is None:
             raise _Stop("camera_stopped", "the camera stream ended")
-        self._check_frame(frame)
+        st = self._state
+        assert st.frame_check is not None
+        refusal = st.frame_check.check(frame.image, frame.timestamp, frame.frame_id)
+        if refusal is not None:
+            self._refuse(frame, refusal, logfile)
         return frame
 
-    def _check_frame(self, frame: Frame) -> None:
-        """Refuse a frame of another size or format than the calibration's, and a frozen
-        camera (identical content for longer than ``frozen_timeout_s``)."""
-        image = frame.image
-        width, height = self.calibration.image_size
-        if image.dtype != np.uint8 or image.ndim != 3 or image.shape != (height, width, 3):
-            raise _Stop("frame_geometry",
-                        f"frame {frame.frame_id} is {image.shape[1::-1]} px "
-                        f"{image.dtype} with {image.shape[2:] or (1,)} channel(s); the "
-                        f"calibration is for {width}x{height} px, 3-channel uint8")
-        st = self._state
-        if st.last_image is not None and np.array_equal(image, st.last_image):
-            if frame.timestamp - st.unchanged_since > self.config.frozen_timeout_s:
-                raise _Stop("camera_frozen",
-                            f"identical frames since t = {st.unchanged_since:.3f} s")
-            return
-        st.last_image = image.copy()
-        st.unchanged_since = frame.timestamp
+    def _refuse(self, frame: Frame, refusal: Refusal, logfile: _CsvLog | None) -> None:
+        """End the run on a refused frame: save its image beside the log, log a row."""
+        detail = refusal.detail
+        if self.log_path is not None:
+            path = Path(self.log_path)
+            image_path = path.with_name(f"{path.stem}-frame{frame.frame_id}.png")
+            if save_image(image_path, frame.image):
+                detail += f"; image {image_path}"
+        if logfile is not None:
+            self._state.last_frame_id = frame.frame_id
+            self._state.frames += 1  # frames counts logged rows
+            logfile.write({"frame_id": frame.frame_id, "t": frame.timestamp,
+                           "wall_time": time.time(), "mode": self._state.mode,
+                           "output_on": int(self._state.output_on),
+                           "frequency_hz": self.generator.frequency_hz,
+                           "command": f"REFUSED {refusal.reason}: {detail}"})
+        raise _Stop(refusal.reason, detail)
 
     @functools.cached_property
     def _mission(self) -> Mission:
         """The goals in the controller's normalised frame (R_min units)."""
         return Mission(np.asarray(self.config.goals_mm) / self.controller.rmin_mm)
+
+    @functools.cached_property
+    def _modes(self) -> tuple[ModeSpec, ...]:
+        """The drive mode of each actuated mode code."""
+        return tuple(self.controller.modes.values())
 
     @functools.cached_property
     def _frequencies(self) -> tuple[float, ...]:
@@ -406,9 +479,15 @@ class Executor:
 
     def _step(self, frame: Frame, det: Detection, t_in: float) -> dict[str, Any]:
         st = self._state
-        assert st.loop is not None
-        st.t_last = frame.timestamp
+        assert st.loop is not None and st.motion_check is not None
+        st.t_last, st.last_frame_id = frame.timestamp, frame.frame_id
         raw = det.pose_mm if det.quality and det.pose_mm is not None else None
+        if raw is not None and not np.all(np.isfinite(raw)):
+            raw = None  # a pose the calibration cannot map is a lost pose
+        refusal = None if raw is None else st.motion_check.check(frame.timestamp, raw)
+        if refusal is not None:  # drive nothing on this pose (SAFE), then stop
+            self._pending_stop = _Stop(refusal.reason, refusal.detail)
+            raw = None
         if raw is not None:
             st.last_good_t = frame.timestamp
             st.filtered = self._filter(raw)
@@ -423,6 +502,10 @@ class Executor:
             self._pending_stop = stop
             command = f"FAILED: {stop.detail}"
         st.mode = self.controller.automaton.names[code]
+        driven = code < self.controller.automaton.done_code and st.output_on
+        st.motion_check.command(self._modes[code] if driven else None)
+        if refusal is not None:
+            command = f"{command}; REFUSED {refusal.reason}: {refusal.detail}".lstrip("; ")
         return self._row(frame, det, t_in, pose_mm, decision, command)
 
     def _row(self, frame: Frame, det: Detection, t_in: float,

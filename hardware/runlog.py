@@ -9,6 +9,7 @@ the tests) goes through :func:`read_log`.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -21,7 +22,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LOG_COLUMNS", "TEXT_COLUMNS", "CsvLog", "RunLog", "read_log"]
+__all__ = ["END_MODE", "LOG_COLUMNS", "TEXT_COLUMNS", "CsvLog", "LogError", "RunLog", "read_log",
+           "save_image"]
 
 #: Columns of the per-frame CSV log.
 LOG_COLUMNS = (
@@ -35,9 +37,22 @@ LOG_COLUMNS = (
 #: Columns that hold text; every other column is a number (empty cell: NaN).
 TEXT_COLUMNS = ("mode", "command", "search")
 
+#: ``mode`` of the row that ends a run (its ``command`` says why and whether the output
+#: was read back OFF; its ``output_on`` is 0 only when it was).
+END_MODE = "END"
+
+
+class LogError(OSError):
+    """A row could not be written whole (for instance: the disk is full)."""
+
 
 class CsvLog:
-    """Append-only CSV log, header first, one ``os.write`` per formatted row."""
+    """Append-only CSV log, header first, one ``os.write`` per formatted row.
+
+    A row is written whole or not at all: when the write fails or is short (a full
+    disk), the file is cut back to the end of the previous row and :class:`LogError`
+    is raised, so a reader never sees a torn row.
+    """
 
     def __init__(self, path: Path | None, fsync: bool) -> None:
         self.path = path
@@ -60,16 +75,33 @@ class CsvLog:
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow(cells)
         data = buf.getvalue().encode("utf-8")
-        written = os.write(self._fd, data)
-        if written != len(data):  # pragma: no cover - regular files write whole buffers
-            os.write(self._fd, data[written:])
-        if self.fsync:
-            os.fsync(self._fd)
+        end = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            written = os.write(self._fd, data)
+            if written != len(data):
+                raise OSError(f"only {written} of {len(data)} bytes written")
+            if self.fsync:
+                os.fsync(self._fd)
+        except OSError as exc:
+            with contextlib.suppress(OSError):  # nothing more can be done
+                os.ftruncate(self._fd, end)
+            raise LogError(f"log {str(self.path)!r}: a row could not be written ({exc}); "
+                           "the log ends at the last whole row") from None
 
     def close(self) -> None:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+
+
+def save_image(path: Path, image: NDArray[Any]) -> bool:
+    """Save a frame as an image file beside the log; False (and no exception) on failure."""
+    import cv2
+
+    try:
+        return bool(cv2.imwrite(str(path), image))
+    except (cv2.error, OSError):
+        return False
 
 
 def _cell(value: Any) -> Any:
@@ -88,11 +120,22 @@ class RunLog:
     ----------
     path : Path
     columns : dict of str to ndarray
-        Floats (NaN where the cell is empty) or, for :data:`TEXT_COLUMNS`, strings.
+        One entry per frame: floats (NaN where the cell is empty) or, for
+        :data:`TEXT_COLUMNS`, strings.
+    end : dict of str to str, optional
+        The row that ends the run (``command``: the reason and the output's final
+        state; ``output_on``: ``"0"`` when OFF was confirmed), None if the run did not
+        end cleanly (a killed process).
     """
 
     path: Path
     columns: dict[str, NDArray[Any]]
+    end: dict[str, str] | None = None
+
+    @property
+    def output_confirmed_off(self) -> bool:
+        """Whether the log's end row says the output was read back OFF."""
+        return self.end is not None and self.end["output_on"] == "0"
 
     def __getitem__(self, name: str) -> NDArray[Any]:
         try:
@@ -149,6 +192,10 @@ def read_log(path: str | Path) -> RunLog:
         if len(row) != len(LOG_COLUMNS):
             raise ValueError(f"{str(path)!r} line {line}: {len(row)} cells, expected "
                              f"{len(LOG_COLUMNS)}")
+    mode = LOG_COLUMNS.index("mode")
+    end = None
+    if body and body[-1][mode] == END_MODE:
+        end = dict(zip(LOG_COLUMNS, body.pop(), strict=True))
     columns: dict[str, NDArray[Any]] = {}
     for j, name in enumerate(LOG_COLUMNS):
         cells = [row[j] for row in body]
@@ -159,4 +206,4 @@ def read_log(path: str | Path) -> RunLog:
             columns[name] = np.array([float(c) if c else math.nan for c in cells], dtype=float)
         except ValueError:
             raise ValueError(f"{str(path)!r}: column {name!r} must hold numbers") from None
-    return RunLog(path, columns)
+    return RunLog(path, columns, end)

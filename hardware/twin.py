@@ -112,6 +112,15 @@ class Faults:
         advancing timestamps (a frozen driver); the robot goes on moving.
     crop_left_px : int, optional
         Every image loses this many columns at the left (a mis-set region of interest).
+    mirror : bool, optional
+        Every image is mirrored left to right (a camera set to flip its image): same
+        size, so only the robot's motion can tell.
+    camera_shift : tuple of int, optional
+        ``(frame, dx_px, dy_px)``: from this frame on the image content is shifted by
+        this many pixels (a bumped camera).
+    stuck_frame : int, optional
+        From this frame on the robot does not move, whatever the drive (a caught
+        tether).
     hang_s : float
     occlude : tuple, optional
         ``(first_frame, last_frame, which)`` with ``which`` in front/back/both.
@@ -130,6 +139,9 @@ class Faults:
     camera_hang_frame: int | None = None
     camera_freeze_frame: int | None = None
     crop_left_px: int = 0
+    mirror: bool = False
+    camera_shift: tuple[int, int, int] | None = None
+    stuck_frame: int | None = None
     hang_s: float = 30.0
     occlude: tuple[int, int, str] | None = None
     instrument_timeout_on: int | None = None
@@ -157,6 +169,11 @@ class _FaultySource(SyntheticSource):
             image = self._frozen
         if self.faults.crop_left_px:
             image = image[:, self.faults.crop_left_px:]
+        if self.faults.mirror:
+            image = np.ascontiguousarray(image[:, ::-1])
+        shift = self.faults.camera_shift
+        if shift is not None and self._next_id >= shift[0]:
+            image = np.roll(image, (shift[2], shift[1]), axis=(0, 1))
         return image, t
 
 
@@ -259,12 +276,21 @@ def twin_robot(controller: Controller) -> Robot:
                          name=f"{controller.name}-twin")
 
 
-def _scenario_robot(robot: Robot, scenario: TwinScenario, unit_mm: float) -> Robot:
-    """``robot`` with the scenario's wind (given in ``unit_mm`` lengths) added."""
+#: A gust of the twin's wind pushes the robot for this long, s: a real gust takes time,
+#: and a pose that jumps by a body length within one frame is refused by the executor.
+GUST_S = 1.0
+
+
+def _scenario_robot(robot: Robot, scenario: TwinScenario, unit_mm: float,
+                    dt: float) -> Robot:
+    """``robot`` with the scenario's wind (given in ``unit_mm`` lengths) added, each
+    gust spread evenly over :data:`GUST_S` of samples ``dt`` (s)."""
     if not scenario.winds:
         return robot
     f = unit_mm / robot.rmin_mm
-    winds = tuple(Kick(k.time, k.dx * f, k.dy * f, k.dtheta) for k in scenario.winds)
+    n = max(1, round(GUST_S / dt))
+    winds = tuple(Kick(k.time + i * dt, k.dx * f / n, k.dy * f / n, k.dtheta / n)
+                  for k in scenario.winds for i in range(n))
     dist = robot.disturbance
     return robot.replace(disturbance=Disturbance(dist.kicks + winds, dist.drift))
 
@@ -365,7 +391,8 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
     rng = np.random.default_rng(seed)
     start = check_finite("start", scenario.starts[start_index])
     dt = controller.sample_time
-    model = _scenario_robot(twin_robot(controller) if robot is None else robot, scenario, r)
+    model = _scenario_robot(twin_robot(controller) if robot is None else robot, scenario, r,
+                            dt)
     to_robot = np.array([r / model.rmin_mm, r / model.rmin_mm, 1.0])
     plant = Plant(model, start * to_robot, dt, seed=seed)
     renderer = RobotRenderer(cal, noise=render_noise or RenderNoise())
@@ -388,7 +415,8 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
                 time.sleep(faults.hang_s)
             if k > 0:
                 on, hz = probe.state()
-                plant.step(on, hz)
+                stuck = faults.stuck_frame is not None and k >= faults.stuck_frame
+                plant.step(on and not stuck, hz)
             return plant.pose_mm
 
         def occlusion_at(t: float, k: int) -> str | None:

@@ -10,12 +10,13 @@ import math
 import os
 import signal
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from hardware.executor import Executor, ExecutorConfig, load_checked_controller
 from hardware.generator import DG822, GeneratorConfig
-from hardware.runlog import LOG_COLUMNS
+from hardware.runlog import LOG_COLUMNS, read_log
 from hardware.twin import Faults, InstrumentProbe, TwinScenario, run_twin, twin_calibration
 from hybrid.controller import paper_controller, save_controller
 
@@ -36,7 +37,11 @@ def _run(tmp_path, **kwargs):
                    on_frame=watch, **kwargs)
     df = pd.read_csv(path)
     assert list(df.columns) == list(LOG_COLUMNS)
-    assert len(df) == run.result.frames
+    end = df.iloc[-1]  # the end of the run is a row of its own
+    assert end["mode"] == "END" and run.result.reason in end["command"]
+    assert end["output_on"] == 0 and "OUTPUT OFF confirmed" in end["command"]
+    df = df.iloc[:-1]
+    assert len(df) == run.result.frames == read_log(path).frames
     assert not run.output_on_after, "the simulated output was left ON"
     return run, df, outputs
 
@@ -142,7 +147,45 @@ def test_frames_of_another_size_than_the_calibration_are_refused(tmp_path, crop)
     res = run.result
     assert res.reason == "frame_geometry" and "calibration is for" in res.detail
     assert not res.reached and res.output_off and not run.output_on_after
-    assert len(df) == 0 and not any(outputs)   # refused before anything was driven
+    assert not any(outputs)   # refused before anything was driven
+    # the offending frame is logged as a row and kept as an image beside the log
+    assert len(df) == 1 and df["command"].iloc[0].startswith("REFUSED frame_geometry")
+    assert (tmp_path / "run-frame0.png").is_file() and "run-frame0.png" in res.detail
+
+
+#: A start from which the robot must turn right (R) to reach its goal.
+TURN = TwinScenario("turn", starts=((0.0, 0.0, 1.5),), goals=((3.0, 0.0),),
+                    max_run_time_s=30.0)
+
+
+def test_a_mirrored_image_ends_the_run_instead_of_reaching_a_wrong_goal(tmp_path):
+    # Mirrored frames keep their size: only the motion tells. R turns clockwise, the
+    # mirrored view shows a counter-clockwise turn.
+    run, df, outputs = _run(tmp_path, scenario=TURN, faults=Faults(mirror=True))
+    res = run.result
+    assert res.reason == "motion_implausible" and "turned" in res.detail, res
+    assert not res.reached and res.output_off and not run.output_on_after and any(outputs)
+    assert "REFUSED motion_implausible" in df["command"].iloc[-1]
+    assert df["output_on"].iloc[-1] == 0
+
+
+def test_a_robot_that_does_not_move_ends_the_run(tmp_path):
+    run, df, outputs = _run(tmp_path, scenario=TURN, faults=Faults(stuck_frame=5))
+    res = run.result
+    assert res.reason == "motion_implausible" and not res.reached, res
+    assert res.output_off and not run.output_on_after
+    cfg = ExecutorConfig(goals_mm=((0.0, 0.0),))
+    stuck_for = df["t"].iloc[-1] - df["t"].iloc[5]
+    assert stuck_for <= cfg.motion_window_s + cfg.motion_timeout_s + 0.5
+
+
+def test_a_pose_that_jumps_ends_the_run(tmp_path):
+    # A bumped camera: from frame 12 the image content moves 40 px (about 20 mm here).
+    run, df, outputs = _run(tmp_path, faults=Faults(camera_shift=(12, 40, 0)))
+    res = run.result
+    assert res.reason == "pose_jump" and not res.reached and res.output_off, res
+    assert not run.output_on_after and df["frame_id"].iloc[-1] == 12
+    assert np.isnan(df["x_mm"].iloc[-1]) and df["output_on"].iloc[-1] == 0  # not driven on it
 
 
 def test_a_failed_off_is_reported_honestly_and_exits_non_zero(tmp_path):
@@ -191,7 +234,8 @@ def test_signal_mid_run_turns_the_output_off(tmp_path, sig):
     run = run_twin(CTRL, SHORT, log_path=path, image_size=SMALL, on_frame=kick)
     assert run.result.reason == signal.Signals(sig).name
     assert not run.output_on_after and run.result.output_off
-    assert len(pd.read_csv(path)) == 16
+    log = read_log(path)
+    assert log.frames == 16 and log.output_confirmed_off
     # the handlers the process had before the run are back (whatever they were)
     assert {s: signal.getsignal(s) for s in before} == before
 
@@ -208,13 +252,16 @@ def test_a_process_started_with_sigint_ignored_keeps_it_ignored(tmp_path):
         signal.signal(signal.SIGINT, previous)
 
 
-def test_unexpected_exception_propagates_after_the_output_is_off(tmp_path):
+def test_an_unexpected_exception_ends_the_run_with_a_result_and_the_output_off(tmp_path):
     def boom(row):
         if row["frame_id"] == 10:
             raise RuntimeError("bug in a callback")
 
-    with pytest.raises(RuntimeError, match="bug"):
-        run_twin(CTRL, SHORT, log_path=tmp_path / "e.csv", image_size=SMALL, on_frame=boom)
+    run = run_twin(CTRL, SHORT, log_path=tmp_path / "e.csv", image_size=SMALL, on_frame=boom)
+    assert run.result.reason == "internal_error" and "RuntimeError: bug" in run.result.detail
+    assert run.result.output_off and not run.output_on_after
     with InstrumentProbe() as probe:
         assert probe.state()[0] is False
-    assert len(pd.read_csv(tmp_path / "e.csv")) == 11
+    log = read_log(tmp_path / "e.csv")
+    assert log.frames == 11 and log.output_confirmed_off
+    assert "internal_error" in log.end["command"]

@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from hardware.runlog import LOG_COLUMNS
+from hardware.runlog import LOG_COLUMNS, read_log
 from hardware.twin import SCENARIOS, run_scenario
 from hybrid.cli import main
 from hybrid.controller import paper_controller, save_controller
@@ -45,8 +45,8 @@ def test_twin_command_json_and_plot(tmp_path, capsys):
         assert key in reply
     assert reply["reached"] and reply["output_off"] and reply["scenario"] == "wind"
     assert Path(reply["plot"]).stat().st_size > 1000
-    df = pd.read_csv(tmp_path / "out" / "wind_0.csv")
-    assert len(df) == reply["frames"]
+    log = read_log(tmp_path / "out" / "wind_0.csv")
+    assert log.frames == reply["frames"] and log.output_confirmed_off
     assert reply["robot"]["path"] is None and reply["robot"]["name"] == "paper-rsminus-twin"
 
 
@@ -84,7 +84,7 @@ def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
                  "--log", str(tmp_path / "d.csv"), "--json"])
     reply = json.loads(capsys.readouterr().out)
     assert code == 1 and reply["reason"] == "camera_stopped" and not reply["armed"]
-    df = pd.read_csv(tmp_path / "d.csv")
+    df = pd.read_csv(tmp_path / "d.csv").iloc[:-1]  # the last row is the end of the run
     assert len(df) == 6 and (df["output_on"] == 0).all()
     assert np.allclose(df["raw_x_mm"], 60.0 + np.arange(6), atol=0.3)
     bad = tmp_path / "bad.toml"
@@ -123,7 +123,8 @@ def test_signal_to_a_running_twin_process(tmp_path, sig, code):
     assert reply["output_off"] and not reply["reached"]
     logs = [pd.read_csv(log.with_name(f"quadrants_{k}.csv")) for k in range(len(before) + 1)]
     assert all(list(df.columns) == list(LOG_COLUMNS) for df in logs)
-    assert sum(len(df) for df in logs) == reply["frames"]
+    assert sum(len(df) - 1 for df in logs) == reply["frames"]  # less each run's end row
+    assert all(df["mode"].iloc[-1] == "END" and df["output_on"].iloc[-1] == 0 for df in logs)
 
 
 def test_kill_9_leaves_a_readable_log(tmp_path):
