@@ -17,6 +17,7 @@ from hybrid.cli import (
     LazyChoices,
     UsageError,
     add_command,
+    finishing,
     parse_floats,
     status,
 )
@@ -68,6 +69,7 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
         softdubins twin --scenario quadrants --controller tuned.toml --robot slow.toml
         """,
         _twin,
+        runs_hardware=True,
     )
     twin.add_argument("--scenario", required=True, metavar="NAME",
                       choices=LazyChoices(_scenario_names),
@@ -167,6 +169,7 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
             --calibration cal.toml --generator USB0::...::INSTR --goal 100,0;300,150 --arm
         """,
         _deploy,
+        runs_hardware=True,
     )
     dep.add_argument("--controller", required=True, metavar="FILE", help="controller file")
     dep.add_argument("--camera", required=True, metavar="SOURCE",
@@ -228,6 +231,7 @@ def _twin(args: argparse.Namespace) -> CommandResult:
     robot = robot_from_args(args)
     out = None if args.out is None else Path(args.out)
     result = run_scenario(ctrl, args.scenario, out_dir=out, seed=args.seed, robot=robot)
+    finishing()
     full = result.to_dict()
     summary = {k: full[k] for k in ("scenario", "reached", "time", "frames",
                                      "max_tracking_error_mm", "robot", "reasons")}
@@ -319,6 +323,7 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
                                   sim_backend() if args.generator == "sim" else args.backend)
     try:
         result = executor.run().to_dict()
+        finishing()
     finally:
         if guardian is not None and generator.confirmed_off:
             guardian.release()  # else it acts when this process exits

@@ -16,16 +16,25 @@ progress lines, through :func:`status`.
 
 Exit codes: 0 success, 1 failure (bad values, failed runs), 2 usage errors,
 130 / 143 interrupted (SIGINT / SIGTERM).
+
+Commands that drive hardware (``add_command(..., runs_hardware=True)``) get one more
+guarantee: a signal interrupts them as usual (SIGTERM too, exit 143) until they call
+:func:`finishing` — once their run has ended, a further SIGINT or SIGTERM is logged
+and ignored until the result is printed, so that a second Ctrl-C or ``kill`` cannot
+lose what the run did.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
+import signal
 import sys
 import textwrap
+import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib import import_module
@@ -34,11 +43,13 @@ from typing import Any, NoReturn
 
 __all__ = [
     "CommandResult",
+    "Interrupted",
     "LazyChoices",
     "UsageError",
     "add_command",
     "build_parser",
     "command_choices",
+    "finishing",
     "main",
     "parse_floats",
     "register",
@@ -152,7 +163,8 @@ def parse_floats(text: str, *, name: str, counts: Sequence[int], degrees: bool =
 
 
 def add_command(subparsers: argparse._SubParsersAction, name: str, help_text: str,
-                examples: str, handler: Handler) -> argparse.ArgumentParser:
+                examples: str, handler: Handler, *,
+                runs_hardware: bool = False) -> argparse.ArgumentParser:
     """Add a sub-command whose ``--help`` ends with an ``examples:`` section.
 
     Parameters
@@ -165,6 +177,9 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, help_text: st
         Example command lines, one per line (dedented and indented here).
     handler : callable
         ``handler(args) -> CommandResult``; raises :class:`UsageError` for bad values.
+    runs_hardware : bool, optional
+        The command drives an instrument: SIGTERM interrupts it like SIGINT, and after
+        it calls :func:`finishing` signals wait until its result is printed.
 
     Returns
     -------
@@ -178,8 +193,50 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, help_text: st
         epilog="examples:\n" + textwrap.indent(textwrap.dedent(examples).strip(), "  "),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.set_defaults(func=handler)
+    parser.set_defaults(func=handler, runs_hardware=runs_hardware)
     return parser
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM during a command that runs hardware, before it finished."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+_finishing = threading.Event()
+
+
+def finishing() -> None:
+    """Say that the command's run has ended: until its result is printed, SIGINT and
+    SIGTERM are logged and ignored (only for commands with ``runs_hardware``)."""
+    _finishing.set()
+
+
+@contextlib.contextmanager
+def _signal_policy(enabled: bool) -> Iterator[None]:
+    if not enabled or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        del frame
+        if _finishing.is_set():
+            logging.getLogger(__name__).warning(
+                "%s after the run ended: ignored until the result is printed",
+                signal.Signals(signum).name)
+            return
+        raise Interrupted(signum)
+
+    _finishing.clear()
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        _finishing.clear()
 
 
 def status(message: str, *, end: str = "\n") -> None:
@@ -290,19 +347,20 @@ def run_command(argv: Sequence[str] | None = None) -> tuple[int, dict[str, Any] 
     if handler is None:
         parser.print_help()
         return 2, None
-    try:
-        outcome = handler(args)
-    except UsageError as exc:
-        return _error(args.command, exc, 2), None
-    except (ValueError, TypeError, OSError, RuntimeError) as exc:
-        return _error(args.command, exc, 1), None
-    except KeyboardInterrupt:
-        print(f"softdubins {args.command}: interrupted", file=sys.stderr)
-        return 130, None
-    print(json.dumps(outcome.data, indent=2) if args.json else outcome.text)
-    if outcome.error:
-        _error(args.command, outcome.error, outcome.exit_code)
-    return outcome.exit_code, outcome.data
+    with _signal_policy(getattr(args, "runs_hardware", False)):
+        try:
+            outcome = handler(args)
+        except UsageError as exc:
+            return _error(args.command, exc, 2), None
+        except (ValueError, TypeError, OSError, RuntimeError) as exc:
+            return _error(args.command, exc, 1), None
+        except KeyboardInterrupt as exc:
+            print(f"softdubins {args.command}: interrupted", file=sys.stderr)
+            return 128 + getattr(exc, "signum", signal.SIGINT), None
+        print(json.dumps(outcome.data, indent=2) if args.json else outcome.text, flush=True)
+        if outcome.error:
+            _error(args.command, outcome.error, outcome.exit_code)
+        return outcome.exit_code, outcome.data
 
 
 def _error(command: str, error: object, code: int) -> int:

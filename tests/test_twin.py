@@ -137,3 +137,16 @@ def test_kill_9_leaves_a_readable_log(tmp_path):
     assert len(df) >= seen - 1
     assert df["frame_id"].tolist() == list(range(len(df)))  # whole rows only, none torn
     assert df["t"].notna().all() and df["mode"].notna().all()
+
+
+def test_a_second_sigterm_while_finishing_does_not_lose_the_result(tmp_path):
+    # The first SIGTERM ends the run; a second one 70 ms later, while the output is being
+    # switched off and the result written, must not kill the process before it prints.
+    proc, log = _start_twin(tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(0.07)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 143, stderr
+    reply = json.loads(stdout)
+    assert reply["reasons"][-1] == "SIGTERM" and reply["output_off"]
