@@ -265,3 +265,35 @@ def test_an_unexpected_exception_ends_the_run_with_a_result_and_the_output_off(t
     log = read_log(tmp_path / "e.csv")
     assert log.frames == 11 and log.output_confirmed_off
     assert "internal_error" in log.end["command"]
+
+
+_FULL_DISK = """
+import json, resource, signal, sys
+from hardware.twin import run_twin, TwinScenario
+from hybrid.controller import paper_controller
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), int(sys.argv[2])))
+scenario = TwinScenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),))
+run = run_twin(paper_controller(layout="rsminus"), scenario, log_path=sys.argv[1],
+               image_size=(480, 360))
+print(json.dumps({**run.result.to_dict(), "output_on_after": run.output_on_after}))
+"""
+
+
+def test_a_full_disk_ends_the_run_with_whole_rows_and_a_result(tmp_path):
+    # The log's file system fills up mid-run (a file-size limit makes the kernel write
+    # short): the run ends with the output OFF and its result, and no row is torn.
+    import json
+    import subprocess
+    import sys
+
+    path = tmp_path / "full.csv"
+    proc = subprocess.run([sys.executable, "-c", _FULL_DISK, str(path), "3000"],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["reason"] == "log_error" and "could not be written" in result["detail"]
+    assert result["output_off"] and not result["output_on_after"]
+    log = read_log(path)  # whole rows only: a torn one would fail to parse
+    assert 0 < log.frames < result["frames"] + 1 and path.stat().st_size <= 3000
+    assert log["frame_id"].tolist() == list(range(log.frames))
