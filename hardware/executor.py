@@ -60,9 +60,10 @@ from numpy.typing import NDArray
 from hardware.calibration import Calibration, normalise_pose
 from hardware.camera import Frame, FrameSource
 from hardware.generator import DG822, GeneratorError
+from hardware.guardian import Guardian, GuardianLost
 from hardware.plausibility import FrameCheck, MotionCheck, Refusal
-from hardware.runlog import CsvLog as _CsvLog
 from hardware.runlog import END_MODE, LogError, save_image
+from hardware.runlog import CsvLog as _CsvLog
 from hardware.tracker import Detection, Tracker
 from hybrid.checks import check_number
 from hybrid.controller import Controller, ModeSpec, load_controller
@@ -175,6 +176,7 @@ class RunResult:
         ``"done"``, ``"camera_stopped"``, ``"camera_error"``, ``"camera_timeout"``,
         ``"camera_frozen"``, ``"frame_geometry"``, ``"pose_jump"``,
         ``"motion_implausible"``, ``"tracking_lost"``, ``"instrument_error"``,
+        ``"guardian_lost"``,
         ``"log_error"``, ``"max_time"``, ``"SIGINT"``, ``"SIGTERM"``, ``"check_failed"``,
         ``"internal_error"`` (an unexpected exception; ``detail`` names it).
     reached : bool
@@ -262,6 +264,9 @@ class Executor:
         Wall clock for latencies and the watchdog, s.
     on_frame : callable, optional
         ``on_frame(row)`` after each logged frame (the twin uses it for truth).
+    guardian : Guardian, optional
+        A started :class:`~hardware.guardian.Guardian`: it gets a heartbeat every
+        frame, and the run ends (``"guardian_lost"``, output OFF) when it is gone.
     """
 
     controller: Controller
@@ -273,6 +278,7 @@ class Executor:
     log_path: str | Path | None = None
     clock: Callable[[], float] = time.monotonic
     on_frame: Callable[[dict[str, Any]], None] | None = None
+    guardian: Guardian | None = None
     _state: _State = field(default_factory=_State, init=False, repr=False)
     _pending_stop: _Stop | None = field(default=None, init=False, repr=False)
     _last_frame_wall: float = field(default=0.0, init=False, repr=False)
@@ -415,6 +421,11 @@ class Executor:
                 raise self._pending_stop
             if self.on_frame is not None:
                 self.on_frame(row)
+            if self.guardian is not None:
+                try:
+                    self.guardian.heartbeat()
+                except GuardianLost as exc:
+                    raise _Stop("guardian_lost", str(exc)) from None
             if st.reached:
                 raise _Stop("done")
             if frame.timestamp - st.t_start > cfg.max_run_time_s:

@@ -32,6 +32,7 @@ from hardware.calibration import Calibration, scale_calibration
 from hardware.camera import SyntheticSource
 from hardware.executor import Executor, ExecutorConfig, RunResult
 from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
+from hardware.guardian import Guardian
 from hardware.render import RenderNoise, RobotRenderer
 from hybrid.controller import Controller
 from hybrid.geometry import check_finite
@@ -359,7 +360,8 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
              arm: bool = True,
              lost_timeout_s: float = 1.0, frame_timeout_s: float = 2.0,
              image_size: tuple[int, int] = (960, 720),
-             on_frame: Callable[[dict[str, Any]], None] | None = None) -> TwinRun:
+             on_frame: Callable[[dict[str, Any]], None] | None = None,
+             guardian: Guardian | None = None) -> TwinRun:
     """Run the unchanged executor on the twin from one start pose of a scenario.
 
     Parameters
@@ -384,6 +386,8 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
         Synthetic camera resolution ``(width, height)``, px.
     on_frame : callable, optional
         Also called with every logged row.
+    guardian : Guardian, optional
+        Passed to the executor (heartbeat every frame).
     """
     faults = faults or Faults()
     r = controller.rmin_mm
@@ -439,7 +443,7 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
                                 arm=arm, max_run_time_s=scenario.max_run_time_s,
                                 lost_timeout_s=lost_timeout_s, frame_timeout_s=frame_timeout_s)
         executor = Executor(controller, camera, generator, cal, config, log_path=log_path,
-                            on_frame=record)
+                            on_frame=record, guardian=guardian)
         result = executor.run()
         output_on_after, _ = probe.state()
     final = tuple(float(v) for v in plant.pose_mm)

@@ -44,4 +44,4 @@ def test_released_guardian_leaves_the_instrument_alone(tmp_path):
     guardian = start_guardian(SIM_RESOURCE, sim_backend(), record_file=record)
     guardian.release()
     assert guardian.process.returncode == 0
-    assert record.read_text().strip() == "released"
+    assert record.read_text().splitlines()[-1].endswith("released")

@@ -1,0 +1,83 @@
+"""The guardian is checked before arming and watched every frame (heartbeats)."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+
+from hardware.generator import SIM_RESOURCE, sim_backend
+from hardware.guardian import GuardianError, GuardianLost, start_guardian
+from hardware.twin import InstrumentProbe, TwinScenario, run_twin
+from hybrid.controller import paper_controller
+
+CTRL = paper_controller(layout="rsminus")
+SHORT = TwinScenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),),
+                     max_run_time_s=30.0)
+
+
+def test_a_guardian_that_cannot_reach_the_instrument_is_refused_at_start(tmp_path):
+    record = tmp_path / "g.log"
+    with pytest.raises(GuardianError, match="cannot reach 'TCPIP::127.0.0.1::9::SOCKET'"):
+        start_guardian("TCPIP::127.0.0.1::9::SOCKET", "@py", record, ready_timeout_s=20)
+    assert "cannot reach" in record.read_text()
+    with pytest.raises(GuardianError, match="cannot reach"):
+        start_guardian(SIM_RESOURCE, "no-such-backend@nowhere", ready_timeout_s=20)
+
+
+def test_heartbeats_see_a_guardian_that_died(tmp_path):
+    record = tmp_path / "g.log"
+    guardian = start_guardian(SIM_RESOURCE, sim_backend(), record)
+    for _ in range(5):
+        guardian.heartbeat()
+        time.sleep(0.01)
+    assert "watching" in record.read_text()
+    guardian.process.send_signal(signal.SIGKILL)
+    guardian.process.wait(timeout=10)
+    with pytest.raises(GuardianLost):
+        guardian.heartbeat()
+    guardian.release()
+
+
+def test_a_hung_guardian_is_lost_after_the_heartbeat_timeout(tmp_path):
+    guardian = start_guardian(SIM_RESOURCE, sim_backend(), heartbeat_timeout_s=0.3)
+    guardian.heartbeat()
+    guardian.process.send_signal(signal.SIGSTOP)  # alive, but answering nothing
+    try:
+        with pytest.raises(GuardianLost, match="no heartbeat"):
+            for _ in range(100):
+                guardian.heartbeat()
+                time.sleep(0.02)
+    finally:
+        guardian.process.send_signal(signal.SIGCONT)
+        guardian.release()
+
+
+def test_the_run_stops_with_the_output_off_when_the_guardian_dies(tmp_path):
+    guardian = start_guardian(SIM_RESOURCE, sim_backend(), tmp_path / "g.log")
+
+    def kill_guardian(row):
+        if row["frame_id"] == 10:
+            guardian.process.send_signal(signal.SIGKILL)
+            guardian.process.wait(timeout=10)
+
+    run = run_twin(CTRL, SHORT, image_size=(480, 360), guardian=guardian,
+                   on_frame=kill_guardian, log_path=tmp_path / "run.csv")
+    guardian.release()
+    assert run.result.reason == "guardian_lost" and not run.result.reached
+    assert run.result.output_off and not run.output_on_after
+    assert run.result.frames <= 12
+    with InstrumentProbe() as probe:
+        assert probe.state()[0] is False
+
+
+def test_a_released_guardian_records_its_life(tmp_path):
+    record = tmp_path / "g.log"
+    guardian = start_guardian(SIM_RESOURCE, sim_backend(), record)
+    guardian.heartbeat()
+    guardian.release()
+    assert guardian.process.returncode == 0
+    lines = record.read_text().splitlines()
+    assert "watching" in lines[0] and "Rigol Technologies,DG822" in lines[0]
+    assert lines[-1].endswith("released")
