@@ -4,12 +4,34 @@ The generator's channel 1 feeds a kilovolt amplifier whose input is high impedan
 The driver makes the instrument safe before anything else and keeps it so:
 
 1. ``*IDN?`` must name a DG822 (or a listed compatible model), else nothing is sent;
-2. ``*RST`` and ``*CLS``; the output is switched OFF and read back;
+2. ``*RST``, then ``*OPC?`` (wait until the reset is complete), then ``*CLS``; the
+   output is switched OFF and read back;
 3. the output load is set to high impedance (``:OUTP1:LOAD INF``) and **read back**
    (at the 50 Ω default the real output voltage is double the programmed one);
-4. the voltage limits are set and enabled, the waveform set to a sine of the
-   configured amplitude and offset;
+4. the drive signal is set with the voltage limit OFF, then the limit is set and
+   switched ON (see the order below);
 5. frequencies are accepted only from the configured set of mode frequencies.
+
+Set-up order
+------------
+The DG800 ties the voltage limit to the waveform: ``:OUTP1:VOLL:HIGH`` may not lie
+below the present high level (nor ``LOW`` above the present low level), and while
+the limit is ON a setting that would leave it is refused.  After ``*RST`` and the
+switch to high Z the waveform is 10 Vpp (±5 V), above any limit below 5 V, so
+setting the limit first, as this driver once did, is refused (or clamped) by a real
+unit.  The order used is valid whatever state the instrument was left in (a reset
+that restored nothing included):
+
+a. output OFF, load high Z (both read back);
+b. limit OFF, so that no level setting can conflict with an old limit;
+c. sine, then the first mode frequency (the amplitude range depends on it);
+d. offset 0 V, then the amplitude, then the offset: with the offset at 0 V any
+   amplitude within the instrument's range is accepted, and the configured offset
+   fits the configured amplitude (``GeneratorConfig`` checks
+   ``|offset| + amplitude/2 <= limit_v <= 10 V``);
+e. limits widened to ±10 V (HIGH first: any old LOW lies below +10 V), then
+   narrowed to ``±limit_v`` (HIGH first: it stays above LOW = -10 V and at or above
+   the high level; then LOW), then the limit ON.
 
 Every setting is followed by a read-back and a check of the SCPI error queue
 (``:SYST:ERR?``).  Any failure raises :class:`GeneratorError` (or its subclass
@@ -20,6 +42,10 @@ idempotent and never raises.  The port is opened in :meth:`DG822.connect` (or
 Commands are those of the RIGOL DG800 programming guide (``:SOURce1:FREQuency``,
 ``:SOURce1:VOLTage``, ``:SOURce1:VOLTage:OFFSet``, ``:OUTPut1:LOAD``,
 ``:OUTPut1:VOLLimit``, ``:OUTPut1[:STATe]``, ``:SYSTem:ERRor?``), in short form.
+The driver runs against the real unit (``backend="@py"`` or the system VISA), the
+pyvisa-sim file ``dg822.yaml`` (:func:`sim_backend`) and the TCP emulator of
+:mod:`hardware.emulator` (its ``TCPIP::127.0.0.1::<port>::SOCKET`` resource with
+``backend="@py"``).
 """
 
 from __future__ import annotations
@@ -40,6 +66,7 @@ __all__ = [
     "GeneratorConfig",
     "GeneratorError",
     "GeneratorTimeout",
+    "on_off",
     "sim_backend",
 ]
 
@@ -57,6 +84,9 @@ READBACK_RTOL = 1e-6
 #: A load read-back at or above this value means high impedance (the DG800 answers
 #: 9.900000E+37 for INFinity), ohms.
 HIGH_Z_OHMS = 9.0e37
+
+#: The voltage limits' range into high impedance, V (the set-up widens to it first).
+_LIMIT_RANGE_V = 10.0
 
 _MAX_ERRORS = 32
 
@@ -156,6 +186,17 @@ class GeneratorConfig:
         }
 
 
+def on_off(reply: str) -> bool | None:
+    """A boolean reply: ``ON``/``1`` (the DG800 answers ``ON``/``OFF``, a SCPI-generic
+    instrument ``1``/``0``) → True, ``OFF``/``0`` → False, anything else → None."""
+    text = reply.strip().upper().lstrip("+")
+    if text in ("ON", "1"):
+        return True
+    if text in ("OFF", "0"):
+        return False
+    return None
+
+
 def _number(text: str, what: str) -> float:
     try:
         return float(text.strip())
@@ -178,7 +219,8 @@ class DG822:
         ``pyvisa.ResourceManager(backend)`` is made in :meth:`connect`.
     backend : str, optional
         pyvisa backend when ``resource_manager`` is omitted (the simulated DG822 by
-        default; ``"@py"`` or ``""`` for real hardware).
+        default; ``"@py"`` or ``""`` for real hardware, ``"@py"`` for the emulator of
+        :mod:`hardware.emulator`).
     """
 
     def __init__(self, config: GeneratorConfig, resource_name: str = SIM_RESOURCE, *,
@@ -273,6 +315,7 @@ class DG822:
     def _setup(self) -> None:
         cfg = self.config
         self._write("*RST")
+        self._wait_complete("*RST")
         self._write("*CLS")
         self._check_errors("*RST/*CLS")
         self.disable_output()
@@ -280,14 +323,24 @@ class DG822:
         self._check_errors(":OUTP1:LOAD INF")
         if not self.load_is_high_z():
             raise GeneratorError("output load did not read back as high impedance")
+        self._set_text(":OUTP1:VOLL", "OFF")
+        self._set_text(":SOUR1:FUNC", "SIN")
+        self._frequency = None
+        self.set_frequency(cfg.frequencies_hz[0])
+        self._set_number(":SOUR1:VOLT:OFFS", 0.0, "V")
+        self._set_number(":SOUR1:VOLT", cfg.amplitude_vpp, "Vpp")
+        self._set_number(":SOUR1:VOLT:OFFS", cfg.offset_v, "V")
+        self._set_number(":OUTP1:VOLL:HIGH", _LIMIT_RANGE_V, "V")
+        self._set_number(":OUTP1:VOLL:LOW", -_LIMIT_RANGE_V, "V")
         self._set_number(":OUTP1:VOLL:HIGH", cfg.limit_v, "V")
         self._set_number(":OUTP1:VOLL:LOW", -cfg.limit_v, "V")
         self._set_text(":OUTP1:VOLL", "ON")
-        self._set_text(":SOUR1:FUNC", "SIN")
-        self._set_number(":SOUR1:VOLT", cfg.amplitude_vpp, "Vpp")
-        self._set_number(":SOUR1:VOLT:OFFS", cfg.offset_v, "V")
-        self._frequency = None
-        self.set_frequency(cfg.frequencies_hz[0])
+
+    def _wait_complete(self, after: str) -> None:
+        """``*OPC?``: block until the instrument has finished ``after`` (it answers 1)."""
+        reply = self._query("*OPC?").strip().lstrip("+")
+        if reply != "1":
+            raise GeneratorError(f"*OPC? after {after} answered {reply!r}, expected '1'")
 
     def shutdown(self, attempts: int = 3) -> None:
         """Switch the output OFF and close the port.  Idempotent; never raises.
@@ -330,7 +383,7 @@ class DG822:
         except BaseException as exc:  # shutdown must never raise, not even on Ctrl-C
             log.error("DG822: could not confirm output OFF: %r", exc)
             return False
-        if state not in ("OFF", "0"):
+        if on_off(state) is not False:
             log.error("DG822 output reads %r after OFF", state)
             return False
         return True
@@ -398,12 +451,11 @@ class DG822:
 
     def output_enabled(self) -> bool:
         """Query the output state."""
-        state = self._query(":OUTP1?").strip().upper()
-        if state in ("ON", "1"):
-            return True
-        if state in ("OFF", "0"):
-            return False
-        raise GeneratorError(f":OUTP1? answered {state!r}")
+        state = self._query(":OUTP1?")
+        value = on_off(state)
+        if value is None:
+            raise GeneratorError(f":OUTP1? answered {state!r}")
+        return value
 
     def load_is_high_z(self) -> bool:
         """Query the output load setting: is it high impedance?"""
@@ -444,8 +496,8 @@ class DG822:
         self._write(f"{header} {value}")
         self._check_errors(f"{header} {value}")
         back = self._query(f"{header}?").strip().upper()
-        aliases = {"ON": ("ON", "1"), "OFF": ("OFF", "0")}.get(value, (value,))
-        if back not in aliases:
+        wanted = on_off(value) if value in ("ON", "OFF") else value
+        if (on_off(back) if value in ("ON", "OFF") else back) != wanted:
             raise GeneratorError(f"{header} read back {back!r}, expected {value!r}")
 
     def _io(self, action: str, message: str) -> Any:

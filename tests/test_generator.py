@@ -85,16 +85,21 @@ def setting(cmd, value, readback):
 
 CONNECT = [
     q("*IDN?", IDN),
-    w("*RST"), w("*CLS"), q(":SYST:ERR?", OK),
+    w("*RST"), q("*OPC?", "1"), w("*CLS"), q(":SYST:ERR?", OK),
     *setting(":OUTP1", "OFF", "OFF"),
     w(":OUTP1:LOAD INF"), q(":SYST:ERR?", OK), q(":OUTP1:LOAD?", "9.900000E+37"),
+    # limit OFF, then the waveform, then the limit (its range depends on the levels)
+    *setting(":OUTP1:VOLL", "OFF", "OFF"),
+    *setting(":SOUR1:FUNC", "SIN", "SIN"),
+    *setting(":SOUR1:FREQ", "12.000000", "1.200000E+01"),
+    *setting(":SOUR1:VOLT:OFFS", "0.000000", "0.000000E+00"),
+    *setting(":SOUR1:VOLT", "4.000000", "4.000000E+00"),
+    *setting(":SOUR1:VOLT:OFFS", "0.500000", "5.000000E-01"),
+    *setting(":OUTP1:VOLL:HIGH", "10.000000", "1.000000E+01"),
+    *setting(":OUTP1:VOLL:LOW", "-10.000000", "-1.000000E+01"),
     *setting(":OUTP1:VOLL:HIGH", "3.000000", "3.000000E+00"),
     *setting(":OUTP1:VOLL:LOW", "-3.000000", "-3.000000E+00"),
     *setting(":OUTP1:VOLL", "ON", "ON"),
-    *setting(":SOUR1:FUNC", "SIN", "SIN"),
-    *setting(":SOUR1:VOLT", "4.000000", "4.000000E+00"),
-    *setting(":SOUR1:VOLT:OFFS", "0.500000", "5.000000E-01"),
-    *setting(":SOUR1:FREQ", "12.000000", "1.200000E+01"),
 ]
 SHUTDOWN = [w(":OUTP1 OFF"), q(":OUTP1?", "OFF")]
 
@@ -131,7 +136,7 @@ def test_wrong_model_is_refused_before_anything_is_sent():
 
 
 def test_load_not_high_z_aborts_setup_and_turns_off():
-    script = [*CONNECT[:9], q(":OUTP1:LOAD?", "5.000000E+01"), *SHUTDOWN]
+    script = [*CONNECT[:10], q(":OUTP1:LOAD?", "5.000000E+01"), *SHUTDOWN]
     gen, res = _driver(script)
     with pytest.raises(GeneratorError, match="high impedance"):
         gen.connect()
