@@ -433,6 +433,8 @@ class Executor:
             if frame.timestamp - st.last_good_t > cfg.lost_timeout_s:
                 raise _Stop("tracking_lost", f"no good pose for {cfg.lost_timeout_s} s")
             frame = self._read(logfile)
+            if self._watchdog_fired.is_set():  # the frame came too late: the output is off
+                raise _Stop("camera_timeout", f"no frame for {cfg.frame_timeout_s} s")
             t_in = self.clock()  # latency: from the frame in hand to the command sent
             assert self.tracker is not None
             det = self.tracker.track(frame.image)

@@ -107,9 +107,42 @@ class Guardian:
 
     def release(self) -> None:
         """The run ended normally and the output is off: dismiss the guardian."""
+        self._close(_RELEASE)
+        try:
+            self.process.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            log.warning("guardian did not exit; leaving it")
+
+    def hand_over(self, timeout_s: float = 15.0) -> bool:
+        """The output could not be confirmed OFF: let the guardian take over now.
+
+        Returns whether the guardian confirmed the output OFF within ``timeout_s``.
+        """
+        self._close(b"")
+        try:
+            code = self.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            log.critical("guardian still trying to switch the output OFF after %.0f s",
+                         timeout_s)
+            return False
+        if code != 0:
+            log.critical("the guardian could not confirm the output OFF either (exit %d)",
+                         code)
+        return code == 0
+
+    def finish(self, output_off: bool) -> bool:
+        """End the watch after a run: :meth:`release` if the run confirmed the output
+        OFF, else :meth:`hand_over`.  Returns whether the output is known to be OFF."""
+        if output_off:
+            self.release()
+            return True
+        return self.hand_over()
+
+    def _close(self, last_word: bytes) -> None:
         if self.write_fd is not None:
             try:
-                os.write(self.write_fd, _RELEASE)
+                if last_word:
+                    os.write(self.write_fd, last_word)
             except OSError as exc:
                 log.warning("guardian: could not release it (%s); it will act", exc)
             finally:
@@ -118,10 +151,6 @@ class Guardian:
         if self.read_fd is not None:
             os.close(self.read_fd)
             self.read_fd = None
-        try:
-            self.process.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:  # pragma: no cover
-            log.warning("guardian did not exit; leaving it")
 
 
 def start_guardian(resource_name: str, backend: str = "",
@@ -165,9 +194,11 @@ def start_guardian(resource_name: str, backend: str = "",
                         None if record_file is None else Path(record_file))
     answer = _read_line(reply_read, ready_timeout_s)
     if not answer.startswith("ready"):
+        exited = proc.poll()
         _dismiss(guardian)
-        raise GuardianError(f"the guardian cannot reach {resource_name!r}: "
-                            f"{answer or f'no answer within {ready_timeout_s} s'}")
+        why = answer or (f"it exited with code {exited} before answering" if exited is not None
+                         else f"no answer within {ready_timeout_s} s")
+        raise GuardianError(f"the guardian cannot reach {resource_name!r}: {why}")
     log.info("guardian %d %s", proc.pid, answer)
     return guardian
 
@@ -200,9 +231,15 @@ def _dismiss(guardian: Guardian) -> None:
 # ------------------------------------------------------------- the guardian process
 
 def _record(path: str | None, text: str) -> None:
-    if path is not None:
+    """Append a line to the record; a record that cannot be written never stops the
+    guardian from acting."""
+    if path is None:
+        return
+    line = f"{time.strftime('%Y-%m-%dT%H:%M:%S')} guardian {os.getpid()}: {text}\n"
+    with contextlib.suppress(OSError):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         with open(path, "a", encoding="utf-8") as fh:
-            fh.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} guardian {os.getpid()}: {text}\n")
+            fh.write(line)
 
 
 def _open(resource_name: str, backend: str) -> Any:

@@ -81,3 +81,12 @@ def test_a_released_guardian_records_its_life(tmp_path):
     lines = record.read_text().splitlines()
     assert "watching" in lines[0] and "Rigol Technologies,DG822" in lines[0]
     assert lines[-1].endswith("released")
+
+
+def test_a_record_that_cannot_be_written_does_not_stop_the_guardian(tmp_path):
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    guardian = start_guardian(SIM_RESOURCE, sim_backend(), blocked / "sub" / "g.log")
+    guardian.heartbeat()
+    guardian.release()
+    assert guardian.process.returncode == 0
