@@ -250,3 +250,13 @@ def test_controller_constructor_validates() -> None:
         Controller(modes, LAYOUTS["paper"], PAPER_SCHEDULE)   # S- and R missing
     with pytest.raises(ValueError, match="modes"):
         Controller({"R": ModeSpec("S+", 0.37, 0.0, 30.0)}, LAYOUTS["forward"], PAPER_SCHEDULE)
+
+
+def test_done_and_safe_have_zero_velocity() -> None:
+    ctrl = paper_controller()
+    u1, u2 = ctrl.velocities()
+    done = ctrl.automaton.done_code
+    assert len(u1) == len(u2) == done + 2  # the modes, then DONE and SAFE
+    assert u1[done:].tolist() == [0.0, 0.0] and u2[done:].tolist() == [0.0, 0.0]
+    assert u1[:done].tolist() == [ctrl.modes[m].u1 for m in ctrl.mode_names]
+    assert u2[:done].tolist() == [ctrl.modes[m].u2 for m in ctrl.mode_names]

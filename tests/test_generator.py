@@ -249,3 +249,22 @@ def test_sim_refuses_enable_after_failed_connect():
     with pytest.raises(GeneratorError):
         bad.enable_output()
     bad.shutdown()
+
+
+def test_the_voltage_limit_spans_the_high_z_range_and_no_more():
+    assert GeneratorConfig((10.0,), amplitude_vpp=0.2, limit_v=0.5).limit_v == 0.5
+    assert GeneratorConfig((10.0,), amplitude_vpp=2.0, limit_v=10.0).limit_v == 10.0
+    for bad in (0.0, -1.0, 10.5):
+        with pytest.raises(ValueError, match="limit_v"):
+            GeneratorConfig((10.0,), amplitude_vpp=0.2, limit_v=bad)
+
+
+def test_an_idn_of_make_and_model_alone_is_enough_and_the_make_alone_is_not():
+    gen, res = _driver([q("*IDN?", "Rigol Technologies,DG822"), *CONNECT[1:], *SHUTDOWN])
+    with gen:
+        assert gen.connected and gen.idn == "Rigol Technologies,DG822"
+    assert res.script == []
+    gen, res = _driver([q("*IDN?", "Rigol Technologies")])
+    with pytest.raises(GeneratorError, match="not a RIGOL DG822"):
+        gen.connect()
+    assert res.closed and res.script == [] and not gen.connected

@@ -1,0 +1,85 @@
+"""Executor tests written for mutants of hardware/executor.py that the suite let live.
+
+Each test asserts a property of a run (what it logs, what it drives, how it ends), not
+the code's shape; tests/benchmarks/mutation.py lists the mutants they kill.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hardware.camera import SyntheticSource
+from hardware.executor import Executor, ExecutorConfig
+from hardware.generator import DG822, GeneratorConfig
+from hardware.render import RobotRenderer
+from hardware.twin import TwinScenario, twin_calibration
+from hybrid.controller import paper_controller
+from hybrid.geometry import wrap_pi
+
+CTRL = paper_controller(layout="rsminus")
+SHORT = TwinScenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),),
+                     max_run_time_s=30.0)
+SMALL = (480, 360)
+FREQS = tuple(CTRL.modes[m].frequency_hz for m in CTRL.mode_names)
+#: A robot sliding along x while its heading turns through +-pi (mm, mm, rad).
+ACROSS_PI = [[0.5 * k, 0.0, float(wrap_pi(2.6 + 0.08 * k))] for k in range(24)]
+
+
+def _dry_run(poses, tmp_path=None, **config):
+    """Run the executor (dry) on rendered ``poses``; return the result and the rows."""
+    cal = twin_calibration(SHORT, CTRL.rmin_mm, SMALL)
+    rows = []
+    camera = SyntheticSource(RobotRenderer(cal), poses)
+    cfg = ExecutorConfig(goals_mm=((70.0, 0.0),), arm=False, **config)
+    log_path = None if tmp_path is None else tmp_path / "run.csv"
+    result = Executor(CTRL, camera, DG822(GeneratorConfig(FREQS)), cal, cfg,
+                      log_path=log_path, on_frame=rows.append).run()
+    return result, rows
+
+
+def _poses(rows, prefix):
+    return np.array([[r[f"{prefix}x_mm"], r[f"{prefix}y_mm"], r[f"{prefix}theta"]]
+                     for r in rows])
+
+
+@pytest.mark.parametrize("alpha", [0.5, 0.3])
+def test_the_pose_filter_smooths_and_turns_the_short_way_across_pi(alpha):
+    result, rows = _dry_run(ACROSS_PI, filter_alpha=alpha)
+    assert result.reason == "camera_stopped" and result.frames == len(ACROSS_PI)
+    raw, out = _poses(rows, "raw_"), _poses(rows, "")
+    assert np.all(np.isfinite(raw)) and np.all(np.isfinite(out))
+    np.testing.assert_array_equal(out[0], raw[0])  # the first pose is taken as it is
+    crossed = False
+    for k in range(1, len(rows)):
+        prev = out[k - 1]
+        np.testing.assert_allclose(out[k, :2], prev[:2] + alpha * (raw[k, :2] - prev[:2]),
+                                   rtol=0, atol=1e-9)
+        step = float(wrap_pi(raw[k, 2] - prev[2]))
+        assert abs(step) < 0.5  # the heading's short way, never the long way round
+        assert out[k, 2] == pytest.approx(prev[2] + alpha * step, abs=1e-9)
+        crossed |= raw[k - 1, 2] > 3.0 and raw[k, 2] < -3.0
+    assert crossed, "the headings did not cross +-pi"
+
+
+def test_without_a_filter_the_pose_used_is_the_tracked_pose_exactly():
+    _, rows = _dry_run(ACROSS_PI, filter_alpha=1.0)
+    np.testing.assert_array_equal(_poses(rows, ""), _poses(rows, "raw_"))
+
+
+def test_a_run_that_fails_its_checks_logs_no_frame(tmp_path):
+    cal = twin_calibration(SHORT, CTRL.rmin_mm, SMALL)
+    camera = SyntheticSource(RobotRenderer(cal), [[0.0, 0.0, 0.0]] * 3)
+    not_a_dg822 = DG822(GeneratorConfig(FREQS), "USB0::0x1AB1::0x0643::NOPE::INSTR")
+    cfg = ExecutorConfig(goals_mm=((70.0, 0.0),), arm=True)
+    res = Executor(CTRL, camera, not_a_dg822, cal, cfg, log_path=tmp_path / "run.csv").run()
+    assert res.reason == "check_failed" and "generator" in res.detail
+    assert res.frames == 0 and res.output_off and res.time_s == 0.0
+    df = pd.read_csv(tmp_path / "run.csv")
+    assert len(df) == 1  # the end row only
+    end = df.iloc[0]
+    assert end["mode"] == "END" and end["frame_id"] == -1 and math.isnan(end["t"])
+    assert "check_failed" in end["command"] and end["output_on"] == 0
