@@ -37,13 +37,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             --points "102,1890,0,0;2310,1902,400,0;2298,160,400,320;118,150,0,320"
         softdubins calibrate --image floor.png --points refs.csv --out cal.json \\
             --intrinsics 2400,2400,1224,1024 --dist -0.12,0.05,0,0 --json
+
+        Use six or more references spread over the whole image: each is then checked by
+        its leave-one-out error (the map fitted to the others), which is printed; four are
+        always fitted exactly and cannot be checked.  Degenerate or mistaken references
+        (too close, nearly collinear, twisted, mirrored, implausible scale) are refused.
         """,
         _calibrate,
     )
     cal.add_argument("--image", required=True, help="an image of the floor from the camera")
     cal.add_argument("--points", required=True, metavar="U,V,X,Y;...|FILE.csv",
-                     help="at least 4 references: pixel (u right, v down) and world mm "
-                          "(x right, y up), inline or as a CSV file of u,v,x,y rows")
+                     help="at least 4 references (six or more recommended): pixel (u right, "
+                          "v down) and world mm (x right, y up), inline or as a CSV file of "
+                          "u,v,x,y rows; messages number them from 1 in this order (a CSV "
+                          "header line not counted)")
     cal.add_argument("--out", required=True, help="calibration file to write (.toml or .json)")
     cal.add_argument("--intrinsics", metavar="FX,FY,CX,CY",
                      help="pinhole intrinsics for lens undistortion, px")
@@ -51,6 +58,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="OpenCV distortion coefficients (with --intrinsics)")
     cal.add_argument("--max-residual", type=float, default=5.0,
                      help="refuse the fit if a reference is off by more than this, mm")
+    cal.add_argument("--max-loo", type=float, metavar="MM",
+                     help="refuse the fit if a reference is off by more than this from the "
+                          "map fitted to the others (leave-one-out), mm (default: twice "
+                          "--max-residual)")
+    cal.add_argument("--min-separation", type=float, default=5.0, metavar="MM",
+                     help="refuse two references closer than this in the world, mm "
+                          "(default: 5)")
+    cal.add_argument("--mm-per-px", default="0.01,50", metavar="MIN,MAX",
+                     help="plausible scale anywhere in the image, mm/px (default: 0.01,50)")
+    cal.add_argument("--max-noise-gain", type=float, default=20.0,
+                     help="refuse references so poorly spread that an error at them grows "
+                          "more than this many times somewhere in the image (default: 20)")
     _register_twin(subparsers)
     _register_runlog(subparsers)
     _register_deploy(subparsers)
@@ -348,7 +367,8 @@ def _reference_points(spec: str) -> list[list[float]]:
         rows = [r for r in spec.split(";") if r.strip()]
     points = [parse_floats(r, name="--points", counts=(4,), angle_index=None) for r in rows]
     if len(points) < 4:
-        raise UsageError(f"--points needs at least 4 references, got {len(points)}")
+        raise UsageError(f"--points needs at least 4 references (six or more recommended), "
+                         f"got {len(points)}")
     return points
 
 
@@ -356,7 +376,12 @@ def _calibrate(args: argparse.Namespace) -> CommandResult:
     import cv2
     import numpy as np
 
-    from hardware.calibration import fit_calibration, save_calibration
+    from hardware.calibration import (
+        CalibrationError,
+        CalibrationLimits,
+        fit_calibration_report,
+        save_calibration,
+    )
 
     points = np.array(_reference_points(args.points))
     image = cv2.imread(args.image, cv2.IMREAD_COLOR)
@@ -364,8 +389,12 @@ def _calibrate(args: argparse.Namespace) -> CommandResult:
         raise OSError(f"cannot read image {args.image!r}")
     size = (int(image.shape[1]), int(image.shape[0]))
     px, world = points[:, :2], points[:, 2:]
-    if np.any(px < 0) or np.any(px[:, 0] >= size[0]) or np.any(px[:, 1] >= size[1]):
-        raise ValueError(f"reference pixels lie outside the {size[0]}x{size[1]} image")
+    outside = np.flatnonzero(np.any(px < 0, axis=1) | (px[:, 0] >= size[0])
+                             | (px[:, 1] >= size[1]))
+    if outside.size:
+        raise UsageError(f"--points: reference {outside[0] + 1} at pixel "
+                         f"({px[outside[0], 0]:g}, {px[outside[0], 1]:g}) lies outside the "
+                         f"{size[0]}x{size[1]} image ({outside.size} of {len(px)} do)")
     k = dist = None
     if (args.intrinsics is None) != (args.dist is None):
         raise UsageError("--intrinsics and --dist go together")
@@ -375,22 +404,42 @@ def _calibrate(args: argparse.Namespace) -> CommandResult:
         k = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
         dist = np.array(parse_floats(args.dist, name="--dist", counts=(4, 5, 8),
                                      angle_index=None))
-    if not (math.isfinite(args.max_residual) and args.max_residual > 0):
-        raise UsageError(f"--max-residual must be > 0, got {args.max_residual!r}")
-    cal = fit_calibration(px, world, size, camera_matrix=k, dist_coeffs=dist,
-                          max_residual_mm=args.max_residual)
-    residuals = np.linalg.norm(cal.pixel_to_world(px) - world, axis=-1)
+    for flag, value in (("--max-residual", args.max_residual), ("--max-loo", args.max_loo)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise UsageError(f"{flag} must be > 0, got {value!r}")
+    if not (math.isfinite(args.max_noise_gain) and args.max_noise_gain >= 1):
+        raise UsageError(f"--max-noise-gain must be >= 1, got {args.max_noise_gain!r}")
+    if not (math.isfinite(args.min_separation) and args.min_separation >= 0):
+        raise UsageError(f"--min-separation must be >= 0, got {args.min_separation!r}")
+    low, high = parse_floats(args.mm_per_px, name="--mm-per-px", counts=(2,), angle_index=None)
+    if not 0 < low < high:
+        raise UsageError(f"--mm-per-px needs 0 < MIN < MAX, got {args.mm_per_px!r}")
+    try:
+        limits = CalibrationLimits(min_separation_mm=args.min_separation,
+                                   mm_per_px_range=(low, high), max_loo_mm=args.max_loo,
+                                   max_noise_gain=args.max_noise_gain)
+        report = fit_calibration_report(px, world, size, camera_matrix=k, dist_coeffs=dist,
+                                        max_residual_mm=args.max_residual, limits=limits)
+    except CalibrationError as exc:  # the references are refused: a usage error, exit 2
+        raise UsageError(str(exc)) from None
+    cal = report.calibration
     out = save_calibration(cal, args.out, reference={"image": str(args.image),
                                                      "points_u_v_x_y": points.tolist()})
     result: dict[str, Any] = {
         "file": str(out),
         "image_size": list(size),
-        "references": len(points),
-        "max_residual_mm": float(residuals.max()),
+        **report.to_dict(),
         "mm_per_pixel": cal.mm_per_pixel(),
         "undistortion": k is not None,
     }
+    loo = report.leave_one_out_mm
+    checked = (f", max leave-one-out error {result['max_leave_one_out_mm']:.3g} mm (reference "
+               f"{int(np.nanargmax(loo)) + 1})" if np.isfinite(loo).any() else "")
     text = (f"wrote {out}: {len(points)} references, max residual "
-            f"{result['max_residual_mm']:.3g} mm, {result['mm_per_pixel']:.4g} mm/px at the "
-            f"image centre")
+            f"{result['max_residual_mm']:.3g} mm{checked}, {result['mm_per_pixel']:.4g} mm/px "
+            f"at the image centre, noise gain {report.noise_gain:.3g}")
+    notes = list(report.warnings)
+    if len(points) < 6 and not notes:
+        notes.append("six or more references, spread over the image, are recommended")
+    text += "".join(f"\nwarning: {note}" for note in notes)
     return CommandResult(result, text)
