@@ -260,3 +260,25 @@ def test_done_and_safe_have_zero_velocity() -> None:
     assert u1[done:].tolist() == [0.0, 0.0] and u2[done:].tolist() == [0.0, 0.0]
     assert u1[:done].tolist() == [ctrl.modes[m].u1 for m in ctrl.mode_names]
     assert u2[:done].tolist() == [ctrl.modes[m].u2 for m in ctrl.mode_names]
+
+
+def test_every_limit_is_enforced_at_its_bounds() -> None:
+    from hybrid.controller import LIMITS
+
+    def build(key: str, value: float) -> Any:
+        if key in ("u1", "u2", "frequency_hz"):
+            spec = {"u1": 0.37, "u2": 0.0, "frequency_hz": 30.0, key: value}
+            return ModeSpec("S+", **spec)
+        return paper_controller(**{key: value})
+
+    for key, (lo, hi) in LIMITS.items():
+        closed_low = key in ("u1", "u2", "frequency_hz")  # the others are open at 0 or low
+        inside = [hi, lo if closed_low else math.nextafter(lo, math.inf), 2 * lo if lo > 0 else 0]
+        outside = [math.nextafter(hi, math.inf), math.nextafter(lo, -math.inf)]
+        if not closed_low:
+            outside.append(lo)
+        for value in inside:
+            build(key, value)
+        for value in outside:
+            with pytest.raises(ValueError, match=re.escape(key)):
+                build(key, value)

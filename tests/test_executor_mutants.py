@@ -16,7 +16,7 @@ from hardware.camera import SyntheticSource
 from hardware.executor import Executor, ExecutorConfig
 from hardware.generator import DG822, GeneratorConfig
 from hardware.render import RobotRenderer
-from hardware.twin import TwinScenario, twin_calibration
+from hardware.twin import Faults, TwinScenario, run_twin, twin_calibration
 from hybrid.controller import paper_controller
 from hybrid.geometry import wrap_pi
 
@@ -83,3 +83,36 @@ def test_a_run_that_fails_its_checks_logs_no_frame(tmp_path):
     end = df.iloc[0]
     assert end["mode"] == "END" and end["frame_id"] == -1 and math.isnan(end["t"])
     assert "check_failed" in end["command"] and end["output_on"] == 0
+
+
+def _check_with(generator_freqs=FREQS, expected_hash=None):
+    """A dry run of three frames with these generator frequencies and expected hash."""
+    cal = twin_calibration(SHORT, CTRL.rmin_mm, SMALL)
+    camera = SyntheticSource(RobotRenderer(cal), [[0.0, 0.0, 0.0]] * 3)
+    cfg = ExecutorConfig(goals_mm=((70.0, 0.0),), arm=False, expected_hash=expected_hash)
+    return Executor(CTRL, camera, DG822(GeneratorConfig(generator_freqs)), cal, cfg).run()
+
+
+def test_the_expected_controller_hash_must_match_exactly():
+    assert _check_with(expected_hash=CTRL.content_hash).reason == "camera_stopped"
+    for other in ("sha256:" + "0" * 64, "sha256:" + "f" * 64):
+        res = _check_with(expected_hash=other)
+        assert res.reason == "check_failed" and "controller hash" in res.detail
+        assert res.frames == 0 and res.output_off
+
+
+def test_generator_frequencies_must_be_the_controllers_exactly():
+    assert _check_with(tuple(reversed(FREQS))).reason == "camera_stopped"  # any order
+    for shifted in ([f + 0.5 for f in FREQS], [round(f * (1 + 1e-6), 6) for f in FREQS],
+                    [f * 1.5 for f in FREQS]):
+        res = _check_with(tuple(shifted))
+        assert res.reason == "check_failed" and "frequencies" in res.detail
+        assert res.frames == 0 and res.output_off
+
+
+def test_an_off_that_fails_at_safe_ends_the_run_as_an_instrument_error_with_the_output_off():
+    # Both feet hidden from frame 20: SAFE; its OFF command times out once.
+    run = run_twin(CTRL, SHORT, image_size=SMALL,
+                   faults=Faults(occlude=(20, 30, "both"), off_fails=1))
+    assert run.result.reason == "instrument_error", run.result
+    assert run.result.output_off and not run.output_on_after

@@ -268,3 +268,19 @@ def test_an_idn_of_make_and_model_alone_is_enough_and_the_make_alone_is_not():
     with pytest.raises(GeneratorError, match="not a RIGOL DG822"):
         gen.connect()
     assert res.closed and res.script == [] and not gen.connected
+
+
+def test_a_frequency_of_zero_is_refused():
+    for bad in (0.0, -1.0, 25e6 + 1.0):
+        with pytest.raises(ValueError, match="frequencies_hz"):
+            GeneratorConfig((10.0, bad))
+    assert GeneratorConfig((1e-6, 25e6)).frequencies_hz == (1e-6, 25e6)
+
+
+def test_device_specific_errors_with_a_positive_code_are_reported():
+    script = [*CONNECT, q(":SYST:ERR?", '+5,"Device specific"'),
+              q(":SYST:ERR?", '-113,"Undefined header"'), q(":SYST:ERR?", OK), *SHUTDOWN]
+    gen, res = _driver(script)
+    with gen:
+        assert gen.errors() == ['+5,"Device specific"', '-113,"Undefined header"']
+    assert res.script == []

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
@@ -90,3 +93,63 @@ def test_a_record_that_cannot_be_written_does_not_stop_the_guardian(tmp_path):
     guardian.heartbeat()
     guardian.release()
     assert guardian.process.returncode == 0
+
+
+def _emulator_probe(name):
+    import pyvisa
+
+    return pyvisa.ResourceManager("@py").open_resource(
+        name, read_termination="\n", write_termination="\n", timeout=2000)
+
+
+def test_a_guardian_handed_over_switches_the_output_off_at_the_instrument(tmp_path):
+    from hardware.emulator import running_emulator
+
+    record = tmp_path / "g.log"
+    with running_emulator() as name:
+        guardian = start_guardian(name, record_file=record)  # the default VISA backend
+        probe = _emulator_probe(name)
+        try:
+            probe.write(":OUTP1 ON")
+            assert probe.query(":OUTP1?") == "ON"
+            assert guardian.finish(output_off=False) is True
+            assert guardian.process.returncode == 0
+            assert probe.query(":OUTP1?") == "OFF"  # read by another client
+        finally:
+            probe.write(":OUTP1 OFF")
+            probe.close()
+    text = record.read_text()
+    assert "executor died" in text and ":OUTP1? -> OFF" in text
+
+
+def test_a_guardian_that_cannot_confirm_off_says_so(tmp_path):
+    from hardware.emulator import running_emulator
+
+    record = tmp_path / "g.log"
+    with running_emulator() as name:
+        guardian = start_guardian(name, "@py", record)
+    # the instrument is gone: every attempt to switch it off fails
+    assert guardian.hand_over(timeout_s=60.0) is False
+    assert guardian.process.returncode != 0
+    lines = record.read_text().splitlines()
+    assert any(": attempt 1 of 20: " in line for line in lines)
+    assert lines[-1].endswith("the output could NOT be confirmed OFF")
+
+
+def test_a_refused_guardian_leaves_no_descriptor_open_and_exits_non_zero(tmp_path):
+    before = sorted(os.listdir("/proc/self/fd"))
+    with pytest.raises(GuardianError):
+        start_guardian("TCPIP::127.0.0.1::9::SOCKET", "@py", ready_timeout_s=20)
+    assert sorted(os.listdir("/proc/self/fd")) == before
+    cmd_read, cmd_write = os.pipe()
+    reply_read, reply_write = os.pipe()
+    try:
+        done = subprocess.run([sys.executable, "-m", "hardware.guardian",
+                               "TCPIP::127.0.0.1::9::SOCKET", "@py", str(cmd_read),
+                               str(reply_write)], pass_fds=(cmd_read, reply_write),
+                              timeout=60, check=False)
+        assert done.returncode != 0
+        assert os.read(reply_read, 4096).startswith(b"cannot open the instrument")
+    finally:
+        for fd in (cmd_read, cmd_write, reply_read, reply_write):
+            os.close(fd)

@@ -84,3 +84,18 @@ def test_bad_missions_are_named():
         Mission.of((1.0, 2.0), waypoints=[[math.nan, 0.0]])
     with pytest.raises(ValueError, match="goals"):
         Mission(np.zeros((0, 2)))
+
+
+def test_goal_indices_are_clipped_to_the_first_and_last_goal():
+    m = Mission(np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]))
+    np.testing.assert_array_equal(m.goal_of([-1, 0, 1, 2, 3, 7])[:, 0], [1, 1, 2, 3, 3, 3])
+    np.testing.assert_array_equal(m.is_final([0, 1, 2, 3]), [False, False, True, True])
+
+
+def test_a_single_waypoint_may_be_given_as_a_flat_pair():
+    m = Mission.of((3.0, 0.0), waypoints=(1.0, 2.0))
+    np.testing.assert_array_equal(m.goals, [[1.0, 2.0], [3.0, 0.0]])
+    np.testing.assert_array_equal(Mission.of((3.0, 0.0), waypoints=[1.0, 2.0, 2.0, 2.0]).goals,
+                                  [[1.0, 2.0], [2.0, 2.0], [3.0, 0.0]])
+    with pytest.raises(ValueError, match="waypoints"):
+        Mission.of((3.0, 0.0), waypoints=(1.0, 2.0, 3.0))
