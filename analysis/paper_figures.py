@@ -264,6 +264,11 @@ def _read_logs(paths: list[Path]) -> list[dict[str, Any]]:
     return runs
 
 
+#: The twin scenarios of paper §V that the figures show (the twin also rehearses bench
+#: faults, which are not the paper's).
+PAPER_SCENARIOS = ("quadrants", "maze", "wind")
+
+
 def _twin_logs(folder: Path, controller_file: str | None
                ) -> tuple[dict[str, list[Path]], list[str], str]:
     """Logs of each scenario in ``folder``; runs ``softdubins twin`` for missing ones.
@@ -273,9 +278,10 @@ def _twin_logs(folder: Path, controller_file: str | None
     """
     from hybrid.cli import command_choices
 
-    scenarios = command_choices("twin", "--scenario")
-    if not scenarios:
+    choices = command_choices("twin", "--scenario")
+    if not choices:
         return {}, [], "the 'twin' command is not available (hardware layer not installed)"
+    scenarios = [s for s in PAPER_SCENARIOS if s in choices]
     logs = {s: sorted(folder.glob(f"{s}_*.csv")) for s in scenarios}
     ran = []
     for scenario in (s for s in scenarios if not logs[s]):

@@ -19,6 +19,7 @@ from hybrid.cli import (
     add_command,
     finishing,
     parse_floats,
+    signal_received,
     status,
 )
 from hybrid.robot_cli import add_robot_option, robot_from_args
@@ -92,8 +93,10 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
     )
     twin.add_argument("--scenario", required=True, metavar="NAME",
                       choices=LazyChoices(_scenario_names),
-                      help="a scenario of paper §V: %(choices)s (one goal from four headings, "
-                           "waypoints, wind kicks)")
+                      help="a scenario: %(choices)s (paper §V: one goal from four headings, "
+                           "waypoints, wind gusts; bench faults: a camera that freezes "
+                           "mid-run, frames cropped 60 px, a larger red object beside the "
+                           "path)")
     twin.add_argument("--controller", metavar="FILE",
                       help="controller file (default: the paper's modes and threshold schedule "
                            "with the 'rsminus' guard layout)")
@@ -103,9 +106,9 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _scenario_names() -> list[str]:
-    from hardware.twin import SCENARIOS
+    from hardware.twin import ALL_SCENARIOS
 
-    return list(SCENARIOS)
+    return list(ALL_SCENARIOS)
 
 
 def _register_runlog(subparsers: argparse._SubParsersAction) -> None:
@@ -244,22 +247,27 @@ def _twin_controller(path: str | None) -> Any:
 
 
 def _twin(args: argparse.Namespace) -> CommandResult:
-    from hardware.twin import SCENARIOS, run_scenario
+    from hardware.twin import ALL_SCENARIOS, run_scenario
 
     ctrl = _twin_controller(args.controller)
     robot = robot_from_args(args)
     out = None if args.out is None else Path(args.out)
-    result = run_scenario(ctrl, args.scenario, out_dir=out, seed=args.seed, robot=robot)
-    finishing()
+    def run_ended(run: Any) -> bool:
+        finishing()  # a signal from now on waits for the result (and stops the scenario)
+        return signal_received() is not None
+
+    result = run_scenario(ctrl, args.scenario, out_dir=out, seed=args.seed, robot=robot,
+                          emulated=True, on_run_end=run_ended)
     full = result.to_dict()
     summary = {k: full[k] for k in ("scenario", "reached", "time", "frames",
                                      "max_tracking_error_mm", "robot", "reasons")}
     summary["output_off"] = not full["output_on_after"]
+    summary["reason"] = summary["reasons"][-1]  # what ended the scenario's last run
     if out is not None:
         from hardware.figures import plot_runs, save
         from hardware.runlog import read_log
 
-        scenario = SCENARIOS[args.scenario]
+        scenario = ALL_SCENARIOS[args.scenario]
         r = ctrl.rmin_mm
         logs = [run.result.log_path for run in result.runs if run.result.log_path]
         fig = plot_runs([read_log(p) for p in logs], [(x * r, y * r) for x, y in scenario.goals],

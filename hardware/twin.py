@@ -18,6 +18,7 @@ failures for the safety tests.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -30,9 +31,10 @@ from numpy.typing import NDArray
 
 from hardware.calibration import Calibration, scale_calibration
 from hardware.camera import SyntheticSource
+from hardware.emulator import running_emulator
 from hardware.executor import Executor, ExecutorConfig, RunResult
 from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
-from hardware.guardian import Guardian
+from hardware.guardian import Guardian, start_guardian
 from hardware.render import RenderNoise, RobotRenderer
 from hybrid.controller import Controller
 from hybrid.geometry import check_finite
@@ -40,6 +42,8 @@ from hybrid.plant import Plant
 from hybrid.robot import Disturbance, Kick, Robot, nominal_robot
 
 __all__ = [
+    "ALL_SCENARIOS",
+    "FAULT_SCENARIOS",
     "SCENARIOS",
     "Faults",
     "InstrumentProbe",
@@ -66,6 +70,13 @@ class TwinScenario:
     winds : tuple of Kick
         Wind kicks added to the robot's own disturbance.
     max_run_time_s : float
+    faults : Faults, optional
+        What goes wrong on the bench (camera, instrument, robot) in this rehearsal.
+    distractors : tuple, optional
+        Objects on the floor, ``(x, y, radius, (b, g, r))`` in R_min units.
+    expect : str
+        What a correct executor does: ``"reach"`` the goal, or ``"stop"`` with the
+        output OFF and a reason of its own.
     """
 
     name: str
@@ -73,6 +84,9 @@ class TwinScenario:
     goals: tuple[tuple[float, float], ...]
     winds: tuple[Kick, ...] = ()
     max_run_time_s: float = 150.0
+    faults: Faults | None = None
+    distractors: tuple[tuple[float, float, float, tuple[int, int, int]], ...] = ()
+    expect: str = "reach"
 
     def bounds(self, margin: float = 8.0) -> tuple[float, float, float, float]:
         """Arena ``(xmin, xmax, ymin, ymax)`` around starts and goals, R_min units."""
@@ -148,6 +162,25 @@ class Faults:
     instrument_timeout_on: int | None = None
     instrument_error_on: int | None = None
     off_fails: int = 0
+
+
+#: Bench faults rehearsed on the twin (``softdubins twin --scenario NAME``): a correct
+#: executor stops ``frozen`` and ``cropped`` with the output OFF and a reason of its own,
+#: and pairs the feet in ``distractor`` (a red disc larger than a foot beside the path).
+FAULT_SCENARIOS: dict[str, TwinScenario] = {
+    "frozen": TwinScenario("frozen", starts=((0.0, 0.0, math.pi / 4),), goals=((6.0, 0.0),),
+                           max_run_time_s=60.0, faults=Faults(camera_freeze_frame=45),
+                           expect="stop"),
+    "cropped": TwinScenario("cropped", starts=((0.0, 0.0, math.pi / 4),),
+                            goals=((6.0, 0.0),), max_run_time_s=60.0,
+                            faults=Faults(crop_left_px=60), expect="stop"),
+    "distractor": TwinScenario("distractor", starts=((0.0, 0.0, 0.0),), goals=((6.0, 0.0),),
+                               max_run_time_s=60.0,
+                               distractors=((2.0, 0.9, 0.45, (40, 40, 210)),)),
+}
+
+#: Every scenario ``softdubins twin`` knows: the paper's, then the bench faults.
+ALL_SCENARIOS: dict[str, TwinScenario] = {**SCENARIOS, **FAULT_SCENARIOS}
 
 
 class _FaultySource(SyntheticSource):
@@ -236,18 +269,34 @@ class FaultyManager:
                               self._shared)
 
 
-class InstrumentProbe:
-    """A second session on the simulated DG822: what is really set on it."""
+def instrument_backend(instrument: str | None) -> tuple[str, str]:
+    """``(resource_name, pyvisa backend)`` of the twin's instrument.
 
-    def __init__(self, resource_name: str = SIM_RESOURCE) -> None:
-        self.resource_name = resource_name
+    ``None`` is the in-process simulated DG822 (pyvisa-sim: fast, one process only);
+    anything else is the resource of a running :mod:`hardware.emulator`, which every
+    process that connects shares (pyvisa-py's ``@py`` backend).
+    """
+    return (SIM_RESOURCE, sim_backend()) if instrument is None else (instrument, "@py")
+
+
+class InstrumentProbe:
+    """A second session on the twin's DG822: what is really set on it.
+
+    Parameters
+    ----------
+    instrument : str, optional
+        Resource of a running emulator; the in-process simulated DG822 by default.
+    """
+
+    def __init__(self, instrument: str | None = None) -> None:
+        self.resource_name, self.backend = instrument_backend(instrument)
         self._res: Any = None
         self._dirty = False
 
     def __enter__(self) -> InstrumentProbe:
         import pyvisa
 
-        self._res = pyvisa.ResourceManager(sim_backend()).open_resource(
+        self._res = pyvisa.ResourceManager(self.backend).open_resource(
             self.resource_name, read_termination="\n", write_termination="\n")
         return self
 
@@ -262,7 +311,7 @@ class InstrumentProbe:
             self._dirty = False
             self._res.read()
         try:
-            on = self._res.query(":OUTP1?").strip().upper() == "ON"
+            on = self._res.query(":OUTP1?").strip().upper() in ("ON", "1")
             hz = float(self._res.query(":SOUR1:FREQ?"))
         except BaseException:
             self._dirty = True
@@ -361,7 +410,7 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
              lost_timeout_s: float = 1.0, frame_timeout_s: float = 2.0,
              image_size: tuple[int, int] = (960, 720),
              on_frame: Callable[[dict[str, Any]], None] | None = None,
-             guardian: Guardian | None = None) -> TwinRun:
+             guardian: Guardian | None = None, instrument: str | None = None) -> TwinRun:
     """Run the unchanged executor on the twin from one start pose of a scenario.
 
     Parameters
@@ -388,8 +437,11 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
         Also called with every logged row.
     guardian : Guardian, optional
         Passed to the executor (heartbeat every frame).
+    instrument : str, optional
+        Resource of a running :mod:`hardware.emulator` to drive (shared with other
+        processes: a guardian, a test); the in-process simulated DG822 by default.
     """
-    faults = faults or Faults()
+    faults = faults or scenario.faults or Faults()
     r = controller.rmin_mm
     cal = twin_calibration(scenario, r, image_size)
     rng = np.random.default_rng(seed)
@@ -399,17 +451,21 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
                             dt)
     to_robot = np.array([r / model.rmin_mm, r / model.rmin_mm, 1.0])
     plant = Plant(model, start * to_robot, dt, seed=seed)
-    renderer = RobotRenderer(cal, noise=render_noise or RenderNoise())
+    renderer = RobotRenderer(cal, noise=render_noise or RenderNoise(),
+                             distractors=[(x * r, y * r, radius * r, bgr)
+                                          for x, y, radius, bgr in scenario.distractors])
     freqs = tuple(controller.modes[m].frequency_hz for m in controller.mode_names)
+    resource_name, backend = instrument_backend(instrument)
     manager: FaultyManager | None = None
     if (faults.instrument_timeout_on is not None or faults.instrument_error_on is not None
             or faults.off_fails):
         import pyvisa
 
-        manager = FaultyManager(pyvisa.ResourceManager(sim_backend()), faults)
-    generator = DG822(GeneratorConfig(freqs), resource_manager=manager)
+        manager = FaultyManager(pyvisa.ResourceManager(backend), faults)
+    generator = DG822(GeneratorConfig(freqs), resource_name, resource_manager=manager,
+                      backend=backend)
     errors: list[float] = []
-    with InstrumentProbe() as probe:
+    with InstrumentProbe(instrument) as probe:
         def pose_at(t: float, k: int) -> NDArray[np.float64] | None:
             if faults.camera_stop_frame is not None and k >= faults.camera_stop_frame:
                 return None
@@ -456,31 +512,52 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
 
 
 def run_scenario(controller: Controller, name: str, *, out_dir: str | Path | None = None,
-                 seed: int = 0, **kwargs: Any) -> ScenarioResult:
+                 seed: int = 0, emulated: bool = False,
+                 on_run_end: Callable[[TwinRun], bool] | None = None,
+                 **kwargs: Any) -> ScenarioResult:
     """Run every start pose of a named scenario (stops early on a signal).
 
     Parameters
     ----------
     controller : Controller
     name : str
-        A key of :data:`SCENARIOS`.
+        A key of :data:`ALL_SCENARIOS`.
     out_dir : str or Path, optional
-        Where the per-run CSV logs go (``<name>_<k>.csv``).
+        Where the per-run CSV logs go (``<name>_<k>.csv``, and the guardian's record
+        ``<name>_<k>.guardian.log``).
     seed : int
         Base seed; run k uses ``seed + k``.
+    emulated : bool, optional
+        Rehearse the bench as deployed: the DG822 is an :mod:`hardware.emulator`
+        process, and each run is watched by a guardian process, as ``deploy --arm``.
+    on_run_end : callable, optional
+        ``on_run_end(run)`` as soon as a run has ended, before its guardian is
+        dismissed; a true return value starts no further run.
     **kwargs
         Passed to :func:`run_twin`.
     """
-    if name not in SCENARIOS:
-        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
-    scenario = SCENARIOS[name]
+    if name not in ALL_SCENARIOS:
+        raise ValueError(f"scenario must be one of {sorted(ALL_SCENARIOS)}, got {name!r}")
+    scenario = ALL_SCENARIOS[name]
     robot = kwargs.get("robot") or twin_robot(controller)
     kwargs["robot"] = robot
     runs = []
-    for k in range(len(scenario.starts)):
-        path = None if out_dir is None else Path(out_dir) / f"{name}_{k}.csv"
-        run = run_twin(controller, scenario, k, seed=seed + k, log_path=path, **kwargs)
-        runs.append(run)
-        if run.result.reason in ("SIGINT", "SIGTERM"):
-            break
+    with contextlib.ExitStack() as stack:
+        if emulated:
+            kwargs["instrument"] = stack.enter_context(running_emulator())
+        for k in range(len(scenario.starts)):
+            path = None if out_dir is None else Path(out_dir) / f"{name}_{k}.csv"
+            guardian = None
+            if emulated:
+                guardian = start_guardian(kwargs["instrument"], "@py",
+                                          None if path is None else
+                                          path.with_suffix(".guardian.log"))
+            run = run_twin(controller, scenario, k, seed=seed + k, log_path=path,
+                           guardian=guardian, **kwargs)
+            stop = on_run_end is not None and on_run_end(run)
+            if guardian is not None:
+                guardian.finish(run.result.output_off)
+            runs.append(run)
+            if stop or run.result.reason in ("SIGINT", "SIGTERM"):
+                break
     return ScenarioResult(name, tuple(runs), robot.record())

@@ -54,6 +54,7 @@ __all__ = [
     "parse_floats",
     "register",
     "run_command",
+    "signal_received",
     "status",
 ]
 
@@ -206,12 +207,20 @@ class Interrupted(KeyboardInterrupt):
 
 
 _finishing = threading.Event()
+_received: list[str] = []
 
 
 def finishing() -> None:
     """Say that the command's run has ended: until its result is printed, SIGINT and
-    SIGTERM are logged and ignored (only for commands with ``runs_hardware``)."""
+    SIGTERM are logged and recorded, not acted on (only for commands with
+    ``runs_hardware``; see :func:`signal_received`)."""
     _finishing.set()
+
+
+def signal_received() -> str | None:
+    """The first SIGINT or SIGTERM recorded since :func:`finishing` (None: none), so that
+    a command running several runs starts no other after it."""
+    return _received[0] if _received else None
 
 
 @contextlib.contextmanager
@@ -223,6 +232,7 @@ def _signal_policy(enabled: bool) -> Iterator[None]:
     def handler(signum: int, frame: Any) -> None:
         del frame
         if _finishing.is_set():
+            _received.append(signal.Signals(signum).name)
             logging.getLogger(__name__).warning(
                 "%s after the run ended: ignored until the result is printed",
                 signal.Signals(signum).name)
@@ -230,6 +240,7 @@ def _signal_policy(enabled: bool) -> Iterator[None]:
         raise Interrupted(signum)
 
     _finishing.clear()
+    _received.clear()
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
@@ -237,6 +248,7 @@ def _signal_policy(enabled: bool) -> Iterator[None]:
         for s, h in previous.items():
             signal.signal(s, h)
         _finishing.clear()
+        _received.clear()
 
 
 def status(message: str, *, end: str = "\n") -> None:
