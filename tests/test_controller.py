@@ -282,3 +282,10 @@ def test_every_limit_is_enforced_at_its_bounds() -> None:
         for value in outside:
             with pytest.raises(ValueError, match=re.escape(key)):
                 build(key, value)
+
+
+def test_evidence_may_have_an_empty_source_and_note(tmp_path: Path) -> None:
+    entry = {"metric": "reach_rate", "value": 0.9, "source": "", "note": ""}
+    ctrl = paper_controller(evidence=(entry,))
+    assert ctrl.evidence[0]["source"] == "" and ctrl.evidence[0]["note"] == ""
+    assert load_controller(save_controller(ctrl, tmp_path / "c.toml")).evidence == ctrl.evidence

@@ -116,3 +116,9 @@ def test_an_off_that_fails_at_safe_ends_the_run_as_an_instrument_error_with_the_
                    faults=Faults(occlude=(20, 30, "both"), off_fails=1))
     assert run.result.reason == "instrument_error", run.result
     assert run.result.output_off and not run.output_on_after
+
+
+def test_goals_other_than_xy_pairs_are_refused_naming_them():
+    for bad in (((1.0, 2.0, 3.0),), ((1.0,),), ()):
+        with pytest.raises(ValueError, match="goals_mm"):
+            ExecutorConfig(goals_mm=bad)

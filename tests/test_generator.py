@@ -284,3 +284,47 @@ def test_device_specific_errors_with_a_positive_code_are_reported():
     with gen:
         assert gen.errors() == ['+5,"Device specific"', '-113,"Undefined header"']
     assert res.script == []
+
+
+def test_the_default_drive_is_2_vpp_without_offset_within_5_v():
+    assert GeneratorConfig((10.0,)).to_dict() == {
+        "frequencies_hz": [10.0], "amplitude_vpp": 2.0, "offset_v": 0.0, "limit_v": 5.0,
+        "timeout_s": 2.0}
+
+
+def test_an_instrument_of_another_make_is_refused_and_counts_as_never_driven():
+    for make in ("Agilent Technologies", "Siglent Technologies"):
+        gen, res = _driver([q("*IDN?", f"{make},DG822,X,1")])
+        with pytest.raises(GeneratorError, match="not a RIGOL DG822"):
+            gen.connect()
+        assert res.closed and res.script == [] and not gen.connected
+        assert gen.confirmed_off  # nothing was sent to it, so nothing was driven
+
+
+def test_emergency_off_does_not_claim_off_while_the_port_stays_busy():
+    import threading
+
+    gen, res = _driver([*CONNECT, q(":OUTP1?", "ON"), *SHUTDOWN])
+    gen.connect()
+    entered, release = threading.Event(), threading.Event()
+    scripted = res.query
+
+    def hung(message):
+        entered.set()
+        release.wait(10.0)
+        return scripted(message)
+
+    res.query = hung
+    busy = threading.Thread(target=gen.output_enabled)
+    busy.start()
+    try:
+        assert entered.wait(5.0)
+        assert gen.emergency_off() is False  # the port is held: the state is unknown
+    finally:
+        release.set()
+        busy.join(10.0)
+        res.query = scripted
+    with pytest.raises(GeneratorError, match="not set up"):
+        gen.enable_output()
+    gen.shutdown()
+    assert gen.confirmed_off and res.script == []

@@ -153,3 +153,12 @@ def test_a_refused_guardian_leaves_no_descriptor_open_and_exits_non_zero(tmp_pat
     finally:
         for fd in (cmd_read, cmd_write, reply_read, reply_write):
             os.close(fd)
+
+
+def test_a_run_that_confirmed_off_releases_its_guardian(tmp_path):
+    record = tmp_path / "g.log"
+    guardian = start_guardian(SIM_RESOURCE, sim_backend(), record)
+    guardian.heartbeat()
+    assert guardian.finish(output_off=True) is True
+    assert guardian.process.returncode == 0
+    assert record.read_text().splitlines()[-1].endswith("released")

@@ -99,3 +99,29 @@ def test_a_single_waypoint_may_be_given_as_a_flat_pair():
                                   [[1.0, 2.0], [2.0, 2.0], [3.0, 0.0]])
     with pytest.raises(ValueError, match="waypoints"):
         Mission.of((3.0, 0.0), waypoints=(1.0, 2.0, 3.0))
+
+
+def test_no_hysteresis_carries_over_to_the_next_goal():
+    ctrl = paper_controller(layout="rsminus", hysteresis=0.6)
+    waypoint, goal = np.array([0.1, 0.0]), np.array([5.0, 0.0])
+    # a heading where keeping mode 0 (hysteresis) and choosing afresh differ
+    for th in np.linspace(-math.pi, math.pi, 721):
+        pose = np.array([[0.0, 0.0, th]])
+        obs = ctrl.observe(pose, goal, np.array([5.0]))
+        fresh = int(ctrl.automaton.decide(obs, np.array([-1]))[0][0])
+        if fresh != int(ctrl.automaton.decide(obs, np.array([0]))[0][0]):
+            break
+    else:
+        pytest.fail("no heading where the hysteresis of mode 0 matters")
+    mission = Mission(np.array([waypoint, goal]))
+    state = LoopState.start(mission, pose)
+    state.previous[:] = 0  # it drove mode 0 to the waypoint
+    decision = control_step(ctrl, mission, state, pose)
+    assert state.index[0] == 1 and state.s0[0] == pytest.approx(5.0)
+    assert int(decision.code[0]) == fresh
+
+
+def test_goals_must_be_a_table_of_pairs():
+    for bad in (np.array([1.0, 2.0]), np.zeros((2, 3)), np.zeros((1, 2, 2))):
+        with pytest.raises(ValueError, match="goals"):
+            Mission(bad)
