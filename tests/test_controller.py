@@ -262,16 +262,19 @@ def test_done_and_safe_have_zero_velocity() -> None:
     assert u2[:done].tolist() == [ctrl.modes[m].u2 for m in ctrl.mode_names]
 
 
-def test_every_limit_is_enforced_at_its_bounds() -> None:
-    from hybrid.controller import LIMITS
+#: The limits a controller's fields are checked against (as in hybrid.controller.LIMITS).
+BOUNDS = {"u1": (-10.0, 10.0), "u2": (-10.0, 10.0), "frequency_hz": (1e-3, 1e5),
+          "sample_time": (1e-4, 10.0), "goal_radius": (1e-6, 100.0), "rmin_mm": (1e-3, 1e5)}
 
+
+def test_every_limit_is_enforced_at_its_bounds() -> None:
     def build(key: str, value: float) -> Any:
         if key in ("u1", "u2", "frequency_hz"):
             spec = {"u1": 0.37, "u2": 0.0, "frequency_hz": 30.0, key: value}
             return ModeSpec("S+", **spec)
         return paper_controller(**{key: value})
 
-    for key, (lo, hi) in LIMITS.items():
+    for key, (lo, hi) in BOUNDS.items():
         closed_low = key in ("u1", "u2", "frequency_hz")  # the others are open at 0 or low
         inside = [hi, lo if closed_low else math.nextafter(lo, math.inf), 2 * lo if lo > 0 else 0]
         outside = [math.nextafter(hi, math.inf), math.nextafter(lo, -math.inf)]
