@@ -74,6 +74,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _register_twin(subparsers)
     _register_runlog(subparsers)
     _register_deploy(subparsers)
+    _register_bench(subparsers)
     _register_demo(subparsers)
 
 
@@ -185,19 +186,26 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
         "deploy",
         "run a controller on the real bench (a dry run unless --arm)",
         """
-        softdubins deploy --controller tuned.toml --camera 0 --calibration cal.toml \
-            --generator USB0::0x1AB1::0x0643::DG8A123456789::INSTR --goal 300,150
-        softdubins deploy --controller tuned.toml --camera genicam:/opt/mvs.cti \
-            --calibration cal.toml --generator USB0::...::INSTR --goal 100,0;300,150 --arm
+        softdubins deploy --bench bench.toml --controller tuned.toml --camera 0 \
+            --calibration cal.toml --goal 300,150
+        softdubins deploy --bench bench.toml --controller tuned.toml \
+            --camera genicam:/opt/mvs.cti --calibration cal.toml --goal 100,0;300,150 --arm
+        softdubins deploy --controller tuned.toml --camera frames --calibration cal.toml \
+            --generator sim --goal 100,0 --max-time 30
         """,
         _deploy,
         runs_hardware=True,
     )
+    dep.add_argument("--bench", default="bench.toml", metavar="FILE",
+                     help="bench file from 'softdubins bench': generator, drive signal, "
+                          "tracker and executor settings (default: bench.toml); the options "
+                          "below that it also holds override it only when given")
     dep.add_argument("--controller", required=True, metavar="FILE", help="controller file")
     dep.add_argument("--camera", required=True, metavar="SOURCE",
                      help="device index, video file, image folder, URL or genicam:FILE.cti")
-    dep.add_argument("--generator", required=True, metavar="RESOURCE",
-                     help="VISA resource of the DG822 ('sim' for the simulated instrument)")
+    dep.add_argument("--generator", metavar="RESOURCE",
+                     help="VISA resource of the DG822 ('sim' for the simulated instrument); "
+                          "default: the bench file's")
     dep.add_argument("--calibration", default="calibration.toml", metavar="FILE",
                      help="calibration file from 'softdubins calibrate' (default: "
                           "calibration.toml)")
@@ -205,18 +213,75 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
                      help="waypoints then the destination, world mm")
     dep.add_argument("--arm", action="store_true",
                      help="drive the output (without it: a dry run, output never enabled)")
-    dep.add_argument("--amplitude", type=float, default=2.0, help="sine amplitude, Vpp")
-    dep.add_argument("--offset", type=float, default=0.0, help="DC offset, V")
-    dep.add_argument("--limit", type=float, default=5.0, help="generator voltage limit, V")
-    dep.add_argument("--backend", default="", help="pyvisa backend (default: system VISA)")
+    dep.add_argument("--amplitude", type=float, help="sine amplitude, Vpp (default: the "
+                                                     "bench file's)")
+    dep.add_argument("--offset", type=float, help="DC offset, V (default: the bench file's)")
+    dep.add_argument("--limit", type=float,
+                     help="generator voltage limit, V (default: the bench file's)")
+    dep.add_argument("--backend", help="pyvisa backend, '' for the system VISA (default: the "
+                                       "bench file's)")
     dep.add_argument("--expected-hash", help="refuse a controller with another content hash")
-    dep.add_argument("--max-time", type=float, default=300.0, help="maximum run time, s")
-    dep.add_argument("--lost-timeout", type=float, default=1.0,
-                     help="end the run when tracking is lost this long, s")
+    dep.add_argument("--max-time", type=float,
+                     help="maximum run time, s (default: the bench file's)")
+    dep.add_argument("--lost-timeout", type=float,
+                     help="end the run when tracking is lost this long, s (default: the "
+                          "bench file's)")
     dep.add_argument("--log", metavar="FILE", help="CSV log (default: deploy-<time>.csv)")
     dep.add_argument("--no-guardian", action="store_true",
                      help="do not start the process that turns the output off if this one "
                           "is killed (kill -9)")
+
+
+def _register_bench(subparsers: argparse._SubParsersAction) -> None:
+    bench = add_command(
+        subparsers,
+        "bench",
+        "write a bench file (generator, drive signal, tracker and executor settings) for "
+        "'softdubins deploy'",
+        """
+        softdubins bench --out bench.toml
+        softdubins bench --out bench.toml --generator USB0::0x1AB1::0x0643::DG8A123456789::INSTR
+        softdubins bench --from bench.toml --out bench.toml --json
+        """,
+        _bench,
+    )
+    bench.add_argument("--out", default="bench.toml", metavar="FILE",
+                       help="bench file to write (default: bench.toml); an existing file is "
+                            "kept unless --force or it is the --from file")
+    bench.add_argument("--generator", metavar="RESOURCE",
+                       help="VISA resource of the DG822 (default: 'sim', the simulated one, "
+                            "or the --from file's)")
+    bench.add_argument("--from", dest="source", metavar="FILE",
+                       help="start from this bench file, edited by hand: every key is checked "
+                            "and the content hash recomputed (the stored one is ignored)")
+    bench.add_argument("--force", action="store_true", help="overwrite an existing --out file")
+
+
+def _bench(args: argparse.Namespace) -> CommandResult:
+    from hardware.bench import Bench, bench_from_dict, save_bench
+    from hybrid.checks import read_record
+
+    out = Path(args.out)
+    same = args.source is not None and out.resolve() == Path(args.source).resolve()
+    if out.exists() and not (args.force or same):
+        raise UsageError(f"--out {str(out)!r} exists (pass --force to overwrite it)")
+    bench = Bench()
+    if args.source is not None:
+        data = read_record(args.source)
+        try:
+            bench = bench_from_dict(data, verify_hash=False)
+        except ValueError as exc:
+            raise ValueError(f"bench file {args.source!r}: {exc}") from None
+    if args.generator is not None:
+        try:
+            bench = bench.replace(resource=args.generator)
+        except ValueError as exc:
+            raise UsageError(f"--generator: {exc}") from None
+    save_bench(bench, out)
+    data = {"file": str(out), "content_hash": bench.content_hash, **bench.content()}
+    return CommandResult(data, f"wrote {out}: generator {bench.resource}, amplitude "
+                               f"{bench.amplitude_vpp:g} Vpp, limit {bench.limit_v:g} V; "
+                               f"{bench.content_hash}")
 
 
 #: Exit codes of runs ended by a signal (128 + signal number).
@@ -317,8 +382,10 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
     from hardware.calibration import load_calibration
     from hardware.camera import open_source
     from hardware.executor import Executor, ExecutorConfig, load_checked_controller
-    from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
+    from hardware.generator import DG822, SIM_RESOURCE, sim_backend
+    from hardware.tracker import Tracker
 
+    bench, overridden = _deploy_bench(args)
     ctrl = load_checked_controller(args.controller, args.expected_hash)
     goals = [parse_floats(g, name="--goal", counts=(2,), angle_index=None)
              for g in args.goal.split(";") if g.strip()]
@@ -330,36 +397,72 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
                          "'softdubins calibrate')")
     calibration = load_calibration(cal_path)
     freqs = tuple(ctrl.modes[m].frequency_hz for m in ctrl.mode_names)
-    gen_config = GeneratorConfig(freqs, amplitude_vpp=args.amplitude, offset_v=args.offset,
-                                 limit_v=args.limit)
-    if args.generator == "sim":
-        generator = DG822(gen_config, SIM_RESOURCE, backend=sim_backend())
-    else:
-        generator = DG822(gen_config, args.generator, backend=args.backend)
+    gen_config = bench.generator_config(freqs)
+    backend = sim_backend() if bench.simulated else bench.backend
+    generator = DG822(gen_config, SIM_RESOURCE if bench.simulated else bench.resource,
+                      backend=backend)
     log_path = Path(args.log or f"deploy-{time.strftime('%Y%m%d-%H%M%S')}.csv")
     config = ExecutorConfig(goals_mm=tuple((g[0], g[1]) for g in goals), arm=args.arm,
-                            max_run_time_s=args.max_time, lost_timeout_s=args.lost_timeout,
-                            expected_hash=args.expected_hash)
+                            expected_hash=args.expected_hash, **bench.executor_settings())
     executor = Executor(ctrl, open_source(args.camera), generator, calibration, config,
+                        tracker=Tracker(calibration, bench.tracker_config()),
                         log_path=log_path)
     guardian = None
     if args.arm and not args.no_guardian:
         from hardware.guardian import start_guardian
 
-        guardian = start_guardian(generator.resource_name,
-                                  sim_backend() if args.generator == "sim" else args.backend)
+        guardian = start_guardian(generator.resource_name, backend)
     try:
         result = executor.run().to_dict()
         finishing()
     finally:
         if guardian is not None and generator.confirmed_off:
             guardian.release()  # else it acts when this process exits
+    result["bench"] = {"path": args.bench, "content_hash": bench.content_hash,
+                       "overridden": overridden}
     text = (f"{'ARMED' if args.arm else 'dry run'}: {result['reason']}"
             f"{' (' + result['detail'] + ')' if result['detail'] else ''}; "
             f"{result['frames']} frames, {result['time_s']:.1f} s, reached "
             f"{result['reached']}, output {'OFF' if result['output_off'] else 'NOT CONFIRMED OFF'}"
             f"; log {result['log_path']}")
     return run_exit(result, text, [result["reason"]], result["reached"], result["output_off"])
+
+
+#: deploy options that override a bench file setting, (option, attribute, bench field), in
+#: groups checked together (amplitude, offset and limit depend on one another).
+_BENCH_FLAGS = ((("--generator", "generator", "resource"), ("--backend", "backend", "backend")),
+                (("--amplitude", "amplitude", "amplitude_vpp"), ("--offset", "offset", "offset_v"),
+                 ("--limit", "limit", "limit_v")),
+                (("--max-time", "max_time", "max_run_time_s"),
+                 ("--lost-timeout", "lost_timeout", "lost_timeout_s")))
+_EXECUTOR_FLAGS = ("max_run_time_s", "lost_timeout_s")
+
+
+def _deploy_bench(args: argparse.Namespace) -> tuple[Any, list[str]]:
+    """The bench file of ``--bench`` with the options given on the command line applied
+    (they override the file); also the names of the overridden settings."""
+    from hardware.bench import load_bench
+
+    path = Path(args.bench)
+    if not path.is_file():
+        raise UsageError(f"bench file {str(path)!r} not found (make one with 'softdubins bench "
+                         f"--out {path}', then check its generator and amplitude)")
+    bench = load_bench(path)
+    overridden = []
+    for group in _BENCH_FLAGS:
+        given = [(flag, key, getattr(args, attr)) for flag, attr, key in group
+                 if getattr(args, attr) is not None]
+        if not given:
+            continue
+        changes: dict[str, Any] = {k: v for _, k, v in given if k not in _EXECUTOR_FLAGS}
+        executor = {k: v for _, k, v in given if k in _EXECUTOR_FLAGS}
+        try:
+            bench = bench.replace(**changes, executor=executor)
+        except ValueError as exc:
+            flags = " ".join(f"{flag} {value}" for flag, _, value in given)
+            raise UsageError(f"{flags}: {exc}") from None
+        overridden += [k for _, k, _ in given]
+    return bench, overridden
 
 
 def _reference_points(spec: str) -> list[list[float]]:

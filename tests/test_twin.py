@@ -68,6 +68,7 @@ def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
     import cv2
     import numpy as np
 
+    from hardware.bench import Bench, save_bench
     from hardware.calibration import save_calibration, scale_calibration
     from hardware.render import RobotRenderer
 
@@ -79,9 +80,10 @@ def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
     for k in range(6):
         cv2.imwrite(str(frames / f"f{k:02d}.png"), renderer.render([60.0 + k, 60.0, 0.2], k))
     ctrl = save_controller(CTRL, tmp_path / "c.toml")
-    code = main(["deploy", "--controller", str(ctrl), "--camera", str(frames), "--generator",
-                 "sim", "--calibration", str(tmp_path / "cal.toml"), "--goal", "150,60",
-                 "--log", str(tmp_path / "d.csv"), "--json"])
+    bench = ["--bench", str(save_bench(Bench(), tmp_path / "bench.toml"))]
+    code = main(["deploy", *bench, "--controller", str(ctrl), "--camera", str(frames),
+                 "--generator", "sim", "--calibration", str(tmp_path / "cal.toml"), "--goal",
+                 "150,60", "--log", str(tmp_path / "d.csv"), "--json"])
     reply = json.loads(capsys.readouterr().out)
     assert code == 1 and reply["reason"] == "camera_stopped" and not reply["armed"]
     df = pd.read_csv(tmp_path / "d.csv").iloc[:-1]  # the last row is the end of the run
@@ -89,7 +91,8 @@ def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
     assert np.allclose(df["raw_x_mm"], 60.0 + np.arange(6), atol=0.3)
     bad = tmp_path / "bad.toml"
     bad.write_text(Path(ctrl).read_text().replace("rmin_mm = 30.0", "rmin_mm = 31.0"))
-    assert main(["deploy", "--controller", str(bad), "--camera", str(frames), "--generator",
+    assert main(["deploy", *bench, "--controller", str(bad), "--camera", str(frames),
+                 "--generator",
                  "sim", "--calibration", str(tmp_path / "cal.toml"), "--goal", "1,1"]) == 1
 
 
