@@ -139,11 +139,11 @@ def write_record(data: Mapping[str, Any], path: str | Path) -> Path:
 
 
 def read_record(path: str | Path) -> dict[str, Any]:
-    """Read a TOML record; ValueError naming the file if it is not valid TOML."""
+    """Read a TOML record; ValueError naming the file if it is not valid (UTF-8) TOML."""
     with Path(path).open("rb") as fh:
         try:
             return tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"{path}: not valid TOML: {exc}") from None
 
 

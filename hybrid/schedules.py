@@ -166,7 +166,7 @@ def schedule_from_dict(data: Mapping[str, Any]) -> Schedule:
     """Build a schedule from :meth:`to_dict` output; raises naming the bad field."""
     kind = data.get("kind")
     fields = {"power": ("far", "near", "knee", "exponent"), "knots": ("ratios", "values")}
-    if kind not in fields:
+    if not isinstance(kind, str) or kind not in fields:
         raise ValueError(f"schedule.kind must be one of {sorted(fields)}, got {kind!r}")
     extra = set(data) - set(fields[kind]) - {"kind"}
     if extra:
