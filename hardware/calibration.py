@@ -30,7 +30,7 @@ import json
 import logging
 import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -76,6 +76,27 @@ def _matrix(name: str, value: ArrayLike, shape: tuple[int, ...]) -> _FloatArray:
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
     return arr
+
+
+def _numbers(name: str, value: Any) -> _FloatArray:
+    """A file's nested list of numbers as a float array (not strings, not booleans, not
+    ragged), or a ValueError naming ``name``."""
+    def leaves(v: Any) -> Iterator[Any]:
+        if isinstance(v, list | tuple):
+            for item in v:
+                yield from leaves(item)
+        else:
+            yield v
+
+    for leaf in leaves(value):
+        if isinstance(leaf, bool) or not isinstance(leaf, int | float):
+            raise ValueError(f"{name} must hold numbers only, got {leaf!r}")
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except ValueError:
+        raise ValueError(f"{name} must be a regular array of numbers (rows of equal "
+                         f"length), got {value!r}") from None
+    return check_finite(name, arr)
 
 
 def _points(name: str, value: ArrayLike) -> _FloatArray:
@@ -132,7 +153,8 @@ class Calibration:
 
     def __post_init__(self) -> None:
         h = _matrix("homography", self.homography, (3, 3))
-        if abs(np.linalg.det(h)) < 1e-12 * max(1.0, float(np.abs(h).max()) ** 3):
+        scale = float(np.abs(h).max())
+        if scale == 0.0 or abs(np.linalg.det(h / scale)) < 1e-12:  # scaled: no overflow
             raise ValueError("homography must be invertible")
         object.__setattr__(self, "homography", h / h[2, 2] if h[2, 2] != 0 else h)
         size = tuple(self.image_size)
@@ -266,12 +288,19 @@ class Calibration:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Calibration:
-        """Build and validate a calibration from :meth:`to_dict` output."""
+        """Build and validate a calibration from :meth:`to_dict` output.
+
+        Raises
+        ------
+        ValueError
+            Anything that is not a calibration of this format, naming the key.
+        """
         if not isinstance(data, Mapping):
-            raise TypeError(f"calibration data must be a mapping, got {type(data).__name__}")
+            raise ValueError(f"calibration data must be a table, got {type(data).__name__}")
         if data.get("kind") != "softdubins-calibration":
             raise ValueError(f"not a calibration file (kind={data.get('kind')!r})")
-        if data.get("format_version") != FORMAT_VERSION:
+        if type(data.get("format_version")) is not int \
+                or data.get("format_version") != FORMAT_VERSION:
             version = data.get("format_version")
             raise ValueError(f"unsupported calibration format_version {version!r}")
         check_table("calibration", data, ("format_version", "kind", "image_size", "homography",
@@ -282,10 +311,10 @@ class Calibration:
                 isinstance(s, int) and not isinstance(s, bool) for s in size):
             raise ValueError(f"image_size must be two integers, got {size!r}")
         def optional(key: str) -> _FloatArray | None:
-            return None if key not in data else check_finite(key, data[key])
+            return None if key not in data else _numbers(key, data[key])
 
         return cls(
-            homography=check_finite("homography", data["homography"]),
+            homography=_numbers("homography", data["homography"]),
             image_size=(int(size[0]), int(size[1])),
             camera_matrix=optional("camera_matrix"),
             dist_coeffs=optional("dist_coeffs"),
@@ -1006,10 +1035,16 @@ def _suffix(path: Path) -> str:
 def load_calibration(path: str | Path) -> Calibration:
     """Read and validate a calibration file written by :func:`save_calibration`."""
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"calibration file {str(path)!r} is not UTF-8 text: {exc}") from None
     suffix = _suffix(path)
     try:
         data = json.loads(text) if suffix == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"calibration file {str(path)!r} is malformed: {exc}") from None
-    return Calibration.from_dict(data)
+    try:
+        return Calibration.from_dict(data)
+    except ValueError as exc:
+        raise ValueError(f"calibration file {str(path)!r}: {exc}") from None

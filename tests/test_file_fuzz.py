@@ -214,31 +214,13 @@ def test_the_original_files_load(kind, tmp_path):
     assert _check(kind, _original(kind), tmp_path) == "loaded"
 
 
-#: Faults of hardware/calibration.py that the fuzz test finds (its owner fixes them; they
-#: are pinned in test_known_calibration_faults): the wrong exception type for a bad value.
-KNOWN_CALIBRATION_FAULTS = (
-    (TypeError, "must be a real number or array of them"),  # non-numeric or ragged matrix
-    (TypeError, "calibration data must be a mapping"),  # a JSON file that is not an object
-    (OverflowError, "Numerical result out of range"),  # a huge homography entry
-)
-
-
-def _known_calibration_fault(kind: str, exc: BaseException) -> bool:
-    return kind.startswith("calibration") and any(
-        type(exc) is cls and text in str(exc) for cls, text in KNOWN_CALIBRATION_FAULTS)
-
-
 @pytest.mark.parametrize("kind", sorted(KINDS))
 @FUZZ
 @given(data=st.data())
 def test_a_mutated_file_loads_or_is_refused_with_one_line(kind, tmp_path, data):
     text = _original(kind)
     mutated = data.draw(_mutations(text, Path(KINDS[kind][0]).suffix), label="file")
-    try:
-        _check(kind, mutated, tmp_path)
-    except (TypeError, OverflowError) as exc:
-        if not _known_calibration_fault(kind, exc):
-            raise
+    _check(kind, mutated, tmp_path)
 
 
 # ---------------------------------------------------------------------- the command line
@@ -322,30 +304,28 @@ def test_fixed_cases_are_refused_with_one_clear_line(kind, text, message, tmp_pa
     assert _check(kind, text, tmp_path) == "refused"
 
 
-#: The faults of KNOWN_CALIBRATION_FAULTS, one file each (hardware/calibration.py is
-#: another engineer's; when it is fixed these pass, and strict xfail says so).
+#: Faults the fuzz test found in the calibration loader, one file each: each used to
+#: raise TypeError or OverflowError; now each is refused with one line.
 CALIBRATION_FAULTS = [
-    ("calibration", TypeError, b"    [\n        0.5,\n        0.0,\n        -0.0,\n    ],",
+    ("calibration", b"    [\n        0.5,\n        0.0,\n        -0.0,\n    ],",
      b"    [\n        0.5,\n        0.0,\n    ],"),  # a homography row of two values
-    ("calibration", TypeError, b"        0.5,\n        0.0,\n        -0.0,",
+    ("calibration", b"        0.5,\n        0.0,\n        -0.0,",
      b'        "a",\n        0.0,\n        -0.0,'),  # a homography entry "a"
-    ("calibration", TypeError, b"dist_coeffs = [\n    -0.1,", b'dist_coeffs = [\n    "a",'),
-    ("calibration", TypeError, b"camera_matrix = [\n    [\n        300.0,",
+    ("calibration", b"        0.5,\n        0.0,\n        -0.0,",
+     b'        "0.5",\n        0.0,\n        -0.0,'),  # a number as a string
+    ("calibration", b"dist_coeffs = [\n    -0.1,", b'dist_coeffs = [\n    "a",'),
+    ("calibration", b"camera_matrix = [\n    [\n        300.0,",
      b"camera_matrix = [\n    [\n        [],"),
-    ("calibration", OverflowError, b"        0.5,\n        0.0,\n        -0.0,",
-     b"        1e308,\n        0.0,\n        -0.0,"),  # the determinant check overflows
-    ("calibration-json", TypeError, None, b"[]"),  # valid JSON, not an object
-    ("calibration-json", TypeError, None, b"null"),
+    ("calibration", b"        0.5,\n        0.0,\n        -0.0,",
+     b"        1e308,\n        0.0,\n        -0.0,"),  # the determinant check overflowed
+    ("calibration", b"format_version = 1", b"format_version = true"),
+    ("calibration-json", None, b"[]"),  # valid JSON, not an object
+    ("calibration-json", None, b"null"),
 ]
 
 
-@pytest.mark.parametrize(
-    ("kind", "exception", "old", "new"),
-    [pytest.param(k, e, o, n, marks=pytest.mark.xfail(
-        strict=True, raises=e, reason="hardware/calibration.py: a bad value raises "
-                                      f"{e.__name__}, not ValueError"))
-     for k, e, o, n in CALIBRATION_FAULTS],
-    ids=[f"{k}-{e.__name__}-{i}" for i, (k, e, _, _) in enumerate(CALIBRATION_FAULTS)])
-def test_known_calibration_faults(kind, exception, old, new, tmp_path):
+@pytest.mark.parametrize(("kind", "old", "new"), CALIBRATION_FAULTS,
+                         ids=[f"{k}-{i}" for i, (k, _, _) in enumerate(CALIBRATION_FAULTS)])
+def test_calibration_faults_found_by_fuzzing_are_refused(kind, old, new, tmp_path):
     text = new if old is None else _damaged(kind, old, new)
     assert _check(kind, text, tmp_path) == "refused"
