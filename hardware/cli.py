@@ -404,20 +404,24 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
     log_path = Path(args.log or f"deploy-{time.strftime('%Y%m%d-%H%M%S')}.csv")
     config = ExecutorConfig(goals_mm=tuple((g[0], g[1]) for g in goals), arm=args.arm,
                             expected_hash=args.expected_hash, **bench.executor_settings())
+    guardian = None
+    if args.arm and not args.no_guardian:  # before the executor connects: it must reach
+        from hardware.guardian import start_guardian  # the instrument, or nothing is armed
+
+        guardian = start_guardian(generator.resource_name, backend,
+                                  log_path.with_suffix(".guardian.log"))
     executor = Executor(ctrl, open_source(args.camera), generator, calibration, config,
                         tracker=Tracker(calibration, bench.tracker_config()),
-                        log_path=log_path)
-    guardian = None
-    if args.arm and not args.no_guardian:
-        from hardware.guardian import start_guardian
-
-        guardian = start_guardian(generator.resource_name, backend)
+                        log_path=log_path, guardian=guardian)
     try:
         result = executor.run().to_dict()
         finishing()
     finally:
-        if guardian is not None and generator.confirmed_off:
-            guardian.release()  # else it acts when this process exits
+        if guardian is not None:  # released if OFF was confirmed, else it takes over now
+            result_off = guardian.finish(generator.confirmed_off)
+    if guardian is not None:
+        result["guardian"] = {"record": str(log_path.with_suffix(".guardian.log")),
+                              "output_off": result_off}
     result["bench"] = {"path": args.bench, "content_hash": bench.content_hash,
                        "overridden": overridden}
     text = (f"{'ARMED' if args.arm else 'dry run'}: {result['reason']}"

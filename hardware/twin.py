@@ -35,7 +35,7 @@ from hardware.emulator import running_emulator
 from hardware.executor import Executor, ExecutorConfig, RunResult
 from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
 from hardware.guardian import Guardian, start_guardian
-from hardware.render import RenderNoise, RobotRenderer
+from hardware.render import RenderNoise, RobotRenderer, as_discs
 from hybrid.controller import Controller
 from hybrid.geometry import check_finite
 from hybrid.plant import Plant
@@ -452,8 +452,9 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
     to_robot = np.array([r / model.rmin_mm, r / model.rmin_mm, 1.0])
     plant = Plant(model, start * to_robot, dt, seed=seed)
     renderer = RobotRenderer(cal, noise=render_noise or RenderNoise(),
-                             distractors=[(x * r, y * r, radius * r, bgr)
-                                          for x, y, radius, bgr in scenario.distractors])
+                             distractors=as_discs([(x * r, y * r, radius * r, bgr)
+                                                   for x, y, radius, bgr in
+                                                   scenario.distractors]))
     freqs = tuple(controller.modes[m].frequency_hz for m in controller.mode_names)
     resource_name, backend = instrument_backend(instrument)
     manager: FaultyManager | None = None

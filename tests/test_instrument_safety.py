@@ -70,3 +70,35 @@ def test_the_watchdog_switches_the_output_off_while_the_camera_hangs(instrument)
     thread.join(timeout=30)
     assert result["run"].result.reason == "camera_timeout"
     assert result["run"].result.output_off
+
+
+def test_an_armed_deploy_is_watched_by_a_guardian_and_ends_off(instrument, tmp_path, capsys):
+    import json
+
+    import cv2
+
+    from hardware.bench import Bench, save_bench
+    from hardware.calibration import save_calibration, scale_calibration
+    from hardware.render import RobotRenderer
+    from hybrid.cli import main
+    from hybrid.controller import save_controller
+
+    cal = scale_calibration(0.5, (320, 240))
+    save_calibration(cal, tmp_path / "cal.toml")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for k in range(8):  # a robot standing still: the stream ends before anything else
+        cv2.imwrite(str(frames / f"f{k:02d}.png"), RobotRenderer(cal).render([60, 60, 0.2], k))
+    bench = save_bench(Bench(), tmp_path / "bench.toml")
+    code = main(["deploy", "--bench", str(bench), "--arm", "--controller",
+                 str(save_controller(CTRL, tmp_path / "c.toml")), "--camera", str(frames),
+                 "--calibration", str(tmp_path / "cal.toml"), "--generator", instrument,
+                 "--backend", "@py", "--goal", "150,60", "--log", str(tmp_path / "d.csv"),
+                 "--json"])
+    reply = json.loads(capsys.readouterr().out)
+    assert code == 1 and reply["reason"] == "camera_stopped" and reply["armed"]
+    assert reply["output_off"] and reply["guardian"]["output_off"]
+    record = (tmp_path / "d.guardian.log").read_text().splitlines()
+    assert "watching" in record[0] and record[-1].endswith("released")
+    with InstrumentProbe(instrument) as probe:
+        assert not probe.state()[0]
