@@ -2,32 +2,83 @@
 
 For each foot the image is thresholded in HSV (a hue range whose lower bound exceeds
 its upper bound wraps through 0, as red markers need), cleaned by a morphological
-opening, and split into connected components; the largest component of sufficient
-area gives the foot's centroid.  Both centroids are mapped to world millimetres by
-the :class:`~hardware.calibration.Calibration`; the pose is their midpoint and the
-heading points from the back foot to the front foot (world frame, CCW).
+opening, and split into connected components.  The largest components of each colour
+(at least ``min_area_px``, at most ``max_candidates``) are the candidate feet; their
+centroids are mapped to world millimetres by the :class:`~hardware.calibration.Calibration`
+and every red/blue pair is a candidate robot.  The pose of the chosen pair is its
+midpoint and the heading points from the back foot to the front foot (world frame, CCW).
 
+Choosing the pair (:func:`choose_pair`)
+---------------------------------------
+A pair is *plausible* when its foot distance lies in ``foot_distance_mm`` and its two
+blobs have similar areas (ratio at most ``max_area_ratio``: the markers are the same
+size, so a foot merged with a touching red object is not a foot).
+
+The *prediction* is a constant pose: the feet of the last good detection, for
+``prediction_frames`` frames after it.  A foot can have moved from its predicted
+position by at most ``max_step_mm`` per frame since then (the *step radius*).  A
+plausible pair is then
+
+- *consistent* if both its feet lie within the step radius: among these, the pair of
+  smallest *prediction error* (front-foot plus back-foot distance from the predicted
+  feet, mm) is chosen;
+- *relocated* if neither does (the robot was moved, or the prediction is stale): used
+  only when no pair is consistent, and chosen as without a prediction;
+- *inconsistent* if one foot does and the other does not: one foot of the robot cannot
+  jump while the other stays, so this is, e.g., a hidden front foot and a red object
+  at a plausible distance from the back foot.  Never chosen (reason ``"foot_jump"``).
+
+Without a prediction the pair whose distance is nearest the nominal one (the centre of
+``foot_distance_mm``) is chosen.  Either way the choice is *ambiguous* (quality False,
+reason ``"ambiguous"``) when the runner-up among the pairs considered scores within
+``ambiguity_margin_mm`` of it (prediction error, or distance from the nominal): two
+pairs that the prediction, or the spacing, cannot tell apart.  A second red object at
+a plausible distance from the back foot therefore costs nothing while the robot is
+tracked (its pair's prediction error exceeds the real pair's by about its distance
+from the front foot) but stops acquisition without a prediction unless its distance
+is clearly worse.  Left undetectable: a red object within the step radius of a hidden
+front foot; and, while acquiring (no prediction), a red object of a foot's size at a
+plausible distance from the back foot while the front foot is hidden (the one
+plausible pair is taken, and then tracked).
+
+Search
+------
 After a good frame the next search is limited to a region of interest around the
 last pose; if the robot is not found there, it is looked for in a downscaled copy of
-the frame and then in a full-resolution window around what that finds; only if that
-fails too is the whole frame searched at full resolution.  Each
-result carries a quality flag: both feet found and the foot distance plausible.
+the frame (the same pair choice on the downscaled candidates) and then in a
+full-resolution window around what that finds; only if that fails too, or the
+downscaled choice is not ``"ok"``, is the whole frame searched at full resolution.  A
+frame without a good detection thus makes the next one search the whole frame, which
+is how the robot is found again after an occlusion.  Each result carries a quality
+flag and a reason (:data:`REASONS`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from hardware.calibration import Calibration
-from hybrid.checks import check_int, check_number
+from hybrid.checks import check_choice, check_int, check_number
 from hybrid.geometry import check_positive
 
-__all__ = ["Detection", "HSVRange", "Tracker", "TrackerConfig"]
+__all__ = [
+    "BLUE",
+    "REASONS",
+    "RED",
+    "Detection",
+    "HSVRange",
+    "PairChoice",
+    "Prediction",
+    "Tracker",
+    "TrackerConfig",
+    "choose_pair",
+]
 
 
 @dataclass(frozen=True)
@@ -72,9 +123,18 @@ class HSVRange:
         return cv2.bitwise_or(cv2.inRange(hsv, lo, hi_a), cv2.inRange(hsv, lo_b, hi))
 
 
-#: Default marker colours of :class:`~hardware.render.RobotAppearance`.
-RED = HSVRange((170, 120, 70), (10, 255, 255))
+#: Default marker colours of :class:`~hardware.render.RobotAppearance`.  Red wraps
+#: through 0: OpenCV hue 160..179 and 0..15 (320°..358° and 0°..30°).  Saturated red
+#: markers (paints, tapes, LEDs) land anywhere from hue 164 (a bluish red) to 11 (an
+#: orange-ish red), so the window reaches 4 hue steps past both; it stops 5 steps short
+#: of orange (20, i.e. 40°; yellow is 30) and of magenta/purple (155; pure magenta is
+#: 150), which the saturation and value floors alone would not exclude.
+RED = HSVRange((160, 120, 70), (15, 255, 255))
 BLUE = HSVRange((95, 120, 70), (130, 255, 255))
+
+#: Values of :attr:`Detection.reason`: ``"ok"``, or why quality is False.
+REASONS = ("ok", "missing_front", "missing_back", "missing_both", "no_pair_in_range",
+           "unequal_feet", "foot_jump", "ambiguous")
 
 
 @dataclass(frozen=True)
@@ -86,7 +146,8 @@ class TrackerConfig:
     front, back : HSVRange
         Colour of the front and back foot markers.
     foot_distance_mm : tuple of float
-        Plausible ``(min, max)`` distance between the foot centroids, mm.
+        Plausible ``(min, max)`` distance between the foot centroids, mm; its centre
+        is the nominal distance.
     min_area_px : int
         Smallest component accepted as a foot, px.
     kernel_px : int
@@ -98,6 +159,23 @@ class TrackerConfig:
         Before a full-resolution search of the whole frame, look for the robot in a
         copy downscaled by this factor and search a window around it at full
         resolution (1 disables the coarse stage).
+    max_candidates : int
+        Largest components of each colour considered as feet (the rest are ignored).
+    max_area_ratio : float
+        Largest plausible ratio of the two feet's blob areas (≥ 1; ``inf``: no check).
+        2 allows a 40 % difference in apparent radius, far more than segmentation noise.
+    ambiguity_margin_mm : float
+        A pair is chosen only if the runner-up scores at least this much worse
+        (prediction error, or distance from the nominal distance), mm.  4 mm is well
+        above the tracker's noise (0.1 mm) and the motion of a frame (≤ 3 mm), and below
+        the distance at which a red object stops touching a front foot (≥ 5 mm).
+    max_step_mm : float
+        Farthest a foot moves between two frames, mm: the step radius of the
+        prediction is this times the frames since the last good detection.  8 mm is
+        a third of the nominal foot distance, over twice the fastest robot's step.
+    prediction_frames : int
+        Frames after the last good detection for which it serves as the prediction
+        (0: no prediction).
     """
 
     front: HSVRange = RED
@@ -107,6 +185,11 @@ class TrackerConfig:
     kernel_px: int = 3
     roi_margin_mm: float = 40.0
     coarse_factor: int = 4
+    max_candidates: int = 8
+    max_area_ratio: float = 2.0
+    ambiguity_margin_mm: float = 4.0
+    max_step_mm: float = 8.0
+    prediction_frames: int = 15
 
     def __post_init__(self) -> None:
         lo, hi = self.foot_distance_mm
@@ -114,9 +197,21 @@ class TrackerConfig:
         if not 0 <= lo < hi:
             raise ValueError(
                 f"foot_distance_mm must be 0 <= min < max, got {self.foot_distance_mm}")
-        for name in ("min_area_px", "kernel_px", "coarse_factor"):
+        for name in ("min_area_px", "kernel_px", "coarse_factor", "max_candidates"):
             check_int(name, getattr(self, name), 1)
+        check_int("prediction_frames", self.prediction_frames, 0)
         check_number("roi_margin_mm", self.roi_margin_mm)
+        ratio = self.max_area_ratio
+        if isinstance(ratio, bool) or not (isinstance(ratio, int | float) and ratio >= 1):
+            raise ValueError(f"max_area_ratio must be a number >= 1, got "
+                             f"{self.max_area_ratio!r}")
+        check_number("ambiguity_margin_mm", self.ambiguity_margin_mm, (0.0, math.inf))
+        check_positive("max_step_mm", self.max_step_mm)
+
+    @property
+    def nominal_distance_mm(self) -> float:
+        """The preferred foot distance: the centre of ``foot_distance_mm``, mm."""
+        return 0.5 * (self.foot_distance_mm[0] + self.foot_distance_mm[1])
 
 
 @dataclass(frozen=True)
@@ -133,10 +228,20 @@ class Detection:
     foot_distance_mm : float
         Distance between the feet (NaN if one is missing), mm.
     quality : bool
-        Both feet found and their distance plausible.
+        A plausible, unambiguous pair was found (``reason == "ok"``).
     search : str
         Where the result came from: ``"roi"`` (window around the last pose),
         ``"coarse"`` (window around a downscaled search) or ``"full"`` (whole frame).
+    reason : str
+        ``"ok"`` when ``quality``, otherwise why not: ``"missing_front"``,
+        ``"missing_back"``, ``"missing_both"`` (no candidate of that colour; the pose
+        is ``None``); ``"no_pair_in_range"`` (no pair at a plausible distance);
+        ``"unequal_feet"`` (pairs at a plausible distance, but none of similar blob
+        areas); ``"foot_jump"`` (each plausible pair has one foot where predicted and
+        the other too far from it); ``"ambiguous"`` (pairs that cannot be told
+        apart).  In these last four cases the pose is the best-scored pair's.
+    pairs : int
+        Number of plausible candidate pairs (distance in range, similar areas).
     """
 
     pose_mm: NDArray[np.float64] | None
@@ -145,6 +250,13 @@ class Detection:
     foot_distance_mm: float
     quality: bool
     search: str
+    reason: str = "ok"
+    pairs: int = 1
+
+    def __post_init__(self) -> None:
+        check_choice("reason", self.reason, REASONS)
+        if self.quality != (self.reason == "ok"):
+            raise ValueError(f"quality {self.quality} contradicts reason {self.reason!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """Return the fields as plain Python values."""
@@ -155,12 +267,39 @@ class Detection:
             "foot_distance_mm": self.foot_distance_mm,
             "quality": self.quality,
             "search": self.search,
+            "reason": self.reason,
+            "pairs": self.pairs,
         }
+
+
+class Prediction(NamedTuple):
+    """Where the feet are expected, and how far they may be from there.
+
+    Attributes
+    ----------
+    front_mm, back_mm : numpy.ndarray, shape (2,)
+        Predicted foot positions, world frame, mm.
+    radius_mm : float
+        Step radius: a foot farther than this from its prediction has moved too far.
+    """
+
+    front_mm: NDArray[np.float64]
+    back_mm: NDArray[np.float64]
+    radius_mm: float
+
+
+class PairChoice(NamedTuple):
+    """Result of :func:`choose_pair`: candidate indices, reason, plausible pairs."""
+
+    front: int
+    back: int
+    reason: str
+    pairs: int
 
 
 @dataclass
 class Tracker:
-    """Stateful foot tracker (keeps the last good pose for ROI tracking).
+    """Stateful foot tracker (keeps the last good pose for ROI tracking and prediction).
 
     Parameters
     ----------
@@ -172,11 +311,15 @@ class Tracker:
     calibration: Calibration
     config: TrackerConfig = field(default_factory=TrackerConfig)
     _last_px: tuple[float, float] | None = field(default=None, init=False, repr=False)
+    _last_feet: tuple[NDArray[np.float64], NDArray[np.float64]] | None = field(
+        default=None, init=False, repr=False)
+    _since_good: int = field(default=0, init=False, repr=False)
     _kernel: Any = field(default=None, init=False, repr=False)
 
     def reset(self) -> None:
-        """Forget the last pose (the next frame is searched in full)."""
+        """Forget the last pose (the next frame is searched in full, without prediction)."""
         self._last_px = None
+        self._last_feet = None
 
     def track(self, image: NDArray[Any]) -> Detection:
         """Locate the robot in a BGR image.
@@ -189,32 +332,47 @@ class Tracker:
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 \
                 or image.shape[2] != 3:
             raise TypeError("image must be a (height, width, 3) uint8 BGR array")
+        self._since_good += 1
+        predicted = self._predicted()
         found = None
         if self._last_px is not None:
-            found = self._window(image, self._roi(image.shape, self._last_px), "roi")
+            found = self._window(image, self._roi(image.shape, self._last_px), "roi", predicted)
         if found is None:
-            found = self._window(image, self._coarse_roi(image), "coarse")
+            found = self._window(image, self._coarse_roi(image, predicted), "coarse", predicted)
         if found is None:
-            found = self._detect(image, None, "full")
+            found = self._detect(image, None, "full", predicted)
         return self._remember(found)
 
+    def _predicted(self) -> Prediction | None:
+        """Constant-pose prediction: the feet of the last good detection, while recent."""
+        if self._last_feet is None or self._since_good > self.config.prediction_frames:
+            return None
+        return Prediction(*self._last_feet, self.config.max_step_mm * self._since_good)
+
     def _window(self, image: NDArray[Any], roi: tuple[int, int, int, int] | None,
-                search: str) -> Detection | None:
+                search: str, predicted: Prediction | None) -> Detection | None:
         if roi is None:
             return None
-        found = self._detect(image, roi, search)
+        found = self._detect(image, roi, search, predicted)
         return found if found.quality else None
 
     def _remember(self, det: Detection) -> Detection:
-        if det.quality and det.front_px is not None and det.back_px is not None:
+        if det.quality and det.front_px is not None and det.back_px is not None \
+                and det.pose_mm is not None:
             self._last_px = (0.5 * (det.front_px[0] + det.back_px[0]),
                              0.5 * (det.front_px[1] + det.back_px[1]))
+            x, y, theta = det.pose_mm
+            half = 0.5 * det.foot_distance_mm * np.array([math.cos(theta), math.sin(theta)])
+            self._last_feet = (np.array([x, y]) + half, np.array([x, y]) - half)
+            self._since_good = 0
         else:
             self._last_px = None
         return det
 
-    def _coarse_roi(self, image: NDArray[Any]) -> tuple[int, int, int, int] | None:
-        """A window around the robot found in a downscaled copy of the image."""
+    def _coarse_roi(self, image: NDArray[Any],
+                    predicted: Prediction | None) -> tuple[int, int, int, int] | None:
+        """A window around the robot found in a downscaled copy of the image (``None``
+        unless the copy shows a plausible, unambiguous pair)."""
         import cv2
 
         f = self.config.coarse_factor
@@ -223,14 +381,26 @@ class Tracker:
         small = cv2.resize(image, None, fx=1.0 / f, fy=1.0 / f, interpolation=cv2.INTER_AREA)
         hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
         min_area = max(1, self.config.min_area_px // (f * f))
-        front = self._centroid(self.config.front.mask(hsv), 1, min_area)
-        back = self._centroid(self.config.back.mask(hsv), 1, min_area)
-        if front is None or back is None:
+        fronts = self._blobs(self.config.front.mask(hsv), 1, min_area)
+        backs = self._blobs(self.config.back.mask(hsv), 1, min_area)
+        if not fronts or not backs:
             return None
-        centre = ((front[0] + back[0] + 1.0) * 0.5 * f - 0.5,
-                  (front[1] + back[1] + 1.0) * 0.5 * f - 0.5)
+        px = (np.array([b[:2] for b in fronts + backs]) + 0.5) * f - 0.5  # full-size pixels
+        choice, _ = self._choose(px, fronts, backs, predicted)
+        if choice.reason != "ok":
+            return None
+        u, v = 0.5 * (px[choice.front] + px[len(fronts) + choice.back])
         margin = max(self.config.roi_margin_mm, self.config.foot_distance_mm[1])
-        return self._roi(image.shape, centre, margin)
+        return self._roi(image.shape, (float(u), float(v)), margin)
+
+    def _choose(self, px: NDArray[np.float64], fronts: list[_Blob], backs: list[_Blob],
+                predicted: Prediction | None) -> tuple[PairChoice, NDArray[np.float64]]:
+        """:func:`choose_pair` on blobs whose full-image centroids are ``px`` (fronts,
+        then backs); also returns their world positions, mm."""
+        world = self.calibration.pixel_to_world(px)
+        n = len(fronts)
+        areas = ([float(b[6]) for b in fronts], [float(b[6]) for b in backs])
+        return choose_pair(world[:n], world[n:], self.config, predicted, areas=areas), world
 
     def _roi(self, shape: tuple[int, ...], centre: tuple[float, float] | None,
              margin_mm: float | None = None) -> tuple[int, int, int, int] | None:
@@ -247,32 +417,37 @@ class Tracker:
         return x0, y0, x1, y1
 
     def _detect(self, image: NDArray[Any], roi: tuple[int, int, int, int] | None,
-                search: str) -> Detection:
+                search: str, predicted: Prediction | None) -> Detection:
         import cv2
 
         x0, y0 = (0, 0) if roi is None else roi[:2]
         crop = image if roi is None else image[roi[1]:roi[3], roi[0]:roi[2]]
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
-        front: _Blob | None = self._centroid(self.config.front.mask(hsv))
-        back: _Blob | None = self._centroid(self.config.back.mask(hsv))
         box = (0, 0, image.shape[1], image.shape[0]) if roi is None else roi
-        if _clipped(front, box) or _clipped(back, box):
-            front = back = None  # a foot cut by the ROI or image border: biased centroid
-        if front is None or back is None:
-            shift = lambda p: None if p is None else (p[0] + x0, p[1] + y0)  # noqa: E731
-            return Detection(None, shift(front), shift(back), math.nan, False, search)
-        fpx = (front[0] + x0, front[1] + y0)
-        bpx = (back[0] + x0, back[1] + y0)
-        fw, bw = self.calibration.pixel_to_world(np.array([fpx, bpx]))
+        # a foot cut by the ROI or image border has a biased centroid: not a candidate
+        fronts = [b for b in self._blobs(self.config.front.mask(hsv)) if not _clipped(b, box)]
+        backs = [b for b in self._blobs(self.config.back.mask(hsv)) if not _clipped(b, box)]
+        shift = lambda b: (b[0] + x0, b[1] + y0)  # noqa: E731
+        if not fronts or not backs:
+            reason = ("missing_both" if not fronts and not backs
+                      else "missing_front" if not fronts else "missing_back")
+            return Detection(None, shift(fronts[0]) if fronts else None,
+                             shift(backs[0]) if backs else None, math.nan, False, search,
+                             reason, 0)
+        px = np.array([shift(b) for b in fronts + backs])
+        choice, world = self._choose(px, fronts, backs, predicted)
+        fpx, bpx = px[choice.front], px[len(fronts) + choice.back]
+        fw, bw = world[choice.front], world[len(fronts) + choice.back]
         diff = fw - bw
-        dist = float(math.hypot(diff[0], diff[1]))
-        lo, hi = self.config.foot_distance_mm
         mid = 0.5 * (fw + bw)
         pose = np.array([mid[0], mid[1], math.atan2(diff[1], diff[0])])
-        return Detection(pose, fpx, bpx, dist, lo <= dist <= hi, search)
+        return Detection(pose, (float(fpx[0]), float(fpx[1])), (float(bpx[0]), float(bpx[1])),
+                         float(math.hypot(diff[0], diff[1])), choice.reason == "ok", search,
+                         choice.reason, choice.pairs)
 
-    def _centroid(self, mask: NDArray[Any], kernel_px: int | None = None,
-                  min_area_px: int | None = None) -> _Blob | None:
+    def _blobs(self, mask: NDArray[Any], kernel_px: int | None = None,
+               min_area_px: int | None = None) -> list[_Blob]:
+        """The candidate feet of a mask: its largest components, largest first."""
         import cv2
 
         k = self.config.kernel_px if kernel_px is None else kernel_px
@@ -283,28 +458,116 @@ class Tracker:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
         bx, by, bw, bh = cv2.boundingRect(mask)  # label only where something was found
         if bw == 0 or bh == 0:
-            return None
+            return []
         sub = mask[by:by + bh, bx:bx + bw]
         n, _, stats, centroids = cv2.connectedComponentsWithStats(sub, connectivity=8)
-        if n <= 1:
-            return None
-        areas = stats[1:, cv2.CC_STAT_AREA]
-        best = int(np.argmax(areas))
-        if areas[best] < min_area:
-            return None
-        cu, cv = centroids[best + 1]
-        x, y, w, h = (int(stats[best + 1, i]) for i in range(4))
-        return float(cu) + bx, float(cv) + by, x + bx, y + by, x + bx + w, y + by + h
+        areas = stats[1:n, cv2.CC_STAT_AREA]
+        order = np.argsort(-areas, kind="stable")[:self.config.max_candidates]
+        blobs = []
+        for c in order[areas[order] >= min_area] + 1:
+            x, y, w, h, area = (int(stats[c, i]) for i in range(5))
+            blobs.append((float(centroids[c, 0]) + bx, float(centroids[c, 1]) + by,
+                          x + bx, y + by, x + bx + w, y + by + h, area))
+        return blobs
 
 
-#: A foot blob: centroid (u, v) and bounding box (x0, y0, x1, y1), crop pixels.
-_Blob = tuple[float, float, int, int, int, int]
+def choose_pair(front_mm: ArrayLike, back_mm: ArrayLike, config: TrackerConfig,
+                predicted: Prediction | None = None, *,
+                areas: tuple[Sequence[float], Sequence[float]] | None = None) -> PairChoice:
+    """Choose the front/back candidate pair that is the robot (rules in the module notes).
+
+    Parameters
+    ----------
+    front_mm, back_mm : array_like, shape (n, 2) and (m, 2), n, m >= 1
+        Candidate front and back feet, world frame, mm.
+    config : TrackerConfig
+        Foot distance range, area ratio and ambiguity margin.
+    predicted : Prediction, optional
+        Predicted feet and step radius (none: the robot is being acquired).
+    areas : tuple of sequences of float, optional
+        Blob areas of the front and back candidates (any unit; none: not checked).
+
+    Returns
+    -------
+    PairChoice
+        Indices of the chosen front and back candidates, the reason (``"ok"``,
+        ``"no_pair_in_range"``, ``"unequal_feet"``, ``"foot_jump"`` or
+        ``"ambiguous"``; for all but ``"ok"`` the best-scored pair is returned) and the
+        number of plausible pairs.
+    """
+    pairs = _pairs(np.asarray(front_mm, float).tolist(), np.asarray(back_mm, float).tolist(),
+                   config, predicted, areas)
+    in_range = [p for p in pairs if p.in_range]
+    plausible = [p for p in in_range if p.similar]
+    if not plausible:
+        reason = "unequal_feet" if in_range else "no_pair_in_range"
+        best = min(in_range or pairs, key=lambda p: p.spacing_error)
+        return PairChoice(best.front, best.back, reason, 0)
+    margin, n = config.ambiguity_margin_mm, len(plausible)
+    if predicted is None:
+        return _best(plausible, lambda p: p.spacing_error, margin, n)
+    consistent = [p for p in plausible if p.near_front and p.near_back]
+    if consistent:
+        return _best(consistent, lambda p: p.error, margin, n)
+    relocated = [p for p in plausible if not p.near_front and not p.near_back]
+    if relocated:
+        return _best(relocated, lambda p: p.spacing_error, margin, n)
+    best = min(plausible, key=lambda p: p.error)
+    return PairChoice(best.front, best.back, "foot_jump", n)
 
 
-def _clipped(blob: _Blob | None, box: tuple[int, int, int, int]) -> bool:
+class _Pair(NamedTuple):
+    """One front/back candidate pair as :func:`choose_pair` sees it."""
+
+    front: int
+    back: int
+    spacing_error: float  # |distance - nominal|, mm
+    in_range: bool        # distance within foot_distance_mm
+    similar: bool         # blob areas within max_area_ratio
+    error: float          # prediction error (0 without a prediction), mm
+    near_front: bool      # front foot within the step radius of its prediction
+    near_back: bool       # back foot within the step radius of its prediction
+
+
+def _pairs(fronts: list[list[float]], backs: list[list[float]], config: TrackerConfig,
+           predicted: Prediction | None,
+           areas: tuple[Sequence[float], Sequence[float]] | None) -> list[_Pair]:
+    """Every front/back pair, front-major (plain Python: the usual case is one pair)."""
+    lo, hi = config.foot_distance_mm
+    nominal, ratio = config.nominal_distance_mm, config.max_area_ratio
+    if predicted is None:
+        ef, eb, r = [0.0] * len(fronts), [0.0] * len(backs), math.inf
+    else:
+        ef = [math.dist(f, predicted.front_mm) for f in fronts]
+        eb = [math.dist(b, predicted.back_mm) for b in backs]
+        r = predicted.radius_mm
+    out = []
+    for i, f in enumerate(fronts):
+        for j, b in enumerate(backs):
+            d = math.dist(f, b)
+            similar = areas is None or (max(areas[0][i], areas[1][j])
+                                        <= ratio * min(areas[0][i], areas[1][j]))
+            out.append(_Pair(i, j, abs(d - nominal), lo <= d <= hi, similar, ef[i] + eb[j],
+                             ef[i] <= r, eb[j] <= r))
+    return out
+
+
+def _best(pool: list[_Pair], score: Callable[[_Pair], float], margin: float,
+          plausible: int) -> PairChoice:
+    """The lowest-scored pair of ``pool``; ambiguous if the runner-up is within
+    ``margin`` of it."""
+    ranked = sorted(pool, key=score)
+    clear = len(ranked) == 1 or score(ranked[1]) - score(ranked[0]) >= margin
+    return PairChoice(ranked[0].front, ranked[0].back, "ok" if clear else "ambiguous",
+                      plausible)
+
+
+#: A foot blob: centroid (u, v) and bounding box (x0, y0, x1, y1), crop pixels; area, px.
+_Blob = tuple[float, float, int, int, int, int, int]
+
+
+def _clipped(blob: _Blob, box: tuple[int, int, int, int]) -> bool:
     """Whether a blob touches the border of the searched window (ROI or image)."""
-    if blob is None:
-        return False
     x0, y0, x1, y1 = box
-    bx0, by0, bx1, by1 = blob[2:]
+    bx0, by0, bx1, by1 = blob[2:6]
     return bx0 <= 0 or by0 <= 0 or bx1 >= x1 - x0 or by1 >= y1 - y0

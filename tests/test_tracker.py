@@ -30,9 +30,10 @@ def _accuracy(n: int, seed: int, noise: RenderNoise, moving: bool, cal=SMALL):
         if moving:  # a random walk: exercises ROI tracking
             pose = pose + rng.normal(0, [1.5, 1.5, 0.05])
             pose[:2] = np.clip(pose[:2], [30, 30], [w - 30, h - 30])
-        else:
+        else:  # independent poses: a jump no robot makes, so each frame is an acquisition
             pose = np.array([rng.uniform(20, w - 20), rng.uniform(20, h - 20),
                              rng.uniform(-math.pi, math.pi)])
+            tracker.reset()
         det = tracker.track(renderer.render(pose, rng))
         if det.quality:
             good += 1
@@ -150,3 +151,213 @@ def test_foot_cut_by_the_image_border_is_not_trusted():
     det = Tracker(CAL).track(renderer.render([307.0, 128.0, 0.0], 0))
     assert not det.quality and det.pose_mm is None
     assert Tracker(CAL).track(renderer.render([290.0, 128.0, 0.0], 0)).quality
+
+
+# --- distractors, pairing, re-acquisition (finding 4) and the red hue window (finding 9) ---
+
+RED_BGR = RobotAppearance().front_bgr
+
+
+def _pairs_sequence(renderer, poses, distractors, tracker, first_clean=False,
+                    occluded=((), None)):
+    """Track a sequence; return the detections.  ``first_clean``: frame 0 without
+    the distractors (the robot is acquired before the object is put down);
+    ``occluded``: (frame indices, which feet) hidden."""
+    rng = np.random.default_rng(3)
+    out = []
+    for k, pose in enumerate(poses):
+        img = renderer.render(pose, rng, occlusion=occluded[1] if k in occluded[0] else None,
+                              distractors=[] if first_clean and k == 0 else distractors)
+        out.append(tracker.track(img))
+    return out
+
+
+@pytest.mark.parametrize("where", ["behind", "beside"])
+def test_larger_red_disc_at_foot_distance_never_gives_a_wrong_heading(where):
+    # A red disc larger than a foot whose distance from the back foot is plausible for
+    # most of a 65-frame moving sequence (finding 4: taken as the front foot, heading
+    # off by 147-179 degrees).  The tracker must keep the real pair, or say it cannot.
+    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=4.0))
+    if where == "behind":  # 15 mm behind the back foot, then 15.5, 16, ... 47 mm
+        poses = [np.array([100.0 + 0.5 * k, 128.0, 0.002 * k]) for k in range(65)]
+        disc = (73.0, 128.0, 6.5, RED_BGR)
+    else:  # 20 mm to the left of the back foot's path
+        poses = [np.array([80.0 + 1.0 * k, 128.0, 0.0]) for k in range(65)]
+        disc = (98.0, 148.0, 6.5, RED_BGR)
+    back = np.array([foot_positions(p, 24.0)[1] for p in poses])
+    spacing = np.hypot(back[:, 0] - disc[0], back[:, 1] - disc[1])
+    assert np.sum((spacing >= 16) & (spacing <= 32)) >= 30  # the trap is really set
+    dets = _pairs_sequence(renderer, poses, [disc], Tracker(CAL))
+    for det, pose in zip(dets, poses, strict=True):
+        if det.quality:
+            assert math.degrees(_heading_error(det.pose_mm[2], pose[2])) < 3.0
+            assert math.dist(det.pose_mm[:2], pose[:2]) < 1.0
+    assert sum(d.quality for d in dets) >= 60  # and it does keep tracking
+
+
+@pytest.mark.parametrize("place", [(40.0, 40.0), (280.0, 40.0), (40.0, 216.0),
+                                   (280.0, 216.0), (160.0, 40.0), (200.0, 128.0)])
+def test_larger_red_object_anywhere_does_not_stop_acquisition(place):
+    # a red disc three times the foot's radius, away from the robot ((200, 128) is 28 mm
+    # from the front foot but 52 mm from the back one): a fresh tracker finds the robot
+    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=4.0))
+    pose = np.array([160.0, 128.0, 0.0])
+    det = Tracker(CAL).track(renderer.render(pose, 1, distractors=[(*place, 15.0, RED_BGR)]))
+    assert det.quality and det.reason == "ok"
+    assert det.pose_mm == pytest.approx(pose, abs=0.3)
+    assert det.search == "coarse"  # found by the downscaled search, not the slow full one
+
+
+@pytest.mark.parametrize("hidden", ["both", "front"])
+def test_robot_found_again_after_an_occlusion_with_a_distractor_in_view(hidden):
+    # tracked with a bigger red object in view (put down after the first frame), the feet
+    # are hidden for frames 10-12; the robot must be found again within two frames
+    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=4.0))
+    poses = [np.array([80.0 + k, 100.0 + 0.3 * k, 0.2]) for k in range(30)]
+    dets = _pairs_sequence(renderer, poses, [(250.0, 200.0, 12.0, RED_BGR)], Tracker(CAL),
+                           first_clean=True, occluded=((10, 11, 12), hidden))
+    assert all(d.quality for d in dets[:10])
+    assert not any(d.quality for d in dets[10:13])
+    found = [k for k in range(13, 30) if dets[k].quality]
+    assert found and found[0] <= 14
+    assert dets[found[0]].search in ("coarse", "full")
+    for k in range(found[0], 30):
+        assert dets[k].quality
+        assert dets[k].pose_mm == pytest.approx(poses[k], abs=0.5)
+
+
+def test_two_equally_plausible_front_feet_without_prediction_are_ambiguous():
+    # a second front marker mirrored through the back foot: same spacing, same size
+    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=2.0))
+    pose = np.array([160.0, 128.0, 0.0])  # back foot at (148, 128)
+    mirror = [(124.0, 128.0, 5.0, RED_BGR)]
+    det = Tracker(CAL).track(renderer.render(pose, 0, distractors=mirror))
+    assert not det.quality and det.reason == "ambiguous" and det.pairs == 2
+    # with a prediction (the robot tracked before the marker appeared) it is resolved;
+    # whole-frame search: the ROI and the coarse window would leave the mirrored marker out
+    tracker = Tracker(CAL, TrackerConfig(roi_margin_mm=0, coarse_factor=1))
+    assert tracker.track(renderer.render(pose, 0)).quality
+    moved = pose + np.array([0.5, 0.0, 0.0])
+    det = tracker.track(renderer.render(moved, 1, distractors=mirror))
+    assert det.quality and det.reason == "ok" and det.pairs == 2
+    assert det.pose_mm == pytest.approx(moved, abs=0.3)
+
+
+def test_quality_reasons_and_to_dict():
+    import dataclasses
+
+    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=2))
+    pose = [160.0, 128.0, 0.0]
+    for hidden, reason in (("front", "missing_front"), ("back", "missing_back"),
+                           ("both", "missing_both")):
+        det = Tracker(CAL).track(renderer.render(pose, 1, occlusion=hidden))
+        assert not det.quality and det.reason == reason and det.pairs == 0
+    wide = RobotRenderer(CAL, appearance=RobotAppearance(foot_spacing_mm=60.0),
+                         noise=RenderNoise(pixel_sigma=2))
+    det = Tracker(CAL).track(wide.render(pose, 1))
+    assert not det.quality and det.reason == "no_pair_in_range" and det.pairs == 0
+    det = Tracker(CAL).track(renderer.render(pose, 1))
+    assert det.quality and det.reason == "ok" and det.pairs == 1
+    d = det.to_dict()
+    assert set(d) == {f.name for f in dataclasses.fields(det)}
+    assert d["reason"] == "ok" and d["pairs"] == 1
+
+
+def _marker_bgr(hue: int) -> tuple[int, int, int]:
+    import cv2
+
+    bgr = cv2.cvtColor(np.uint8([[[hue, 255, 210]]]), cv2.COLOR_HSV2BGR)[0, 0]
+    assert cv2.cvtColor(bgr[None, None], cv2.COLOR_BGR2HSV)[0, 0, 0] == hue
+    return tuple(int(c) for c in bgr)
+
+
+@pytest.mark.parametrize("hue", [0, 5, 11, 164, 168, 175])
+def test_saturated_red_marker_detected_across_the_red_hues(hue):
+    app = RobotAppearance(front_bgr=_marker_bgr(hue))
+    renderer = RobotRenderer(CAL, appearance=app, noise=RenderNoise(pixel_sigma=3.0))
+    for k, theta in enumerate((0.0, 2.0, -1.0)):
+        pose = np.array([160.0, 128.0, theta])
+        det = Tracker(CAL).track(renderer.render(pose, k))
+        assert det.quality and det.pose_mm == pytest.approx(pose, abs=0.3)
+
+
+@pytest.mark.parametrize("hue", [25, 150])
+def test_orange_and_magenta_markers_are_not_red(hue):
+    app = RobotAppearance(front_bgr=_marker_bgr(hue))
+    renderer = RobotRenderer(CAL, appearance=app, noise=RenderNoise(pixel_sigma=3.0))
+    det = Tracker(CAL).track(renderer.render([160.0, 128.0, 0.0], 0))
+    assert not det.quality and det.front_px is None
+
+
+def test_default_red_window_bounds():
+    from hardware.tracker import RED
+
+    hues = np.arange(180, dtype=np.uint8)
+    hsv = np.stack([hues, np.full(180, 255, np.uint8), np.full(180, 210, np.uint8)], -1)
+    red = RED.mask(hsv[None]).ravel() > 0
+    assert red[(hues <= 11) | (hues >= 164)].all()       # every red marker hue
+    assert not red[(hues >= 20) & (hues <= 155)].any()   # no orange, yellow, magenta
+
+
+def test_hidden_front_foot_is_not_replaced_by_a_red_object_near_it():
+    # tracked, then a red disc is put down 12 mm from the front foot (at a plausible
+    # distance from the back foot) and the front foot is hidden: one foot where
+    # predicted, the other jumped -- not the robot
+    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=3.0))
+    pose = np.array([160.0, 128.0, 0.0])  # feet at (172, 128) and (148, 128)
+    disc = [(170.0, 140.0, 5.0, RED_BGR)]
+    tracker = Tracker(CAL)
+    assert tracker.track(renderer.render(pose, 0)).quality
+    det = tracker.track(renderer.render(pose, 1, occlusion="front", distractors=disc))
+    assert not det.quality and det.reason == "foot_jump"
+    det = tracker.track(renderer.render(pose, 2, distractors=disc))
+    assert det.quality and det.pose_mm == pytest.approx(pose, abs=0.3)
+
+
+def test_foot_merged_with_a_touching_red_object_is_not_trusted():
+    # a red disc touching the front foot: one red blob of about three feet's area
+    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=2.0))
+    det = Tracker(CAL).track(renderer.render([160.0, 128.0, 0.0], 0,
+                                             distractors=[(183.0, 128.0, 7.0, RED_BGR)]))
+    assert not det.quality and det.reason == "unequal_feet"
+
+
+def _choose(fronts, backs, predicted=None, areas=None, **config):
+    from hardware.tracker import choose_pair
+
+    return choose_pair(np.array(fronts, float), np.array(backs, float),
+                       TrackerConfig(**config), predicted, areas=areas)
+
+
+def test_choose_pair_rules():
+    from hardware.tracker import Prediction
+
+    back = [[0.0, 0.0]]
+    # without a prediction: the distance nearest the nominal 24 mm, if clearly nearest
+    assert _choose([[30.0, 0.0], [0.0, 24.5]], back) == (1, 0, "ok", 2)
+    assert _choose([[24.0, 0.0], [-24.0, 0.0]], back).reason == "ambiguous"
+    assert _choose([[22.0, 0.0], [0.0, 25.0]], back).reason == "ambiguous"  # 1 mm apart
+    assert _choose([[40.0, 0.0], [0.0, 5.0]], back) == (0, 0, "no_pair_in_range", 0)
+    # with one: the pair nearest the predicted feet, whatever its distance
+    near = Prediction(np.array([0.0, 30.0]), np.array([0.0, 0.0]), 8.0)
+    assert _choose([[24.0, 0.0], [0.0, 29.0]], back, near) == (1, 0, "ok", 2)
+    # one foot where predicted, the other beyond the step radius: refused
+    assert _choose([[24.0, 0.0]], back, near).reason == "foot_jump"
+    # both feet far from the prediction: the robot was moved; chosen by distance
+    far = Prediction(np.array([100.0, 100.0]), np.array([100.0, 76.0]), 8.0)
+    assert _choose([[24.0, 0.0]], back, far) == (0, 0, "ok", 1)
+    # areas: a blob three times the other's is not a foot of the pair
+    areas = ([300.0, 110.0], [100.0])
+    assert _choose([[24.0, 0.0], [0.0, 20.0]], back, areas=areas) == (1, 0, "ok", 1)
+    assert _choose([[24.0, 0.0]], back, areas=(np.array([300.0]), np.array([100.0]))) \
+        == (0, 0, "unequal_feet", 0)
+    assert _choose([[24.0, 0.0]], back, areas=(np.array([300.0]), np.array([100.0])),
+                   max_area_ratio=math.inf).reason == "ok"
+
+
+def test_new_tracker_settings_refused_when_bad():
+    for bad in ({"max_candidates": 0}, {"max_area_ratio": 0.5}, {"max_area_ratio": True},
+                {"ambiguity_margin_mm": -1.0},
+                {"max_step_mm": 0.0}, {"prediction_frames": -1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            TrackerConfig(**bad)
