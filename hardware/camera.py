@@ -315,28 +315,33 @@ class GenICamSource(FrameSource):
             self._harvester = None
 
     def _read(self) -> tuple[Image, float] | None:
-        import cv2
+        """One frame, converted by :func:`~hardware.pixel_format.to_bgr8` (Mono, Bayer,
+        RGB8/BGR8 of 8 to 16 bits; any other pixel format raises ``ValueError``)."""
+        from hardware.pixel_format import to_bgr8
 
         with self._acquirer.fetch(timeout=self.timeout_s) as buffer:
             comp = buffer.payload.components[0]
+            # copied: the buffer goes back to the camera when the block ends
             data = np.asarray(comp.data).reshape(comp.height, comp.width, -1).copy()
             fmt = str(comp.data_format)
         stamp = self.clock()
-        if data.shape[2] == 1 and fmt.startswith("Bayer"):
-            code = {"BayerRG8": cv2.COLOR_BayerRG2BGR, "BayerGR8": cv2.COLOR_BayerGR2BGR,
-                    "BayerBG8": cv2.COLOR_BayerBG2BGR, "BayerGB8": cv2.COLOR_BayerGB2BGR}[fmt]
-            return cv2.cvtColor(data[:, :, 0], code), stamp
-        if fmt.startswith("RGB"):
-            return cv2.cvtColor(data, cv2.COLOR_RGB2BGR), stamp
-        return _as_bgr(data), stamp
+        return to_bgr8(data, fmt), stamp
 
 
 def _as_bgr(image: NDArray[Any]) -> Image:
+    """An OpenCV frame as 8-bit BGR: grey is replicated, an alpha channel dropped, and
+    16-bit samples are scaled by 1/256 (full-scale 16-bit assumed), not wrapped."""
     import cv2
 
-    if image.ndim == 2 or image.shape[2] == 1:
-        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
-    return np.ascontiguousarray(image[:, :, :3], dtype=np.uint8)
+    if image.dtype == np.uint16:
+        image = (image >> np.uint16(8)).astype(np.uint8)
+    elif image.dtype != np.uint8:
+        raise TypeError(f"camera frame must be uint8 or uint16, got {image.dtype}")
+    if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
+    if image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise ValueError(f"camera frame must have 1, 3 or 4 channels, got shape {image.shape}")
+    return np.ascontiguousarray(image[:, :, :3])
 
 
 class SyntheticSource(FrameSource):
