@@ -292,3 +292,21 @@ def test_evidence_may_have_an_empty_source_and_note(tmp_path: Path) -> None:
     ctrl = paper_controller(evidence=(entry,))
     assert ctrl.evidence[0]["source"] == "" and ctrl.evidence[0]["note"] == ""
     assert load_controller(save_controller(ctrl, tmp_path / "c.toml")).evidence == ctrl.evidence
+
+
+def test_the_paper_controllers_are_named_after_their_layout() -> None:
+    assert paper_controller().name == "paper"
+    for layout in ("forward", "rsminus"):
+        assert paper_controller(layout=layout).name == f"paper-{layout}"
+
+
+def test_validated_modes_and_controllers_cannot_be_changed() -> None:
+    import dataclasses
+
+    ctrl = paper_controller()
+    spec = ctrl.modes["S+"]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        spec.frequency_hz = 99.0  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ctrl.goal_radius = 1.0  # type: ignore[misc]
+

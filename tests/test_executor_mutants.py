@@ -50,6 +50,7 @@ def _poses(rows, prefix):
 def test_the_pose_filter_smooths_and_turns_the_short_way_across_pi(alpha):
     result, rows = _dry_run(ACROSS_PI, filter_alpha=alpha)
     assert result.reason == "camera_stopped" and result.frames == len(ACROSS_PI)
+    assert result.log_path is None  # no log was asked for
     raw, out = _poses(rows, "raw_"), _poses(rows, "")
     assert np.all(np.isfinite(raw)) and np.all(np.isfinite(out))
     np.testing.assert_array_equal(out[0], raw[0])  # the first pose is taken as it is
@@ -78,6 +79,7 @@ def test_a_run_that_fails_its_checks_logs_no_frame(tmp_path):
     res = Executor(CTRL, camera, not_a_dg822, cal, cfg, log_path=tmp_path / "run.csv").run()
     assert res.reason == "check_failed" and "generator" in res.detail
     assert res.frames == 0 and res.output_off and res.time_s == 0.0
+    assert res.log_path == str(tmp_path / "run.csv")
     df = pd.read_csv(tmp_path / "run.csv")
     assert len(df) == 1  # the end row only
     end = df.iloc[0]
@@ -122,3 +124,14 @@ def test_goals_other_than_xy_pairs_are_refused_naming_them():
     for bad in (((1.0, 2.0, 3.0),), ((1.0,),), ()):
         with pytest.raises(ValueError, match="goals_mm"):
             ExecutorConfig(goals_mm=bad)
+
+
+def test_the_safety_defaults_of_a_run():
+    """The limits a run gets when nothing is configured (changing one is a decision)."""
+    cfg = ExecutorConfig(goals_mm=((70.0, 0.0),))
+    assert (cfg.arm, cfg.max_run_time_s, cfg.lost_timeout_s, cfg.frame_timeout_s,
+            cfg.frozen_timeout_s) == (False, 300.0, 1.0, 2.0, 0.5)
+    assert (cfg.filter_alpha, cfg.jump_speed_factor, cfg.jump_margin_mm, cfg.jump_margin_rad,
+            cfg.motion_window_s, cfg.motion_timeout_s, cfg.motion_fraction) == (
+        1.0, 3.0, 10.0, 0.5, 1.0, 3.0, 0.3)
+    assert cfg.expected_hash is None and cfg.fsync is False

@@ -328,3 +328,41 @@ def test_emergency_off_does_not_claim_off_while_the_port_stays_busy():
         gen.enable_output()
     gen.shutdown()
     assert gen.confirmed_off and res.script == []
+
+
+def test_shutdown_does_not_confirm_off_when_the_output_reads_otherwise():
+    for reply in ("ON", "1", "??"):
+        unconfirmed = [w(":OUTP1 OFF"), q(":OUTP1?", reply)]
+        gen, res = _driver([*CONNECT, *unconfirmed * 3])  # three attempts, reconnecting
+        gen.connect()
+        gen.shutdown()  # never raises
+        assert gen.confirmed_off is False, reply
+        assert res.script == [] and res.closed
+
+
+def test_emergency_off_sends_off_and_reads_it_back():
+    gen, res = _driver([*CONNECT, w(":OUTP1 OFF"), q(":OUTP1?", "OFF"), *SHUTDOWN])
+    gen.connect()
+    assert gen.emergency_off() is True
+    assert res.sent[-2:] == [b":OUTP1 OFF\n", b":OUTP1?\n"]
+    with pytest.raises(GeneratorError, match="not set up"):
+        gen.enable_output()
+    gen.shutdown()
+    assert res.script == []
+
+
+def test_a_load_at_the_high_z_threshold_counts_as_high_z():
+    replies = [("9.000000E+37", True), ("9.900000E+37", True), ("8.999999E+37", False),
+               ("INF", True), ("5.000000E+01", False)]
+    gen, res = _driver([*CONNECT, *(q(":OUTP1:LOAD?", r) for r, _ in replies), *SHUTDOWN])
+    with gen:
+        assert [gen.load_is_high_z() for _ in replies] == [high for _, high in replies]
+    assert res.script == []
+
+
+def test_a_sine_whose_peak_exceeds_the_limit_is_refused():
+    with pytest.raises(ValueError, match="exceeds"):
+        GeneratorConfig((10.0,), amplitude_vpp=2.5, limit_v=1.0)  # peak 1.25 V
+    with pytest.raises(ValueError, match="exceeds"):
+        GeneratorConfig((10.0,), amplitude_vpp=2.0, offset_v=-0.5, limit_v=1.25)
+    assert GeneratorConfig((10.0,), amplitude_vpp=2.0, offset_v=-0.5, limit_v=1.5).limit_v == 1.5

@@ -132,7 +132,9 @@ def test_a_guardian_that_cannot_confirm_off_says_so(tmp_path):
     assert guardian.hand_over(timeout_s=60.0) is False
     assert guardian.process.returncode != 0
     lines = record.read_text().splitlines()
-    assert any(": attempt 1 of 20: " in line for line in lines)
+    attempts = [int(line.split(": attempt ")[1].split(" of 20: ")[0]) for line in lines
+                if ": attempt " in line]
+    assert attempts == list(range(1, 21))  # every attempt, counted from 1
     assert lines[-1].endswith("the output could NOT be confirmed OFF")
 
 
@@ -162,3 +164,26 @@ def test_a_run_that_confirmed_off_releases_its_guardian(tmp_path):
     assert guardian.finish(output_off=True) is True
     assert guardian.process.returncode == 0
     assert record.read_text().splitlines()[-1].endswith("released")
+
+
+def test_a_guardian_that_does_not_answer_in_time_is_refused_saying_so():
+    import socket
+
+    with socket.socket() as silent:  # accepts the connection, never answers *IDN?
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(1)
+        name = f"TCPIP::127.0.0.1::{silent.getsockname()[1]}::SOCKET"
+        start = time.monotonic()
+        with pytest.raises(GuardianError, match=r"no answer within 0\.5 s"):
+            start_guardian(name, "@py", ready_timeout_s=0.5)
+        assert time.monotonic() - start < 10.0
+
+
+def test_a_dead_guardian_handed_over_is_reported(caplog):
+    guardian = start_guardian(SIM_RESOURCE, sim_backend())
+    guardian.process.send_signal(signal.SIGKILL)
+    guardian.process.wait(timeout=10)
+    with caplog.at_level("CRITICAL", logger="hardware.guardian"):
+        assert guardian.hand_over(timeout_s=10.0) is False
+    assert any(r.levelname == "CRITICAL" and "could not confirm" in r.getMessage()
+               for r in caplog.records)
