@@ -310,3 +310,13 @@ def test_validated_modes_and_controllers_cannot_be_changed() -> None:
     with pytest.raises(dataclasses.FrozenInstanceError):
         ctrl.goal_radius = 1.0  # type: ignore[misc]
 
+
+
+def test_evidence_runs_and_interval_are_checked_naming_them() -> None:
+    assert paper_controller(evidence=({"metric": "m", "value": 0.5, "runs": 1},))
+    bad_entries = [({"metric": "m", "value": 0.5, "runs": 0}, "evidence[0].runs"),
+                   ({"metric": "m", "value": 0.5, "ci": [0.1, 0.5, 0.9]}, "evidence[0].ci"),
+                   ({"metric": "m", "value": 0.5, "ci": [0.1]}, "evidence[0].ci")]
+    for entry, field in bad_entries:
+        with pytest.raises(ValueError, match=re.escape(field)):
+            paper_controller(evidence=(entry,))

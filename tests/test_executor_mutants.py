@@ -6,6 +6,7 @@ the code's shape; tests/benchmarks/mutation.py lists the mutants they kill.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -16,6 +17,7 @@ from hardware.camera import SyntheticSource
 from hardware.executor import Executor, ExecutorConfig
 from hardware.generator import DG822, GeneratorConfig
 from hardware.render import RobotRenderer
+from hardware.tracker import Tracker
 from hardware.twin import Faults, TwinScenario, run_twin, twin_calibration
 from hybrid.controller import paper_controller
 from hybrid.geometry import wrap_pi
@@ -135,3 +137,30 @@ def test_the_safety_defaults_of_a_run():
             cfg.motion_window_s, cfg.motion_timeout_s, cfg.motion_fraction) == (
         1.0, 3.0, 10.0, 0.5, 1.0, 3.0, 0.3)
     assert cfg.expected_hash is None and cfg.fsync is False
+
+
+class _CameraThatCannotOpen(SyntheticSource):
+    def _open(self) -> None:
+        raise RuntimeError("no camera on the bus")
+
+
+class _DoubtfulTracker(Tracker):
+    """The real tracker, but its detections are never good (a pose, quality False)."""
+
+    def track(self, image):
+        det = super().track(image)
+        return dataclasses.replace(det, quality=False, reason="ambiguous")
+
+
+def test_a_camera_or_a_first_frame_that_fails_its_check_ends_the_run_before_driving():
+    cal = twin_calibration(SHORT, CTRL.rmin_mm, SMALL)
+    cfg = ExecutorConfig(goals_mm=((70.0, 0.0),), arm=True)
+    camera = _CameraThatCannotOpen(RobotRenderer(cal), [[0.0, 0.0, 0.0]] * 3)
+    res = Executor(CTRL, camera, DG822(GeneratorConfig(FREQS)), cal, cfg).run()
+    assert res.reason == "check_failed" and "no camera on the bus" in res.detail
+    assert res.output_off and res.frames == 0
+    camera = SyntheticSource(RobotRenderer(cal), [[0.0, 0.0, 0.0]] * 3)
+    res = Executor(CTRL, camera, DG822(GeneratorConfig(FREQS)), cal, cfg,
+                   tracker=_DoubtfulTracker(cal)).run()
+    assert res.reason == "check_failed" and "first frame" in res.detail
+    assert res.output_off and res.frames == 0

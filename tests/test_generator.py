@@ -366,3 +366,14 @@ def test_a_sine_whose_peak_exceeds_the_limit_is_refused():
     with pytest.raises(ValueError, match="exceeds"):
         GeneratorConfig((10.0,), amplitude_vpp=2.0, offset_v=-0.5, limit_v=1.25)
     assert GeneratorConfig((10.0,), amplitude_vpp=2.0, offset_v=-0.5, limit_v=1.5).limit_v == 1.5
+
+
+def test_a_port_that_cannot_be_opened_is_a_generator_error():
+    class Refusing:
+        def open_resource(self, name, **kwargs):
+            raise errors.VisaIOError(constants.StatusCode.error_resource_not_found)
+
+    gen = DG822(CONFIG, "USB0::FAKE::INSTR", resource_manager=Refusing())
+    with pytest.raises(GeneratorError, match="cannot open 'USB0::FAKE::INSTR'"):
+        gen.connect()
+    assert not gen.connected and gen.confirmed_off

@@ -104,21 +104,25 @@ def test_a_single_waypoint_may_be_given_as_a_flat_pair():
 def test_no_hysteresis_carries_over_to_the_next_goal():
     ctrl = paper_controller(layout="rsminus", hysteresis=0.6)
     waypoint, goal = np.array([0.1, 0.0]), np.array([5.0, 0.0])
-    # a heading where keeping mode 0 (hysteresis) and choosing afresh differ
-    for th in np.linspace(-math.pi, math.pi, 721):
-        pose = np.array([[0.0, 0.0, th]])
-        obs = ctrl.observe(pose, goal, np.array([5.0]))
-        fresh = int(ctrl.automaton.decide(obs, np.array([-1]))[0][0])
-        if fresh != int(ctrl.automaton.decide(obs, np.array([0]))[0][0]):
-            break
-    else:
-        pytest.fail("no heading where the hysteresis of mode 0 matters")
     mission = Mission(np.array([waypoint, goal]))
-    state = LoopState.start(mission, pose)
-    state.previous[:] = 0  # it drove mode 0 to the waypoint
-    decision = control_step(ctrl, mission, state, pose)
-    assert state.index[0] == 1 and state.s0[0] == pytest.approx(5.0)
-    assert int(decision.code[0]) == fresh
+    tried = 0
+    for mode in range(len(ctrl.mode_names)):  # whichever mode drove to the waypoint
+        # a heading where keeping this mode (hysteresis) and choosing afresh differ
+        for th in np.linspace(-math.pi, math.pi, 721):
+            pose = np.array([[0.0, 0.0, th]])
+            obs = ctrl.observe(pose, goal, np.array([5.0]))
+            fresh = int(ctrl.automaton.decide(obs, np.array([-1]))[0][0])
+            if fresh != int(ctrl.automaton.decide(obs, np.array([mode]))[0][0]):
+                break
+        else:
+            continue
+        tried += 1
+        state = LoopState.start(mission, pose)
+        state.previous[:] = mode
+        decision = control_step(ctrl, mission, state, pose)
+        assert state.index[0] == 1 and state.s0[0] == pytest.approx(5.0)
+        assert int(decision.code[0]) == fresh, ctrl.mode_names[mode]
+    assert tried == len(ctrl.mode_names)
 
 
 def test_goals_must_be_a_table_of_pairs():
