@@ -170,7 +170,7 @@ def test_a_mirrored_image_ends_the_run_instead_of_reaching_a_wrong_goal(tmp_path
 
 
 def test_a_robot_that_does_not_move_ends_the_run(tmp_path):
-    run, df, outputs = _run(tmp_path, scenario=TURN, faults=Faults(stuck_frame=5))
+    run, df, _outputs = _run(tmp_path, scenario=TURN, faults=Faults(stuck_frame=5))
     res = run.result
     assert res.reason == "motion_implausible" and not res.reached, res
     assert res.output_off and not run.output_on_after
@@ -181,7 +181,7 @@ def test_a_robot_that_does_not_move_ends_the_run(tmp_path):
 
 def test_a_pose_that_jumps_ends_the_run(tmp_path):
     # A bumped camera: from frame 12 the image content moves 40 px (about 20 mm here).
-    run, df, outputs = _run(tmp_path, faults=Faults(camera_shift=(12, 40, 0)))
+    run, df, _outputs = _run(tmp_path, faults=Faults(camera_shift=(12, 40, 0)))
     res = run.result
     assert res.reason == "pose_jump" and not res.reached and res.output_off, res
     assert not run.output_on_after and df["frame_id"].iloc[-1] == 12

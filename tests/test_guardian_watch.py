@@ -22,7 +22,7 @@ SHORT = TwinScenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),),
 
 def test_a_guardian_that_cannot_reach_the_instrument_is_refused_at_start(tmp_path):
     record = tmp_path / "g.log"
-    with pytest.raises(GuardianError, match="cannot reach 'TCPIP::127.0.0.1::9::SOCKET'"):
+    with pytest.raises(GuardianError, match=r"cannot reach 'TCPIP::127\.0\.0\.1::9::SOCKET'"):
         start_guardian("TCPIP::127.0.0.1::9::SOCKET", "@py", record, ready_timeout_s=20)
     assert "cannot reach" in record.read_text()
     with pytest.raises(GuardianError, match="cannot reach"):

@@ -145,7 +145,7 @@ def test_kill_9_leaves_a_readable_log(tmp_path):
 def test_a_second_sigterm_while_finishing_does_not_lose_the_result(tmp_path):
     # The first SIGTERM ends the run; a second one 70 ms later, while the output is being
     # switched off and the result written, must not kill the process before it prints.
-    proc, log = _start_twin(tmp_path)
+    proc, _log = _start_twin(tmp_path)
     proc.send_signal(signal.SIGTERM)
     time.sleep(0.07)
     proc.send_signal(signal.SIGTERM)
