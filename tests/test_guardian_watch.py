@@ -173,9 +173,11 @@ def test_a_guardian_that_does_not_answer_in_time_is_refused_saying_so():
         silent.bind(("127.0.0.1", 0))
         silent.listen(1)
         name = f"TCPIP::127.0.0.1::{silent.getsockname()[1]}::SOCKET"
+        # the guardian's own VISA timeout (2 s) would only answer later, so the wait for
+        # "ready" must give up first, after ready_timeout_s
         start = time.monotonic()
-        with pytest.raises(GuardianError, match=r"no answer within 0\.5 s"):
-            start_guardian(name, "@py", ready_timeout_s=0.5)
+        with pytest.raises(GuardianError, match=r"no answer within 1\.5 s"):
+            start_guardian(name, "@py", ready_timeout_s=1.5)
         assert time.monotonic() - start < 10.0
 
 
