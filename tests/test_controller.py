@@ -320,3 +320,10 @@ def test_evidence_runs_and_interval_are_checked_naming_them() -> None:
     for entry, field in bad_entries:
         with pytest.raises(ValueError, match=re.escape(field)):
             paper_controller(evidence=(entry,))
+
+
+def test_the_paper_placeholders_are_those_of_the_module_docstring() -> None:
+    ctrl = paper_controller()
+    assert ctrl.rmin_mm == 30.0
+    assert {n: m.frequency_hz for n, m in ctrl.modes.items()} == {"S+": 30.0, "S-": 10.0,
+                                                                   "R": 50.0}

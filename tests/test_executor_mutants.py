@@ -53,6 +53,8 @@ def test_the_pose_filter_smooths_and_turns_the_short_way_across_pi(alpha):
     result, rows = _dry_run(ACROSS_PI, filter_alpha=alpha)
     assert result.reason == "camera_stopped" and result.frames == len(ACROSS_PI)
     assert result.log_path is None  # no log was asked for
+    latency = [r["latency_ms"] for r in rows]  # frame in hand to command sent, ms
+    assert all(0.0 <= ms < 5000.0 for ms in latency), latency
     raw, out = _poses(rows, "raw_"), _poses(rows, "")
     assert np.all(np.isfinite(raw)) and np.all(np.isfinite(out))
     np.testing.assert_array_equal(out[0], raw[0])  # the first pose is taken as it is
@@ -123,7 +125,7 @@ def test_an_off_that_fails_at_safe_ends_the_run_as_an_instrument_error_with_the_
 
 
 def test_goals_other_than_xy_pairs_are_refused_naming_them():
-    for bad in (((1.0, 2.0, 3.0),), ((1.0,),), ()):
+    for bad in (((1.0, 2.0, 3.0),), ((1.0,),), (), (((1.0, 2.0), (3.0, 4.0)),)):
         with pytest.raises(ValueError, match="goals_mm"):
             ExecutorConfig(goals_mm=bad)
 

@@ -333,11 +333,14 @@ def test_emergency_off_does_not_claim_off_while_the_port_stays_busy():
 def test_shutdown_does_not_confirm_off_when_the_output_reads_otherwise():
     for reply in ("ON", "1", "??"):
         unconfirmed = [w(":OUTP1 OFF"), q(":OUTP1?", reply)]
-        gen, res = _driver([*CONNECT, *unconfirmed * 3])  # three attempts, reconnecting
+        res = ScriptedResource([*CONNECT, *unconfirmed * 3])  # three attempts
+        manager = ScriptedManager(res)
+        gen = DG822(CONFIG, "USB0::FAKE::INSTR", resource_manager=manager)
         gen.connect()
         gen.shutdown()  # never raises
         assert gen.confirmed_off is False, reply
         assert res.script == [] and res.closed
+        assert len(manager.opened) == 3  # connect, then a reconnect before each retry
 
 
 def test_emergency_off_sends_off_and_reads_it_back():
@@ -377,3 +380,11 @@ def test_a_port_that_cannot_be_opened_is_a_generator_error():
     with pytest.raises(GeneratorError, match="cannot open 'USB0::FAKE::INSTR'"):
         gen.connect()
     assert not gen.connected and gen.confirmed_off
+
+
+def test_a_shutdown_confirmed_at_once_does_not_reconnect():
+    res = ScriptedResource([*CONNECT, *SHUTDOWN])
+    manager = ScriptedManager(res)
+    with DG822(CONFIG, "USB0::FAKE::INSTR", resource_manager=manager) as gen:
+        pass
+    assert gen.confirmed_off and manager.opened == ["USB0::FAKE::INSTR"]

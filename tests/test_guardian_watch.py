@@ -102,7 +102,7 @@ def _emulator_probe(name):
         name, read_termination="\n", write_termination="\n", timeout=2000)
 
 
-def test_a_guardian_handed_over_switches_the_output_off_at_the_instrument(tmp_path):
+def test_a_guardian_handed_over_switches_the_output_off_at_the_instrument(tmp_path, caplog):
     from hardware.emulator import running_emulator
 
     record = tmp_path / "g.log"
@@ -112,8 +112,10 @@ def test_a_guardian_handed_over_switches_the_output_off_at_the_instrument(tmp_pa
         try:
             probe.write(":OUTP1 ON")
             assert probe.query(":OUTP1?") == "ON"
-            assert guardian.finish(output_off=False) is True
+            with caplog.at_level("WARNING", logger="hardware.guardian"):
+                assert guardian.finish(output_off=False) is True
             assert guardian.process.returncode == 0
+            assert not [r for r in caplog.records if r.levelname == "CRITICAL"]
             assert probe.query(":OUTP1?") == "OFF"  # read by another client
         finally:
             probe.write(":OUTP1 OFF")
