@@ -327,3 +327,14 @@ def test_the_paper_placeholders_are_those_of_the_module_docstring() -> None:
     assert ctrl.rmin_mm == 30.0
     assert {n: m.frequency_hz for n, m in ctrl.modes.items()} == {"S+": 30.0, "S-": 10.0,
                                                                    "R": 50.0}
+
+
+def test_optional_fields_left_out_of_a_file_take_their_defaults() -> None:
+    from hybrid.controller import controller_from_dict
+
+    data = _paper_data()
+    for key in ("hysteresis", "name", "description", "evidence"):
+        data.pop(key)
+    ctrl = controller_from_dict(data, verify_hash=False)
+    assert (ctrl.hysteresis, ctrl.name, ctrl.description, ctrl.evidence) == (
+        0.0, "controller", "", ())
