@@ -388,3 +388,10 @@ def test_a_shutdown_confirmed_at_once_does_not_reconnect():
     with DG822(CONFIG, "USB0::FAKE::INSTR", resource_manager=manager) as gen:
         pass
     assert gen.confirmed_off and manager.opened == ["USB0::FAKE::INSTR"]
+
+
+def test_frequencies_finer_than_a_microhertz_are_refused_whichever_way_they_round():
+    for bad in (10.0000001, 10.0000009):
+        with pytest.raises(ValueError, match="µHz"):
+            GeneratorConfig((bad,))
+    assert GeneratorConfig((10.000001,)).frequencies_hz == (10.000001,)
