@@ -17,10 +17,10 @@ runs only there.  Its test command is free, so each module gets its own test fil
 it works unchanged with this layout (an editable install, top-level packages, tests in
 ``tests/``).  mutmut 3 instead copies the project into ``mutants/``, rewrites every
 function into a trampoline chosen by an environment variable, decides which tests to run
-from calls it records in the pytest process, and forks that process per mutant: calls
-made in a child process are not recorded (the guardian's mutants would be "not
-covered"), forking a pytest process that holds emulator threads is fragile, and the test
-selection is its own, not per module.
+from the calls its trampolines record in a set of the pytest process, and forks that
+process per mutant: calls made in a child process are not recorded (the guardian's
+mutants would be "not covered"), forking a process that has started threads (the
+executor's watchdog) is fragile, and the test selection is its own, not per module.
 
 What this script adds to cosmic-ray: a fresh ``git clone`` of HEAD per job (the working
 tree is never touched; ``PYTHONPATH`` points every test process, children included, at
@@ -30,8 +30,19 @@ interval, several clones run in parallel, re-running given mutants, and the repo
 Processes a test run leaves behind (a guardian lives in a session of its own) are found
 by a marker in their environment and ended by their process id.
 
+Mutants inside type annotations are not run (``--with-annotations`` runs them): the five
+modules postpone annotations (``from __future__ import annotations``), so an annotation is
+never evaluated and such a mutant is equivalent by construction (220 of the 1,906).
+
 A mutant is named ``path:operator:occurrence`` (stable while the module's source does
-not change), e.g. ``hardware/executor.py:core/AddNot:12``.
+not change), e.g. ``hardware/executor.py:core/AddNot:12``; ``--survivors-out`` writes the
+survivors' names and ``--mutants-from`` runs them again.
+
+Cost, measured on the shared 2-core machine: 12-21 s of tests per mutant on average (a
+survivor of the executor 50-110 s), so ``--jobs 2`` ran 140 and 160 mutants in 26-27 min
+and 120 in 14 min; the full set of 1,686 would take 3-5 h: use ``--sample``.  Once tests
+have been written for the survivors of one sample, that sample's score is no longer an
+estimate of the whole: estimate with a fresh ``--seed``.
 
 Run:  python tests/benchmarks/mutation.py [--modules hardware/executor.py ...]
           [--sample N --seed S] [--jobs 2] [--mutants ID ...] [--mutants-from FILE]
