@@ -6,12 +6,13 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
 
 from hardware.generator import SIM_RESOURCE, sim_backend
-from hardware.guardian import GuardianError, GuardianLost, start_guardian
+from hardware.guardian import GuardianError, GuardianLost, _read_line, start_guardian
 from hardware.twin import InstrumentProbe, TwinScenario, run_twin
 from hybrid.controller import paper_controller
 
@@ -191,3 +192,23 @@ def test_a_dead_guardian_handed_over_is_reported(caplog):
         assert guardian.hand_over(timeout_s=10.0) is False
     assert any(r.levelname == "CRITICAL" and "could not confirm" in r.getMessage()
                for r in caplog.records)
+
+
+def test_an_answer_that_arrives_late_in_pieces_is_read_whole():
+    """The ready wait uses the whole timeout and joins a line written in parts."""
+    read_fd, write_fd = os.pipe()
+    pieces = iter((b"rea", b"dy DG822\nrest"))
+
+    def write_later() -> None:
+        for piece in pieces:
+            time.sleep(0.15)
+            os.write(write_fd, piece)
+
+    writer = threading.Thread(target=write_later)
+    writer.start()
+    try:
+        assert _read_line(read_fd, 0.9) == "ready DG822"
+    finally:
+        writer.join()
+        os.close(read_fd)
+        os.close(write_fd)
