@@ -24,6 +24,12 @@ What a robot holds:
   air blower, §V-C) and a constant drift velocity.
 * **latency** — ``latency_frames`` samples between a command and the motion it
   selects (the robot stands still until its first command arrives).
+* **response** (optional) — what the robot does at *any* drive frequency: a table of
+  rows (:class:`ResponseRow`: frequency, speed in mm/s, yaw rate in rad/s), linearly
+  interpolated between rows; outside the table's range the robot stands still (no
+  measurement says it moves there).  A frequency with a motion of its own takes that
+  motion; any other frequency takes the table's.  ``softdubins identify`` writes the
+  table it measured, with ``evidence`` (the logs' hashes and frame counts).
 
 File format (schema version 1)::
 
@@ -39,6 +45,12 @@ File format (schema version 1)::
     frequency_hz = 30.0
     u1 = 0.37                 # R_min/s, + forward
     u2 = 0.0                  # rad/s, CCW positive
+
+    [[response]]              # optional, rows in increasing frequency
+    frequency_hz = 30.0
+    speed_mm_s = 11.1         # along the heading; + forward, - backward
+    yaw_rate_rad_s = 0.0      # CCW positive: a right (clockwise) turn is negative
+    class = "S+"              # optional label: S+ | S- | R | left | other | none
 
     [noise]
     kind = "gauss"            # none | gauss | uniform
@@ -80,10 +92,12 @@ from hybrid.checks import verify_hash as check_hash
 __all__ = [
     "INTEGRATORS",
     "NOISE_KINDS",
+    "RESPONSE_CLASSES",
     "ROBOT_SCHEMA_VERSION",
     "Disturbance",
     "Kick",
     "Motion",
+    "ResponseRow",
     "Robot",
     "check_noise",
     "load_robot",
@@ -94,13 +108,18 @@ __all__ = [
 
 ROBOT_SCHEMA_VERSION: Final = 1
 NOISE_KINDS: Final = ("none", "gauss", "uniform")
+#: Labels of a response row: the three modes, a left turn (the robot has no left mode),
+#: any other motion (a backward arc), no motion.
+RESPONSE_CLASSES: Final = ("S+", "S-", "R", "left", "other", "none")
 INTEGRATORS: Final = ("euler", "exact")
 _LIMITS: Final[Mapping[str, tuple[float, float]]] = MappingProxyType({
     "u1": (-10.0, 10.0), "u2": (-10.0, 10.0), "frequency_hz": (1e-3, 1e5),
     "rmin_mm": (1e-3, 1e5), "amplitude": (0.0, 10.0), "drift": (-10.0, 10.0),
+    "speed_mm_s": (-1e4, 1e4), "yaw_rate_rad_s": (-10.0, 10.0),
 })
 _TOP_FIELDS: Final = ("schema_version", "name", "description", "rmin_mm", "integrator",
-                      "latency_frames", "motions", "noise", "disturbance", "content_hash")
+                      "latency_frames", "motions", "response", "noise", "disturbance",
+                      "evidence", "content_hash")
 #: Frequencies closer than this (relative) are the same drive frequency.
 FREQ_RTOL: Final = 1e-6
 
@@ -145,6 +164,57 @@ class Motion:
     def to_dict(self) -> dict[str, float]:
         """Return ``{"frequency_hz", "u1", "u2"}``."""
         return {"frequency_hz": self.frequency_hz, "u1": self.u1, "u2": self.u2}
+
+
+@dataclass(frozen=True)
+class ResponseRow:
+    """What the robot does at one drive frequency, in physical units (a measured row).
+
+    Parameters
+    ----------
+    frequency_hz : float
+        Drive frequency, Hz.
+    speed_mm_s : float
+        Speed along the heading, mm/s (+ forward, - backward).
+    yaw_rate_rad_s : float
+        Yaw rate, rad/s, counter-clockwise positive (a right turn is negative).
+    label : str, optional
+        The class identification gave it (:data:`RESPONSE_CLASSES`), or None; file key
+        ``class``.  Informative only: the motion is the numbers.
+    """
+
+    frequency_hz: float
+    speed_mm_s: float
+    yaw_rate_rad_s: float
+    label: str | None = None
+
+    def __post_init__(self) -> None:
+        for key in ("frequency_hz", "speed_mm_s", "yaw_rate_rad_s"):
+            object.__setattr__(self, key, check_number(key, getattr(self, key), _LIMITS[key],
+                                                       low_open=key == "frequency_hz"))
+        if self.label is not None:
+            check_choice("class", self.label, RESPONSE_CLASSES)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"frequency_hz", "speed_mm_s", "yaw_rate_rad_s"[, "class"]}``."""
+        out: dict[str, Any] = {"frequency_hz": self.frequency_hz,
+                               "speed_mm_s": self.speed_mm_s,
+                               "yaw_rate_rad_s": self.yaw_rate_rad_s}
+        if self.label is not None:
+            out["class"] = self.label
+        return out
+
+
+def _check_response(rows: Sequence[ResponseRow]) -> tuple[ResponseRow, ...]:
+    """The rows as a tuple, checked to be in strictly increasing frequency."""
+    rows = tuple(rows)
+    for i, row in enumerate(rows):
+        if not isinstance(row, ResponseRow):
+            raise ValueError(f"response[{i}] must be a ResponseRow, got {row!r}")
+        if i and not row.frequency_hz > rows[i - 1].frequency_hz * (1.0 + FREQ_RTOL):
+            raise ValueError(f"response[{i}].frequency_hz must be above the row before it "
+                             f"({rows[i - 1].frequency_hz!r} Hz), got {row.frequency_hz!r}")
+    return rows
 
 
 @dataclass(frozen=True)
@@ -221,7 +291,8 @@ class Robot:
     Parameters
     ----------
     motions : mapping of str to Motion
-        Motion per mode name; frequencies must be distinct.
+        Motion per mode name; frequencies must be distinct.  May be empty when a
+        ``response`` table says what the robot does.
     rmin_mm : float
         Length unit of this robot (its nominal R_min), mm.
     integrator : {"euler", "exact"}, optional
@@ -234,6 +305,12 @@ class Robot:
         Kicks and drift.
     latency_frames : int, optional
         Samples between a command and the motion it selects, ≥ 0.
+    response : sequence of ResponseRow, optional
+        The response to any drive frequency, rows in increasing frequency (see the
+        module docstring); empty: the robot moves only at its motions' frequencies.
+    evidence : mapping, optional
+        What the robot was identified from (logs' hashes, frame counts): plain
+        TOML-compatible data, part of the content and hash.
     name, description : str, optional
         Identification.
     source : str, optional
@@ -248,14 +325,20 @@ class Robot:
     amplitude: float = 0.0
     disturbance: Disturbance = field(default_factory=Disturbance)
     latency_frames: int = 0
+    response: tuple[ResponseRow, ...] = ()
+    evidence: Mapping[str, Any] = field(default_factory=dict)
     name: str = "robot"
     description: str = ""
     source: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         motions = dict(self.motions)
-        if not motions:
-            raise ValueError("motions must not be empty")
+        object.__setattr__(self, "response", _check_response(self.response))
+        if not motions and not self.response:
+            raise ValueError("motions must not be empty (or give a response table)")
+        if not isinstance(self.evidence, Mapping):
+            raise ValueError(f"evidence must be a table, got {self.evidence!r}")
+        object.__setattr__(self, "evidence", MappingProxyType(dict(self.evidence)))
         for key, motion in motions.items():
             check_text("motions name", key)
             if not isinstance(motion, Motion):
@@ -285,9 +368,10 @@ class Robot:
         return (_rebuild, (dict(self.motions), {**self._fields(), "source": self.source}))
 
     def _fields(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in ("rmin_mm", "integrator", "noise", "amplitude",
-                                               "disturbance", "latency_frames", "name",
-                                               "description")}
+        fields = {k: getattr(self, k) for k in ("rmin_mm", "integrator", "noise", "amplitude",
+                                                 "disturbance", "latency_frames", "response",
+                                                 "name", "description")}
+        return {**fields, "evidence": dict(self.evidence)}
 
     @property
     def noisy(self) -> bool:
@@ -295,12 +379,24 @@ class Robot:
         return self.noise != "none" and self.amplitude > 0.0
 
     def motion_at(self, frequency_hz: float) -> Motion | None:
-        """The motion driven at ``frequency_hz`` (relative tolerance 1e-6), or None."""
+        """The motion driven at ``frequency_hz``, or None where the robot stands still.
+
+        A motion of the robot's own at this frequency (relative tolerance 1e-6) comes
+        first; else the response table, interpolated linearly between its rows; outside
+        the table's range (or without one), None.
+        """
         hz = check_number("frequency_hz", frequency_hz)
         for motion in self.motions.values():
             if math.isclose(motion.frequency_hz, hz, rel_tol=FREQ_RTOL):
                 return motion
-        return None
+        rows = self.response
+        if not rows or not (rows[0].frequency_hz * (1 - FREQ_RTOL) <= hz
+                            <= rows[-1].frequency_hz * (1 + FREQ_RTOL)):
+            return None
+        f = [r.frequency_hz for r in rows]
+        speed = float(np.interp(hz, f, [r.speed_mm_s for r in rows]))
+        yaw = float(np.interp(hz, f, [r.yaw_rate_rad_s for r in rows]))
+        return Motion(hz, speed / self.rmin_mm, yaw)
 
     def velocities_for(self, frequencies_hz: Sequence[float], unit_mm: float
                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -321,12 +417,15 @@ class Robot:
         Raises
         ------
         ValueError
-            If the robot has no motion at one of the frequencies.
+            If the robot has neither a motion at one of the frequencies nor a response
+            table (with a table, a frequency outside its range stands still: zeros).
         """
         scale = self.rmin_mm / unit_mm
         u1, u2 = [], []
         for hz in frequencies_hz:
             motion = self.motion_at(hz)
+            if motion is None and self.response:
+                motion = Motion(hz, 0.0, 0.0)
             if motion is None:
                 raise ValueError(f"robot {self.name!r} has no motion at {hz:g} Hz; it moves at "
                                  f"{sorted(m.frequency_hz for m in self.motions.values())} Hz")
@@ -355,12 +454,15 @@ class Robot:
             check_number(f"{name} scale", value, (0.0, 100.0), low_open=True)
         motions = {n: Motion(m.frequency_hz, m.u1 * speed, m.u2 * speed / rmin)
                    for n, m in self.motions.items()}
-        return self.replace(motions=motions)
+        response = tuple(ResponseRow(r.frequency_hz, r.speed_mm_s * speed,
+                                     r.yaw_rate_rad_s * speed / rmin, r.label)
+                         for r in self.response)
+        return self.replace(motions=motions, response=response)
 
     # --------------------------------------------------------------- record
     def content(self) -> dict[str, Any]:
         """Every field except the hash, as plain TOML-compatible data."""
-        return {
+        content: dict[str, Any] = {
             "schema_version": ROBOT_SCHEMA_VERSION, "name": self.name,
             "description": self.description, "rmin_mm": self.rmin_mm,
             "integrator": self.integrator, "latency_frames": self.latency_frames,
@@ -368,6 +470,12 @@ class Robot:
             "noise": {"kind": self.noise, "amplitude": self.amplitude},
             "disturbance": self.disturbance.to_dict(),
         }
+        # Only when present: a file without them keeps the hash it always had.
+        if self.response:
+            content["response"] = [r.to_dict() for r in self.response]
+        if self.evidence:
+            content["evidence"] = dict(self.evidence)
+        return content
 
     @property
     def content_hash(self) -> str:
@@ -433,18 +541,20 @@ def load_robot(path: str | Path) -> Robot:
 def robot_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True,
                     source: str | None = None) -> Robot:
     """Build a robot from file data, validating every field by name."""
-    check_table("", data, _TOP_FIELDS, ("schema_version", "rmin_mm", "motions",
-                                        "content_hash"))
+    check_table("", data, _TOP_FIELDS, ("schema_version", "rmin_mm", "content_hash"))
     version = data["schema_version"]
     if isinstance(version, bool) or version != ROBOT_SCHEMA_VERSION:
         raise ValueError(f"schema_version must be {ROBOT_SCHEMA_VERSION}, got {version!r}")
     noise = check_table("noise", data.get("noise", {}), ("kind", "amplitude"))
     robot = Robot(
-        motions=_motions_from_dict(data["motions"]), rmin_mm=data["rmin_mm"],
+        motions=_motions_from_dict(data.get("motions", {})), rmin_mm=data["rmin_mm"],
         integrator=data.get("integrator", "euler"), noise=noise.get("kind", "none"),
         amplitude=noise.get("amplitude", 0.0),
         disturbance=_disturbance_from_dict(data.get("disturbance", {})),
-        latency_frames=data.get("latency_frames", 0), name=data.get("name", "robot"),
+        latency_frames=data.get("latency_frames", 0),
+        response=_response_from_list(data.get("response", [])),
+        evidence=check_table("evidence", data.get("evidence", {})),
+        name=data.get("name", "robot"),
         description=data.get("description", ""), source=source)
     if verify_hash:
         check_hash(data["content_hash"], robot.content_hash)
@@ -463,6 +573,22 @@ def _motions_from_dict(data: Any) -> dict[str, Motion]:
         except ValueError as exc:
             raise ValueError(f"{where}.{exc}") from None
     return out
+
+
+def _response_from_list(data: Any) -> tuple[ResponseRow, ...]:
+    if not isinstance(data, list):
+        raise ValueError(f"response must be an array of tables ([[response]]), got {data!r}")
+    rows = []
+    for i, spec in enumerate(data):
+        where = f"response[{i}]"
+        spec = check_table(where, spec, ("frequency_hz", "speed_mm_s", "yaw_rate_rad_s", "class"),
+                           ("frequency_hz", "speed_mm_s", "yaw_rate_rad_s"))
+        try:
+            rows.append(ResponseRow(spec["frequency_hz"], spec["speed_mm_s"],
+                                    spec["yaw_rate_rad_s"], spec.get("class")))
+        except ValueError as exc:
+            raise ValueError(f"{where}.{exc}") from None
+    return _check_response(rows)
 
 
 def _disturbance_from_dict(data: Any) -> Disturbance:

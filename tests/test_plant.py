@@ -9,7 +9,7 @@ import pytest
 
 from hybrid.controller import paper_controller
 from hybrid.plant import Plant
-from hybrid.robot import Disturbance, Kick, nominal_robot
+from hybrid.robot import Disturbance, Kick, ResponseRow, Robot, nominal_robot
 from hybrid.simulate import Campaign, simulate
 
 CTRL = paper_controller()
@@ -31,6 +31,18 @@ def test_moves_only_with_the_output_on_at_a_robot_frequency():
     plant.step(True, 50.0)            # right turn: heading decreases
     assert plant.pose[2] == pytest.approx(0.5 - 0.185)
     assert plant.pose_mm[:2] == pytest.approx(plant.pose[:2] * CTRL.rmin_mm)
+
+
+def test_a_robot_with_a_response_table_moves_at_any_frequency_within_it():
+    rows = (ResponseRow(20.0, 10.0, 0.0), ResponseRow(40.0, 30.0, 0.0))
+    plant = Plant(Robot({}, 25.0, response=rows, noise="gauss", amplitude=0.1),
+                  (0.0, 0.0, 0.0), DT, seed=3)
+    plant.step(False, 25.0)  # output off: neither motion nor noise
+    plant.step(True, 45.0)   # beyond the table: stands still, no noise either
+    assert plant.pose.tolist() == [0.0, 0.0, 0.0]
+    quiet = Plant(Robot({}, 25.0, response=rows), (0.0, 0.0, 0.0), DT)
+    quiet.step(True, 25.0)   # 15 mm/s for 0.5 s
+    assert quiet.pose_mm == pytest.approx([7.5, 0.0, 0.0])
 
 
 def test_latency_holds_the_drive_back_by_whole_samples():

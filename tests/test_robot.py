@@ -18,6 +18,7 @@ from hybrid.robot import (
     Disturbance,
     Kick,
     Motion,
+    ResponseRow,
     Robot,
     load_robot,
     nominal_robot,
@@ -115,7 +116,7 @@ def test_a_tampered_file_is_refused(tmp_path):
 
 
 def test_bad_constructor_arguments_are_named():
-    with pytest.raises(ValueError, match="motions must not be empty"):
+    with pytest.raises(ValueError, match=r"motions must not be empty \(or give a response"):
         Robot({}, 30.0)
     with pytest.raises(ValueError, match="speed scale"):
         _robot().scaled(speed=0.0)
@@ -135,3 +136,72 @@ def test_euler_step_is_eq_20_and_exact_step_is_the_arc(u1, u2, x, theta):
     assert np.array_equal(exact, propagate(pose, u1, u2, dt))
     assert np.abs(exact - euler).max() <= abs(u1 * u2) * dt * dt + 1e-15
 
+
+
+# ------------------------------------------------------------- response table
+
+def _responsive(**changes):
+    rows = (ResponseRow(10.0, -8.0, 0.0, "S-"), ResponseRow(20.0, 0.0, 0.0, "none"),
+            ResponseRow(40.0, 12.0, -0.5, "R"))
+    return Robot(**{"motions": {}, "rmin_mm": 24.0, "response": rows, **changes})
+
+
+@pytest.mark.parametrize("hz, speed, yaw", [
+    (10.0, -8.0, 0.0), (15.0, -4.0, 0.0), (20.0, 0.0, 0.0), (25.0, 3.0, -0.125),
+    (37.5, 10.5, -0.4375), (40.0, 12.0, -0.5)])
+def test_the_response_is_linear_between_rows(hz, speed, yaw):
+    motion = _responsive().motion_at(hz)
+    assert motion is not None and motion.frequency_hz == hz
+    assert motion.u1 * 24.0 == pytest.approx(speed) and motion.u2 == pytest.approx(yaw)
+
+
+@given(st.floats(10.0, 40.0))
+def test_the_interpolated_response_lies_between_its_neighbouring_rows(hz):
+    robot = _responsive()
+    rows = robot.response
+    i = max(k for k, r in enumerate(rows) if r.frequency_hz <= hz)
+    j = min(i + 1, len(rows) - 1)
+    motion = robot.motion_at(hz)
+    assert motion is not None
+    for got, a, b in ((motion.u1 * 24.0, rows[i].speed_mm_s, rows[j].speed_mm_s),
+                      (motion.u2, rows[i].yaw_rate_rad_s, rows[j].yaw_rate_rad_s)):
+        assert min(a, b) - 1e-12 <= got <= max(a, b) + 1e-12
+
+
+def test_outside_the_table_the_robot_stands_still_and_own_motions_come_first():
+    robot = _responsive(motions={"S+": Motion(30.0, 0.5, 0.0)})
+    assert robot.motion_at(9.99) is None and robot.motion_at(40.5) is None
+    assert robot.motion_at(30.0) == Motion(30.0, 0.5, 0.0)  # not the table's 6 mm/s arc
+    u1, u2 = robot.velocities_for([5.0, 30.0, 40.0], 48.0)  # another length unit
+    assert u1.tolist() == pytest.approx([0.0, 0.25, 0.25, 0.0, 0.0])  # 12 mm/s each
+    assert u2.tolist() == pytest.approx([0.0, 0.0, -0.5, 0.0, 0.0])
+
+
+def test_a_response_table_round_trips_and_a_file_without_one_has_no_such_key(tmp_path):
+    robot = _responsive(evidence={"logs": [{"file": "a.csv", "frames": 12}]}, noise="gauss",
+                        amplitude=0.01)
+    back = load_robot(save_robot(robot, tmp_path / "r.toml"))
+    assert back.response == robot.response and back.content_hash == robot.content_hash
+    assert back.evidence["logs"][0]["frames"] == 12
+    assert pickle.loads(pickle.dumps(back)).content_hash == robot.content_hash
+    assert robot.scaled(speed=2.0).motion_at(40.0).u2 == pytest.approx(-1.0)
+    plain = _robot().content()  # the hash of older files does not change
+    assert "response" not in plain and "evidence" not in plain
+
+
+@pytest.mark.parametrize("rows, field", [
+    ([{"frequency_hz": 20.0, "speed_mm_s": 1.0, "yaw_rate_rad_s": 0.0},
+      {"frequency_hz": 10.0, "speed_mm_s": 1.0, "yaw_rate_rad_s": 0.0}],
+     r"response\[1\]\.frequency_hz must be above"),
+    ([{"frequency_hz": 20.0, "speed_mm_s": math.nan, "yaw_rate_rad_s": 0.0}],
+     r"response\[0\]\.speed_mm_s must be finite"),
+    ([{"frequency_hz": 20.0, "speed_mm_s": 1.0}], r"response\[0\]\.yaw_rate_rad_s is missing"),
+    ([{"frequency_hz": 20.0, "speed_mm_s": 1.0, "yaw_rate_rad_s": 0.0, "class": "L"}],
+     r"response\[0\]\.class must be one of"),
+    ({"frequency_hz": 20.0}, r"response must be an array of tables"),
+])
+def test_bad_response_rows_are_named(rows, field):
+    data = _responsive().to_dict()
+    data["response"] = rows
+    with pytest.raises(ValueError, match=field):
+        robot_from_dict(data, verify_hash=False)
