@@ -36,6 +36,11 @@ after ``kill -9`` or a full disk): times, raw and filtered pose, distance, devia
 v, threshold v_t, mode, command, frequency, output state, tracking quality and
 latency.  The end of the run is a row of its own: its reason and whether the output
 was read back OFF.
+
+Everything above but the decision lives in :class:`ExecutorCore`; :class:`Executor`
+adds the controller (its checks, its motion check, :func:`hybrid.loop.control_step`).
+The frequency sweep (:mod:`hardware.sweep`) subclasses the same core to drive an
+open-loop schedule with every guarantee but the controller's.
 """
 
 from __future__ import annotations
@@ -49,10 +54,10 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,6 +78,7 @@ from hybrid.loop import Decision, LoopState, Mission, control_step
 __all__ = [
     "Executor",
     "ExecutorConfig",
+    "ExecutorCore",
     "RunResult",
     "load_checked_controller",
 ]
@@ -241,56 +247,88 @@ class _State:
     motion_check: MotionCheck | None = None
 
 
-@dataclass
-class Executor:
-    """Runs a controller on a camera and a generator (or the digital twin's).
+class ExecutorCore:
+    """What every run guarantees, whatever decides the drive.
 
-    Parameters
-    ----------
-    controller : Controller
-        The validated controller (see :func:`load_checked_controller`).
-    camera : FrameSource
-        Not yet opened; the executor opens and closes it.
-    generator : DG822
-        Not yet connected; the executor connects and shuts it down.
-    calibration : Calibration
-        Pixel → world mm.
-    config : ExecutorConfig
-    tracker : Tracker, optional
-        Defaults to a :class:`Tracker` with the default colours.
-    log_path : str or Path, optional
-        CSV log file (none when omitted).
-    clock : callable, optional
-        Wall clock for latencies and the watchdog, s.
-    on_frame : callable, optional
-        ``on_frame(row)`` after each logged frame (the twin uses it for truth).
-    guardian : Guardian, optional
-        A started :class:`~hardware.guardian.Guardian`: it gets a heartbeat every
-        frame, and the run ends (``"guardian_lost"``, output OFF) when it is gone.
+    The checks before anything is driven (the log opens, the generator connects and
+    is made safe, the camera opens, the robot is tracked in a first frame), the loop
+    over frames (frame checks, tracking, one log row per frame, the guardian's
+    heartbeat, lost tracking, the maximum run time), the watchdog, the signal handlers
+    and the end of every run (output OFF, port closed, end row) live here once.  A
+    subclass — a dataclass with the attributes annotated below — decides what to
+    drive, through these hooks:
+
+    * :meth:`_check_drive` — before anything is connected: what it will drive is
+      allowed (:meth:`_check_failed` refuses the run);
+    * :meth:`_new_motion_check` — the pose checks of the run;
+    * :meth:`_begin` — with the first good pose;
+    * :meth:`_step` — per frame: check the pose, decide, drive (:meth:`_send`), and
+      return the log row;
+    * :meth:`_finished` — whether the run is over, and why (default: ``"done"`` once
+      the destination is reached).
+
+    :class:`Executor` decides with a controller; :class:`hardware.sweep.SweepExecutor`
+    drives an open-loop schedule through the same machinery.
     """
 
-    controller: Controller
     camera: FrameSource
     generator: DG822
     calibration: Calibration
     config: ExecutorConfig
-    tracker: Tracker | None = None
-    log_path: str | Path | None = None
-    clock: Callable[[], float] = time.monotonic
-    on_frame: Callable[[dict[str, Any]], None] | None = None
-    guardian: Guardian | None = None
-    _state: _State = field(default_factory=_State, init=False, repr=False)
-    _pending_stop: _Stop | None = field(default=None, init=False, repr=False)
-    _last_frame_wall: float = field(default=0.0, init=False, repr=False)
-    _watchdog_fired: threading.Event = field(default_factory=threading.Event, init=False,
-                                             repr=False)
+    tracker: Tracker | None
+    log_path: str | Path | None
+    clock: Callable[[], float]
+    on_frame: Callable[[dict[str, Any]], None] | None
+    guardian: Guardian | None
+    _state: _State
+    _pending_stop: _Stop | None
+    _last_frame_wall: float
+    _watchdog_fired: threading.Event
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.controller, Controller):
-            raise TypeError(
-                f"controller must be a Controller, got {type(self.controller).__name__}")
-        if self.tracker is None:
-            self.tracker = Tracker(self.calibration)
+    # ---------------------------------------------------------------- hooks
+
+    def _check_drive(self) -> None:
+        """Refuse the run (:meth:`_check_failed`) unless what it drives is allowed."""
+        raise NotImplementedError
+
+    def _new_motion_check(self) -> MotionCheck:
+        """The pose checks of a new run."""
+        raise NotImplementedError
+
+    def _begin(self, pose_mm: NDArray[np.float64]) -> None:
+        """Start deciding from the first good pose (world frame, mm and rad)."""
+        raise NotImplementedError
+
+    def _step(self, frame: Frame, det: Detection, t_in: float) -> dict[str, Any]:
+        """Check the pose of one frame, decide and drive; the log row of the frame."""
+        raise NotImplementedError
+
+    def _finished(self) -> tuple[str, str] | None:
+        """``(reason, detail)`` once the run is over (after the frame just logged)."""
+        return ("done", "") if self._state.reached else None
+
+    def _controller_hash(self) -> str:
+        """The content hash reported in :attr:`RunResult.controller_hash`."""
+        return ""
+
+    # ---------------------------------------------------------------- helpers
+
+    def _check_failed(self, detail: str) -> NoReturn:
+        """Refuse the run before anything is driven (reason ``"check_failed"``)."""
+        raise _Stop("check_failed", detail)
+
+    def _stop_after_frame(self, reason: str, detail: str) -> None:
+        """End the run with ``reason`` once the present frame is logged."""
+        self._pending_stop = _Stop(reason, detail)
+
+    def _send(self, hz: float | None) -> str:
+        """Drive ``hz`` (Hz; None: output OFF); the command text.  A failure ends the run
+        (``"instrument_error"``) once the present frame is logged."""
+        try:
+            return self._drive(hz)
+        except _Stop as stop:
+            self._pending_stop = stop
+            return f"FAILED: {stop.detail}"
 
     # ---------------------------------------------------------------- public
 
@@ -304,18 +342,17 @@ class Executor:
             errors, an unexpected exception (reason ``"internal_error"``) — it ends with
             a result, after the output is switched off and the end row is logged.
         """
-        ctrl, cfg = self.controller, self.config
+        cfg = self.config
+        self._pending_stop, self._last_frame_wall = None, 0.0
+        self._watchdog_fired = threading.Event()
         self._state = _State(
             frame_check=FrameCheck(self.calibration.image_size, cfg.frozen_timeout_s),
-            motion_check=MotionCheck(
-                tuple(ctrl.modes.values()), ctrl.rmin_mm, cfg.jump_speed_factor,
-                cfg.jump_margin_mm, cfg.jump_margin_rad, cfg.motion_window_s,
-                cfg.motion_timeout_s, cfg.motion_fraction))
+            motion_check=self._new_motion_check())
         logfile = _CsvLog(None if self.log_path is None else Path(self.log_path), cfg.fsync)
         reason, detail = "done", ""
         with _signals_raise() as shield:
             try:
-                self._check_controller()
+                self._check_drive()
                 try:
                     logfile.open()
                 except OSError as exc:
@@ -354,7 +391,7 @@ class Executor:
                            time_s=0.0 if math.isnan(st.t_start) else st.t_last - st.t_start,
                            armed=cfg.arm, output_off=output_off,
                            log_path=None if self.log_path is None else str(self.log_path),
-                           detail=detail, controller_hash=ctrl.content_hash)
+                           detail=detail, controller_hash=self._controller_hash())
         log.info("run ended: %s", result.to_dict())
         return result
 
@@ -380,19 +417,6 @@ class Executor:
         finally:
             logfile.close()
 
-    # ---------------------------------------------------------------- checks
-
-    def _check_controller(self) -> None:
-        ctrl, cfg = self.controller, self.config
-        if cfg.expected_hash is not None and ctrl.content_hash != cfg.expected_hash:
-            raise _Stop("check_failed", f"controller hash {ctrl.content_hash} != expected "
-                                        f"{cfg.expected_hash}")
-        wanted = sorted(ctrl.modes[m].frequency_hz for m in ctrl.mode_names)
-        allowed = sorted(self.generator.config.frequencies_hz)
-        if len(wanted) != len(allowed) or not np.allclose(wanted, allowed, rtol=1e-12, atol=0):
-            raise _Stop("check_failed", f"generator frequencies {allowed} differ from the "
-                                        f"controller's mode frequencies {wanted}")
-
     def _first_frame(self, logfile: _CsvLog) -> tuple[Frame, Detection, float]:
         frame = self._read(logfile)
         t_in = self.clock()
@@ -410,7 +434,7 @@ class Executor:
         st.t_start = frame.timestamp
         st.last_good_t = frame.timestamp
         assert det.pose_mm is not None  # checked by _first_frame
-        st.loop = LoopState.start(self._mission, self._normalised(det.pose_mm)[None, :])
+        self._begin(det.pose_mm)
         while True:
             self._last_frame_wall = t_in
             self._pending_stop = None
@@ -426,8 +450,9 @@ class Executor:
                     self.guardian.heartbeat()
                 except GuardianLost as exc:
                     raise _Stop("guardian_lost", str(exc)) from None
-            if st.reached:
-                raise _Stop("done")
+            end = self._finished()
+            if end is not None:
+                raise _Stop(*end)
             if frame.timestamp - st.t_start > cfg.max_run_time_s:
                 raise _Stop("max_time")
             if frame.timestamp - st.last_good_t > cfg.lost_timeout_s:
@@ -472,27 +497,13 @@ class Executor:
                            "command": f"REFUSED {refusal.reason}: {detail}"})
         raise _Stop(refusal.reason, detail)
 
-    @functools.cached_property
-    def _mission(self) -> Mission:
-        """The goals in the controller's normalised frame (R_min units)."""
-        return Mission(np.asarray(self.config.goals_mm) / self.controller.rmin_mm)
-
-    @functools.cached_property
-    def _modes(self) -> tuple[ModeSpec, ...]:
-        """The drive mode of each actuated mode code."""
-        return tuple(self.controller.modes.values())
-
-    @functools.cached_property
-    def _frequencies(self) -> tuple[float, ...]:
-        """Drive frequency of each actuated mode code, Hz."""
-        return tuple(m.frequency_hz for m in self.controller.modes.values())
-
-    def _normalised(self, pose_mm: NDArray[np.float64]) -> NDArray[np.float64]:
-        return normalise_pose(pose_mm, self.controller.rmin_mm)
-
-    def _step(self, frame: Frame, det: Detection, t_in: float) -> dict[str, Any]:
+    def _good_pose(self, frame: Frame, det: Detection
+                   ) -> tuple[NDArray[np.float64] | None, Refusal | None]:
+        """The filtered pose of a frame (world frame, mm and rad), or None when it is
+        lost or refused; and the refusal of the pose checks, if any (the run then ends
+        once the frame is logged: drive nothing on it)."""
         st = self._state
-        assert st.loop is not None and st.motion_check is not None
+        assert st.motion_check is not None
         st.t_last, st.last_frame_id = frame.timestamp, frame.frame_id
         raw = det.pose_mm if det.quality and det.pose_mm is not None else None
         if raw is not None and not np.all(np.isfinite(raw)):
@@ -504,46 +515,7 @@ class Executor:
         if raw is not None:
             st.last_good_t = frame.timestamp
             st.filtered = self._filter(raw)
-        pose_mm = st.filtered if raw is not None else None
-        pose = self._normalised(pose_mm) if pose_mm is not None else np.full(3, np.nan)
-        decision = control_step(self.controller, self._mission, st.loop, pose[None, :])
-        code = int(decision.code[0])
-        st.reached = bool(decision.finished[0])
-        try:
-            command = self._command(code)
-        except _Stop as stop:  # log this frame, then end the run
-            self._pending_stop = stop
-            command = f"FAILED: {stop.detail}"
-        st.mode = self.controller.automaton.names[code]
-        driven = code < self.controller.automaton.done_code and st.output_on
-        st.motion_check.command(self._modes[code] if driven else None)
-        if refusal is not None:
-            command = f"{command}; REFUSED {refusal.reason}: {refusal.detail}".lstrip("; ")
-        return self._row(frame, det, t_in, pose_mm, decision, command)
-
-    def _row(self, frame: Frame, det: Detection, t_in: float,
-             pose_mm: NDArray[np.float64] | None, decision: Decision,
-             command: str) -> dict[str, Any]:
-        st = self._state
-        assert st.loop is not None
-        index = int(st.loop.index[0])
-        goal = self.config.goals_mm[index]
-        obs = decision.observation
-        valid = bool(obs.valid[0])
-        return {
-            "frame_id": frame.frame_id, "t": frame.timestamp, "wall_time": time.time(),
-            "latency_ms": 1000.0 * (self.clock() - t_in),
-            "raw_x_mm": _at(det.pose_mm, 0), "raw_y_mm": _at(det.pose_mm, 1),
-            "raw_theta": _at(det.pose_mm, 2),
-            "x_mm": _at(pose_mm, 0), "y_mm": _at(pose_mm, 1), "theta": _at(pose_mm, 2),
-            "goal_index": index, "goal_x_mm": goal[0], "goal_y_mm": goal[1],
-            "s": float(obs.s[0]), "s_ratio": float(obs.s_ratio[0]), "v": float(obs.v[0]),
-            "v_t": float(decision.threshold[0]) if valid else math.nan,
-            "mode": st.mode, "command": command,
-            "frequency_hz": self.generator.frequency_hz, "output_on": int(st.output_on),
-            "quality": int(det.quality), "search": det.search,
-            "foot_distance_mm": det.foot_distance_mm,
-        }
+        return (st.filtered if raw is not None else None), refusal
 
     def _filter(self, raw: NDArray[np.float64]) -> NDArray[np.float64]:
         prev, a = self._state.filtered, self.config.filter_alpha
@@ -553,18 +525,23 @@ class Executor:
         out[2] = prev[2] + a * float(wrap_pi(raw[2] - prev[2]))
         return out
 
-    def _command(self, code: int) -> str:
-        """Drive the mode of ``code`` (output OFF for DONE and SAFE); the command text."""
+    def _drive(self, hz: float | None) -> str:
+        """Drive the frequency ``hz`` (Hz; None: output OFF); the command text.
+
+        Raises
+        ------
+        _Stop
+            ``"instrument_error"`` when the generator fails.
+        """
         st, gen, cfg = self._state, self.generator, self.config
         try:
-            if code >= self.controller.automaton.done_code:
+            if hz is None:
                 if st.output_on:
                     gen.disable_output()
                     st.output_on = False
                     return "OUTPUT OFF"
                 return ""
             parts = []
-            hz = self._frequencies[code]
             if gen.frequency_hz is None or not math.isclose(gen.frequency_hz, hz):
                 gen.set_frequency(hz)
                 parts.append(f"FREQ {hz:g}")
@@ -608,6 +585,145 @@ class Executor:
         finally:
             stop.set()
             thread.join(timeout=1.0)
+
+
+@dataclass
+class Executor(ExecutorCore):
+    """Runs a controller on a camera and a generator (or the digital twin's).
+
+    Parameters
+    ----------
+    controller : Controller
+        The validated controller (see :func:`load_checked_controller`).
+    camera : FrameSource
+        Not yet opened; the executor opens and closes it.
+    generator : DG822
+        Not yet connected; the executor connects and shuts it down.
+    calibration : Calibration
+        Pixel → world mm.
+    config : ExecutorConfig
+    tracker : Tracker, optional
+        Defaults to a :class:`Tracker` with the default colours.
+    log_path : str or Path, optional
+        CSV log file (none when omitted).
+    clock : callable, optional
+        Wall clock for latencies and the watchdog, s.
+    on_frame : callable, optional
+        ``on_frame(row)`` after each logged frame (the twin uses it for truth).
+    guardian : Guardian, optional
+        A started :class:`~hardware.guardian.Guardian`: it gets a heartbeat every
+        frame, and the run ends (``"guardian_lost"``, output OFF) when it is gone.
+    """
+
+    controller: Controller
+    camera: FrameSource
+    generator: DG822
+    calibration: Calibration
+    config: ExecutorConfig
+    tracker: Tracker | None = None
+    log_path: str | Path | None = None
+    clock: Callable[[], float] = time.monotonic
+    on_frame: Callable[[dict[str, Any]], None] | None = None
+    guardian: Guardian | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.controller, Controller):
+            raise TypeError(
+                f"controller must be a Controller, got {type(self.controller).__name__}")
+        if self.tracker is None:
+            self.tracker = Tracker(self.calibration)
+
+    # ---------------------------------------------------------------- hooks
+
+    def _check_drive(self) -> None:
+        ctrl, cfg = self.controller, self.config
+        if cfg.expected_hash is not None and ctrl.content_hash != cfg.expected_hash:
+            raise _Stop("check_failed", f"controller hash {ctrl.content_hash} != expected "
+                                        f"{cfg.expected_hash}")
+        wanted = sorted(ctrl.modes[m].frequency_hz for m in ctrl.mode_names)
+        allowed = sorted(self.generator.config.frequencies_hz)
+        if len(wanted) != len(allowed) or not np.allclose(wanted, allowed, rtol=1e-12, atol=0):
+            raise _Stop("check_failed", f"generator frequencies {allowed} differ from the "
+                                        f"controller's mode frequencies {wanted}")
+
+    def _new_motion_check(self) -> MotionCheck:
+        ctrl, cfg = self.controller, self.config
+        return MotionCheck(tuple(ctrl.modes.values()), ctrl.rmin_mm, cfg.jump_speed_factor,
+                           cfg.jump_margin_mm, cfg.jump_margin_rad, cfg.motion_window_s,
+                           cfg.motion_timeout_s, cfg.motion_fraction)
+
+    def _begin(self, pose_mm: NDArray[np.float64]) -> None:
+        self._state.loop = LoopState.start(self._mission, self._normalised(pose_mm)[None, :])
+
+    def _controller_hash(self) -> str:
+        return self.controller.content_hash
+
+    @functools.cached_property
+    def _mission(self) -> Mission:
+        """The goals in the controller's normalised frame (R_min units)."""
+        return Mission(np.asarray(self.config.goals_mm) / self.controller.rmin_mm)
+
+    @functools.cached_property
+    def _modes(self) -> tuple[ModeSpec, ...]:
+        """The drive mode of each actuated mode code."""
+        return tuple(self.controller.modes.values())
+
+    @functools.cached_property
+    def _frequencies(self) -> tuple[float, ...]:
+        """Drive frequency of each actuated mode code, Hz."""
+        return tuple(m.frequency_hz for m in self.controller.modes.values())
+
+    def _normalised(self, pose_mm: NDArray[np.float64]) -> NDArray[np.float64]:
+        return normalise_pose(pose_mm, self.controller.rmin_mm)
+
+    def _step(self, frame: Frame, det: Detection, t_in: float) -> dict[str, Any]:
+        st = self._state
+        assert st.loop is not None and st.motion_check is not None
+        pose_mm, refusal = self._good_pose(frame, det)
+        pose = self._normalised(pose_mm) if pose_mm is not None else np.full(3, np.nan)
+        decision = control_step(self.controller, self._mission, st.loop, pose[None, :])
+        code = int(decision.code[0])
+        st.reached = bool(decision.finished[0])
+        try:
+            command = self._command(code)
+        except _Stop as stop:  # log this frame, then end the run
+            self._pending_stop = stop
+            command = f"FAILED: {stop.detail}"
+        st.mode = self.controller.automaton.names[code]
+        driven = code < self.controller.automaton.done_code and st.output_on
+        st.motion_check.command(self._modes[code] if driven else None)
+        if refusal is not None:
+            command = f"{command}; REFUSED {refusal.reason}: {refusal.detail}".lstrip("; ")
+        return self._row(frame, det, t_in, pose_mm, decision, command)
+
+    def _row(self, frame: Frame, det: Detection, t_in: float,
+             pose_mm: NDArray[np.float64] | None, decision: Decision,
+             command: str) -> dict[str, Any]:
+        st = self._state
+        assert st.loop is not None
+        index = int(st.loop.index[0])
+        goal = self.config.goals_mm[index]
+        obs = decision.observation
+        valid = bool(obs.valid[0])
+        return {
+            "frame_id": frame.frame_id, "t": frame.timestamp, "wall_time": time.time(),
+            "latency_ms": 1000.0 * (self.clock() - t_in),
+            "raw_x_mm": _at(det.pose_mm, 0), "raw_y_mm": _at(det.pose_mm, 1),
+            "raw_theta": _at(det.pose_mm, 2),
+            "x_mm": _at(pose_mm, 0), "y_mm": _at(pose_mm, 1), "theta": _at(pose_mm, 2),
+            "goal_index": index, "goal_x_mm": goal[0], "goal_y_mm": goal[1],
+            "s": float(obs.s[0]), "s_ratio": float(obs.s_ratio[0]), "v": float(obs.v[0]),
+            "v_t": float(decision.threshold[0]) if valid else math.nan,
+            "mode": st.mode, "command": command,
+            "frequency_hz": self.generator.frequency_hz, "output_on": int(st.output_on),
+            "quality": int(det.quality), "search": det.search,
+            "foot_distance_mm": det.foot_distance_mm,
+        }
+
+    def _command(self, code: int) -> str:
+        """Drive the mode of ``code`` (output OFF for DONE and SAFE); the command text."""
+        off = code >= self.controller.automaton.done_code
+        return self._drive(None if off else self._frequencies[code])
 
 
 def _at(pose: NDArray[np.float64] | None, i: int) -> float:
