@@ -34,6 +34,10 @@ File format (schema version 1)::
     lo = { pi = 0.0, vt = 1.0, closed = false }
     hi = { pi = 1.0, vt = 0.0, closed = true }
 
+    [robot]                        # optional: the robot file it was tuned for
+    content_hash = "sha256:..."    # that file's content hash
+    name = "bench-1"               # that file's robot name
+
     [[evidence]]                   # optional, any number
     metric = "reach_rate"
     value = 0.98
@@ -45,6 +49,12 @@ File format (schema version 1)::
 Loading validates every field and raises :class:`ValueError` naming the field for a
 malformed, out-of-range or tampered (hash mismatch) file.
 
+**Tuned for a robot.**  :func:`on_robot` puts a controller on a robot file's modes
+(its motions ``S+``, ``S-`` and ``R`` become the modes, its R_min the controller's)
+and records that file in the ``[robot]`` table (:class:`RobotRecord`), which the
+content hash covers.  A controller without the table (every file written before it
+existed) is for no robot in particular, and keeps the hash it always had.
+
 **Placeholders.**  The paper gives neither the drive frequencies nor R_min in mm.
 :func:`paper_controller` uses S- 10 Hz, S+ 30 Hz, R 50 Hz — ordered as §II
 describes (backward at low, forward at medium, turning at high frequency) — and
@@ -54,11 +64,12 @@ R_min = 30 mm; calibrate both on the bench and override them.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -78,6 +89,9 @@ from hybrid.guards import LAYOUTS, Layout, PartitionError, layout_from_dict
 from hybrid.modes import PAPER_MODES, Mode
 from hybrid.schedules import PAPER_SCHEDULE, Schedule, schedule_from_dict
 
+if TYPE_CHECKING:
+    from hybrid.robot import Robot
+
 __all__ = [
     "DEFAULT_FREQUENCIES_HZ",
     "DEFAULT_GOAL_RADIUS",
@@ -87,8 +101,11 @@ __all__ = [
     "Controller",
     "ModeSpec",
     "Observation",
+    "RobotRecord",
     "controller_from_dict",
     "load_controller",
+    "modes_from_robot",
+    "on_robot",
     "paper_controller",
     "save_controller",
 ]
@@ -116,9 +133,10 @@ LIMITS: Final[Mapping[str, tuple[float, float]]] = MappingProxyType({
 })
 
 _TOP_FIELDS: Final = ("schema_version", "name", "description", "sample_time", "goal_radius",
-                      "rmin_mm", "hysteresis", "modes", "schedule", "layout", "evidence",
-                      "content_hash")
+                      "rmin_mm", "hysteresis", "modes", "schedule", "layout", "robot",
+                      "evidence", "content_hash")
 _EVIDENCE_FIELDS: Final = {"metric", "value", "ci", "runs", "source", "note", "conditions"}
+_HASH_PATTERN: Final = re.compile(r"sha256:[0-9a-f]{64}")
 
 
 @dataclass(frozen=True)
@@ -159,6 +177,38 @@ class ModeSpec:
     def to_dict(self) -> dict[str, float]:
         """Return ``{"u1", "u2", "frequency_hz"}`` (the name is the table key)."""
         return {"u1": self.u1, "u2": self.u2, "frequency_hz": self.frequency_hz}
+
+
+@dataclass(frozen=True)
+class RobotRecord:
+    """The robot file a controller was tuned for (the ``[robot]`` table).
+
+    Parameters
+    ----------
+    content_hash : str
+        The robot file's content hash, ``"sha256:<64 hex digits>"``
+        (:attr:`hybrid.robot.Robot.content_hash`).
+    name : str
+        The robot's name in that file.
+    """
+
+    content_hash: str
+    name: str
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.content_hash, str) and _HASH_PATTERN.fullmatch(self.content_hash)):
+            raise ValueError(f"robot.content_hash must be 'sha256:' and 64 hex digits, got "
+                             f"{self.content_hash!r}")
+        check_text("robot.name", self.name)
+
+    @classmethod
+    def of(cls, robot: Robot) -> RobotRecord:
+        """The record of ``robot``: its content hash and name."""
+        return cls(robot.content_hash, robot.name)
+
+    def to_dict(self) -> dict[str, str]:
+        """Return ``{"content_hash", "name"}``."""
+        return {"content_hash": self.content_hash, "name": self.name}
 
 
 def _evidence_entry(i: int, entry: Any) -> dict[str, Any]:
@@ -233,6 +283,8 @@ class Controller:
         Identification.
     evidence : sequence of dict, optional
         Evidence records (see the module docstring).
+    robot : RobotRecord, optional
+        The robot file it was tuned for (None: no robot in particular).
     """
 
     modes: Mapping[str, ModeSpec]
@@ -245,6 +297,7 @@ class Controller:
     name: str = "controller"
     description: str = ""
     evidence: tuple[Mapping[str, Any], ...] = ()
+    robot: RobotRecord | None = None
     automaton: Automaton = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -271,6 +324,8 @@ class Controller:
         check_text("description", self.description, empty=True)
         object.__setattr__(self, "evidence",
                            tuple(_evidence_entry(i, e) for i, e in enumerate(self.evidence)))
+        if self.robot is not None and not isinstance(self.robot, RobotRecord):
+            raise ValueError(f"robot must be a RobotRecord or None, got {self.robot!r}")
         try:
             automaton = Automaton(tuple(modes), self.layout, self.schedule, self.goal_radius,
                                   self.hysteresis)
@@ -351,8 +406,9 @@ class Controller:
 
     # --------------------------------------------------------------- record
     def content(self) -> dict[str, Any]:
-        """Every field except the hash, as plain TOML-compatible data."""
-        return {
+        """Every field except the hash, as plain TOML-compatible data (``robot`` only
+        when set, so that a controller for no robot keeps the hash it always had)."""
+        content: dict[str, Any] = {
             "schema_version": SCHEMA_VERSION,
             "name": self.name,
             "description": self.description,
@@ -365,6 +421,9 @@ class Controller:
             "layout": self.layout.to_dict(),
             "evidence": [dict(e) for e in self.evidence],
         }
+        if self.robot is not None:
+            content["robot"] = self.robot.to_dict()
+        return content
 
     @property
     def content_hash(self) -> str:
@@ -387,7 +446,7 @@ class Controller:
         """The constructor fields (``modes`` as a plain dict)."""
         fields = {k: getattr(self, k) for k in ("layout", "schedule", "goal_radius",
                                                  "sample_time", "rmin_mm", "hysteresis", "name",
-                                                 "description", "evidence")}
+                                                 "description", "evidence", "robot")}
         return {"modes": dict(self.modes), **fields}
 
     def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
@@ -438,6 +497,81 @@ def paper_controller(**overrides: Any) -> Controller:
     return Controller(**fields)
 
 
+#: What each mode of a robot must do to be usable: (test on (u1, u2), what it must be).
+_USABLE: Final[Mapping[str, tuple[Any, str]]] = MappingProxyType({
+    "S+": (lambda u1, u2: u1 > 0.0, "move forward (u1 > 0)"),
+    "S-": (lambda u1, u2: u1 < 0.0, "move backward (u1 < 0)"),
+    "R": (lambda u1, u2: u1 > 0.0 and u2 < 0.0,
+          "turn clockwise moving forward (u1 > 0, u2 < 0)"),
+})
+
+
+def _robot_label(robot: Robot) -> str:
+    """``robot file 'PATH'``, or ``robot 'NAME'`` for a robot built in code."""
+    return f"robot file {robot.source!r}" if robot.source else f"robot {robot.name!r}"
+
+
+def modes_from_robot(robot: Robot) -> dict[str, ModeSpec]:
+    """The modes ``S+``, ``S-`` and ``R`` of a robot: its motions of those names.
+
+    Each becomes a :class:`ModeSpec` with the motion's drive frequency (Hz), ``u1``
+    (the robot's R_min per second) and ``u2`` (rad/s, counter-clockwise positive).
+
+    Parameters
+    ----------
+    robot : hybrid.robot.Robot
+        A robot (e.g. identified on the bench, :func:`hybrid.robot.load_robot`).
+
+    Raises
+    ------
+    ValueError
+        Naming the robot file and the mode, if a motion is missing or does not do
+        what its mode must (S+ forward, S- backward, R a forward clockwise arc).
+    """
+    modes = {}
+    for name, (usable, must) in _USABLE.items():
+        motion = robot.motions.get(name)
+        if motion is None:
+            raise ValueError(f"{_robot_label(robot)} has no usable mode {name}: it has no "
+                             f"motion named {name!r} (its motions: "
+                             f"{', '.join(robot.motions) or 'none'})")
+        if not usable(motion.u1, motion.u2):
+            raise ValueError(f"{_robot_label(robot)} has no usable mode {name}: it must {must}, "
+                             f"got u1 = {motion.u1:g} R_min/s, u2 = {motion.u2:g} rad/s")
+        modes[name] = ModeSpec(name, motion.u1, motion.u2, motion.frequency_hz)
+    return modes
+
+
+def on_robot(ctrl: Controller, robot: Robot, **changes: Any) -> Controller:
+    """``ctrl`` on ``robot``'s modes, recording the robot, in one construction.
+
+    Every mode of ``ctrl`` becomes the robot's mode of that name
+    (:func:`modes_from_robot`), ``rmin_mm`` becomes the robot's and ``robot`` its
+    :class:`RobotRecord`; the layout, schedule and the rest are kept.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        A controller whose modes are among ``S+``, ``S-``, ``R``.
+    robot : hybrid.robot.Robot
+        The robot it is for.
+    **changes
+        Other :class:`Controller` fields to set at the same time.
+
+    Raises
+    ------
+    ValueError
+        As :func:`modes_from_robot`, or for a mode of ``ctrl`` that is not one of these.
+    """
+    modes = modes_from_robot(robot)
+    unknown = [n for n in ctrl.modes if n not in modes]
+    if unknown:
+        raise ValueError(f"controller {ctrl.name!r} has modes {unknown} that a robot file "
+                         f"does not give (only {', '.join(modes)})")
+    return ctrl.replace(modes={n: modes[n] for n in ctrl.modes}, rmin_mm=robot.rmin_mm,
+                        robot=RobotRecord.of(robot), **changes)
+
+
 # -------------------------------------------------------------------- file I/O
 
 
@@ -483,10 +617,16 @@ def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -
         name=data.get("name", "controller"),
         description=data.get("description", ""),
         evidence=tuple(_list("evidence", data.get("evidence", []))),
+        robot=_robot_record(data["robot"]) if "robot" in data else None,
     )
     if verify_hash:
         check_hash(data["content_hash"], ctrl.content_hash)
     return ctrl
+
+
+def _robot_record(data: Any) -> RobotRecord:
+    table = check_table("robot", data, ("content_hash", "name"), ("content_hash", "name"))
+    return RobotRecord(table["content_hash"], table["name"])
 
 
 def _list(name: str, value: Any) -> Sequence[Any]:
