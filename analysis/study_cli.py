@@ -28,6 +28,11 @@ TUNE_EXAMPLES = """
 softdubins tune
 softdubins tune --budget 32 --runs 64 --seed 3 --out tuned.toml --json
 softdubins tune --workers 2 --held-out-runs 5000 --report results/tune
+softdubins tune --robot identified.toml --out tuned.toml
+
+With --robot, the controller's modes (frequencies, velocities) and R_min are the robot
+file's motions S+, S-, R, the controller records that file, and the comparison's paper
+rows are the paper's schedule on those modes.
 """
 
 #: Runs whose trajectories are recorded per condition for the domain figures.
@@ -172,8 +177,8 @@ def _tune(args: argparse.Namespace) -> CommandResult:
     from analysis.evidence import export_controller, tuned_controller, verification_evidence
     from analysis.robustness import ROBUSTNESS_CASES
     from analysis.tuning import DEFAULT_BUDGET, tune
-    from analysis.tuning_space import QUADRANT_SCENARIOS
-    from hybrid.controller import load_controller, paper_controller
+    from analysis.tuning_space import QUADRANT_SCENARIOS, paper_base
+    from hybrid.controller import load_controller
 
     budget = DEFAULT_BUDGET if args.budget is None else args.budget
     for name, value, low in (("--budget", budget, args.population), ("--runs", args.runs, 1),
@@ -183,7 +188,7 @@ def _tune(args: argparse.Namespace) -> CommandResult:
                              ("--robustness-runs", args.robustness_runs, 0)):
         _positive(name, value, low)
     start = time.perf_counter()
-    robot = robot_from_args(args)
+    robot = _tune_robot(args)
     result = tune(budget=budget, seed=args.seed, runs=args.runs, population=args.population,
                   robot=robot, workers=args.workers, progress=_progress_line(args.quiet))
     if not args.quiet:
@@ -191,8 +196,9 @@ def _tune(args: argparse.Namespace) -> CommandResult:
     # The paper's schedule under the rsminus layout separates the layout's effect from
     # the schedule's.
     skip_robustness = args.robustness_runs == 0  # the noise study only (quick checks)
-    comparison = compare([("paper", paper_controller()),
-                          ("paper-rsminus", paper_controller(layout="rsminus")),
+    paper = paper_base("paper", robot)
+    comparison = compare([("paper", paper),
+                          ("paper-rsminus", paper_base("rsminus", robot)),
                           ("tuned", result.best.controller)],
                          runs=args.held_out_runs, robustness_runs=max(1, args.robustness_runs),
                          seed=args.seed, robot=robot, workers=args.workers,
@@ -200,7 +206,8 @@ def _tune(args: argparse.Namespace) -> CommandResult:
                          quadrants=() if skip_robustness else QUADRANT_SCENARIOS)
     verification = verification_evidence(args.verify, args.workers) if args.verify else None
     source = (f"softdubins tune --budget {budget} --seed {args.seed} --runs {args.runs} "
-              f"--held-out-runs {args.held_out_runs}")
+              f"--held-out-runs {args.held_out_runs}"
+              + (f" --robot {args.robot}" if robot is not None else ""))
     ctrl = tuned_controller(result, comparison, source=source, verification=verification)
     path, digest = export_controller(ctrl, args.out)
     loaded = load_controller(path)
@@ -215,10 +222,39 @@ def _tune(args: argparse.Namespace) -> CommandResult:
            "evaluations": result.evaluations, "tuning_seconds": result.seconds,
            "total_seconds": seconds, "workers": args.workers,
            "robot": None if robot is None else robot.record(),
-           "verification": ctrl.evidence[-1]}
+           "modes": {n: m.to_dict() for n, m in ctrl.modes.items()}, "rmin_mm": ctrl.rmin_mm,
+           "paper_rows": _paper_rows(robot, paper), "verification": ctrl.evidence[-1]}
     if args.report:
         out["files"] = _write_tune_report(Path(args.report), result, comparison)
     return CommandResult(out, _tune_text(out, comparison))
+
+
+def _tune_robot(args: argparse.Namespace) -> Any:
+    """The robot of ``--robot``, refused (usage error) without usable modes S+, S-, R."""
+    from hybrid.controller import modes_from_robot
+
+    robot = robot_from_args(args)
+    if robot is not None:
+        try:
+            modes_from_robot(robot)
+        except ValueError as exc:
+            raise UsageError(f"--robot: {exc}") from None
+    return robot
+
+
+def _modes_text(ctrl: Any) -> str:
+    """``S- 14 Hz, S+ 38 Hz, R 62 Hz, R_min 24 mm`` (modes by frequency)."""
+    modes = sorted(ctrl.modes.values(), key=lambda m: m.frequency_hz)
+    return ", ".join([*(f"{m.name} {m.frequency_hz:g} Hz" for m in modes),
+                      f"R_min {ctrl.rmin_mm:g} mm"])
+
+
+def _paper_rows(robot: Any, paper: Any) -> str:
+    """What the comparison's paper rows are (``paper``: the paper's controller on them)."""
+    if robot is None:
+        return f"the paper's controller ({_modes_text(paper)})"
+    return (f"the paper's schedule and layouts on the modes of robot file {robot.source} "
+            f"({_modes_text(paper)}), not the paper's placeholder frequencies")
 
 
 def _write_tune_report(out: Path, result: Any, comparison: Any) -> list[str]:
@@ -243,5 +279,8 @@ def _tune_text(out: dict[str, Any], comparison: Any) -> str:
              f"{out['evaluations']} evaluations, tuning {out['tuning_seconds']:.0f} s, total "
              f"{out['total_seconds']:.0f} s on {out['workers']} worker(s)",
              f"controller {out['controller']} ({out['content_hash']})",
+             *([f"tuned for robot {out['robot']['name']!r} ({out['robot']['path']}, "
+                f"{out['robot']['content_hash']})"] if out["robot"] else []),
+             f"paper rows: {out['paper_rows']}",
              "held-out reach rates:", comparison.to_markdown()]
     return "\n".join(lines)

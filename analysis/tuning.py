@@ -8,6 +8,9 @@ controller with the lowest objective J on the training seeds
 deferred updating, integrality on the layout index, no polishing), started from a
 Latin hypercube population that contains the paper's schedule under every layout,
 so the result is never worse than the paper's controller on the training seeds.
+Tuned on a robot (``robot``), every candidate and the paper's baseline are on that
+robot's modes ``S+``, ``S-``, ``R`` and R_min, and the result records the robot
+(:func:`analysis.tuning_space.paper_base`).
 The budget is the number of candidate evaluations: population P (default 16) ×
 (generations + 1).  Each evaluation decodes the optimiser's vector into one
 :class:`hybrid.controller.Controller` and scores it
@@ -38,9 +41,10 @@ from analysis.tuning_space import (
     Score,
     SearchSpace,
     evaluate_controller,
+    paper_base,
 )
 from hybrid.checks import check_int
-from hybrid.controller import paper_controller
+from hybrid.controller import modes_from_robot, paper_controller
 from hybrid.robot import Robot
 
 __all__ = [
@@ -67,7 +71,8 @@ class _Objective:
     spec: EvaluationSpec
 
     def __call__(self, x: Sequence[float]) -> float:
-        return evaluate_controller(self.space.decode(x), self.spec).objective
+        return evaluate_controller(self.space.decode(x, robot=self.spec.robot),
+                                   self.spec).objective
 
 
 @dataclass(frozen=True)
@@ -116,9 +121,11 @@ class TuningResult:
     Attributes
     ----------
     best : Score
-        The winner on the training seeds; ``best.controller`` is named ``"tuned"``.
+        The winner on the training seeds; ``best.controller`` is named ``"tuned"``
+        (on the robot's modes and recording it, when tuned on a robot).
     paper : Score
-        The paper's controller on the same training seeds.
+        The paper's controller on the same training seeds and modes (the robot's,
+        when tuned on a robot: :func:`analysis.tuning_space.paper_base`).
     spec : EvaluationSpec
         The training spec (seeds included).
     space : SearchSpace
@@ -202,8 +209,10 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
     population : int, optional
         Population size P ≥ 5 (contains the paper's schedule under every layout).
     robot : Robot, optional
-        The robot trained on (default: each candidate's nominal robot, i.e. the
-        paper's modes); the conditions replace its process noise.
+        The robot trained on; the candidates are on its modes ``S+``, ``S-``, ``R``
+        (frequencies, u1, u2) and its R_min, and record it.  The conditions replace
+        its process noise.  Default: each candidate's nominal robot, on the paper's
+        modes.
     workers : int, optional
         Processes evaluating candidates.
     progress : callable, optional
@@ -212,12 +221,19 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
     Returns
     -------
     TuningResult
+
+    Raises
+    ------
+    ValueError
+        For bad arguments, or a robot without usable modes (naming its file and the mode).
     """
     from scipy.optimize import differential_evolution
 
     check_workers(workers)
     check_int("population", population, 5)
     check_int("budget", budget, population)
+    if robot is not None:
+        modes_from_robot(robot)  # refused before any work
     scen = (scenarios,) if isinstance(scenarios, Scenario) else tuple(scenarios)
     spec = EvaluationSpec.make(seed, runs=runs_per_start(runs, max(len(scen), 1)), role=TRAIN,
                                scenarios=scen, conditions=conditions, robot=robot)
@@ -246,8 +262,8 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
             objective, space.bounds, init=init, maxiter=max(generations, 0), tol=0.0, atol=0.0,
             polish=False, updating="deferred", integrality=space.integrality, rng=rng,
             workers=pmap if workers > 1 else 1, callback=callback)
-    best = evaluate_controller(space.decode(res.x, name="tuned"), spec)
-    paper = evaluate_controller(paper_controller(), spec)
+    best = evaluate_controller(space.decode(res.x, name="tuned", robot=robot), spec)
+    paper = evaluate_controller(paper_base("paper", robot), spec)
     seconds = time.perf_counter() - start
     _LOG.info("tuning: %d evaluations in %.1f s; best J %.6f", res.nfev, seconds, best.objective)
     return TuningResult(best, paper, spec, space, tuple(history), int(res.nfev), seconds,

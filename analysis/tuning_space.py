@@ -6,7 +6,10 @@
 margin and the guard layout (an integer index into ``layouts``).  The paper's
 controller is the point (0.1, 0.2, 0.9, ln2/ln10, 0, "paper").
 :meth:`SearchSpace.decode` turns the optimiser's vector into a
-:class:`hybrid.controller.Controller` on the paper's modes in one construction;
+:class:`hybrid.controller.Controller` in one construction, on the paper's modes or,
+given a robot (a robot file, e.g. identified on the bench), on that robot's modes
+``S+``, ``S-``, ``R`` and R_min, recording the robot (:func:`hybrid.controller.on_robot`);
+:func:`paper_base` is the paper's schedule under a layout on the same modes.
 :class:`Candidate` is the reporting view of such a controller (its parameters).
 
 **Training scenarios** (:data:`TRAINING_SCENARIOS`).  The paper's start (0, 0, π/6)
@@ -18,7 +21,8 @@ five starts towards the same goal: the paper's, and headings 45°, 135°, 225° 
 on the right for 45° and 135°, on the left for 225° and 315°; the twin's
 ``quadrants`` scenario).  All share the goal and the time limit, so the 5 × C
 campaigns run in one time loop (:func:`hybrid.simulate.simulate_batch`), on one robot
-(the controller's nominal robot unless the spec names one).  The training runs per noise condition
+(the controller's nominal robot unless the spec names one, and then the candidates
+are on that robot's modes).  The training runs per noise condition
 are split across the starts (``ceil(runs / 5)`` each), so a candidate costs about
 what one start with ``runs`` runs did.
 
@@ -66,7 +70,7 @@ from analysis.stability import (
     with_noise,
 )
 from hybrid.checks import check_choice, check_int, check_vector, none_if_nan
-from hybrid.controller import Controller, paper_controller
+from hybrid.controller import Controller, on_robot, paper_controller
 from hybrid.guards import LAYOUTS
 from hybrid.robot import Robot
 from hybrid.schedules import PowerSchedule
@@ -82,6 +86,7 @@ __all__ = [
     "campaign_rows",
     "evaluate_controller",
     "objective_value",
+    "paper_base",
 ]
 
 #: Weight of the switch term inside the secondary term of J.
@@ -98,8 +103,30 @@ TRAINING_SCENARIOS: Final = (PAPER_SCENARIO, *QUADRANT_SCENARIOS)
 
 @functools.cache
 def _paper_base(layout: str) -> Controller:
-    """The paper's controller under a built-in layout: the modes every candidate runs on."""
+    """The paper's controller under a built-in layout: the modes every candidate runs on
+    (unless a robot gives them, :meth:`SearchSpace.decode`)."""
     return paper_controller(layout=layout)
+
+
+def paper_base(layout: str = "paper", robot: Robot | None = None) -> Controller:
+    """The paper's schedule under a built-in layout, on the modes the candidates use.
+
+    Parameters
+    ----------
+    layout : str, optional
+        A built-in layout name (:data:`hybrid.guards.LAYOUTS`).
+    robot : Robot, optional
+        Tune on this robot: the modes, R_min and robot record are the robot's
+        (:func:`hybrid.controller.on_robot`; the name stays the paper's).  Default:
+        the paper's modes (placeholder frequencies 10/30/50 Hz and R_min 30 mm).
+
+    Raises
+    ------
+    ValueError
+        For a robot without usable modes ``S+``, ``S-``, ``R``, naming its file and the mode.
+    """
+    base = _paper_base(check_choice("layout", layout, sorted(LAYOUTS)))
+    return base if robot is None else on_robot(base, robot)
 
 
 @dataclass(frozen=True)
@@ -187,7 +214,8 @@ class SearchSpace:
         """Which vector entries are integers (the layout index)."""
         return [False] * 5 + [True]
 
-    def decode(self, x: Sequence[float], *, name: str = "candidate") -> Controller:
+    def decode(self, x: Sequence[float], *, name: str = "candidate",
+               robot: Robot | None = None) -> Controller:
         """The controller of a parameter vector (values clipped into the bounds).
 
         Parameters
@@ -196,14 +224,24 @@ class SearchSpace:
             (far, near, knee, exponent, hysteresis, layout index).
         name : str, optional
             Name of the controller.
+        robot : Robot, optional
+            Put the controller on this robot's modes ``S+``, ``S-``, ``R`` (frequency,
+            u1, u2) and R_min, recording it (:func:`hybrid.controller.on_robot`);
+            default: the paper's modes.
+
+        Raises
+        ------
+        ValueError
+            For a bad vector, or a robot without usable modes (naming its file and the mode).
         """
         vec = check_vector("x", x, 6, "6 finite numbers")
         lo, hi = np.array(self.bounds).T
         vec = np.clip(vec, lo, hi)
         far, near, knee, exponent, hysteresis = (float(v) for v in vec[:5])
         base = _paper_base(self.layouts[round(float(vec[5]))])
-        return base.replace(schedule=PowerSchedule(far, near, knee, exponent),
-                            hysteresis=hysteresis, name=name)
+        fields = {"schedule": PowerSchedule(far, near, knee, exponent),
+                  "hysteresis": hysteresis, "name": name}
+        return base.replace(**fields) if robot is None else on_robot(base, robot, **fields)
 
     def encode(self, controller: Controller) -> list[float]:
         """The parameter vector of a controller: a power schedule under one of :attr:`layouts`."""
@@ -232,7 +270,8 @@ class EvaluationSpec:
     seeds : tuple of int
         One integer seed per campaign (the same for every candidate: CRN).
     robot : Robot, optional
-        The robot trained on (default: each candidate's nominal robot).
+        The robot trained on (default: each candidate's nominal robot); the
+        candidates are then on its modes (:meth:`SearchSpace.decode`).
     """
 
     scenarios: tuple[Scenario, ...]
