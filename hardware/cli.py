@@ -88,6 +88,10 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
         softdubins twin --scenario maze --out runs/maze
         softdubins twin --scenario wind --controller tuned.toml --seed 3
         softdubins twin --scenario quadrants --controller tuned.toml --robot slow.toml
+        softdubins twin --scenario maze --controller tuned.toml --robot other.toml --any-robot
+
+        A controller tuned for a robot file ('tune --robot') is refused on another robot
+        file unless --any-robot.
         """,
         _twin,
         runs_hardware=True,
@@ -104,6 +108,12 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
     twin.add_argument("--out", metavar="DIR", help="write the run logs and a trajectory plot here")
     twin.add_argument("--seed", type=int, default=0, help="seed of the motion and image noise")
     add_robot_option(twin)
+    _add_any_robot_option(twin)
+
+
+def _add_any_robot_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--any-robot", action="store_true",
+                        help="run a controller tuned for another robot file than --robot's")
 
 
 def _scenario_names() -> list[str]:
@@ -192,6 +202,11 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
             --camera genicam:/opt/mvs.cti --calibration cal.toml --goal 100,0;300,150 --arm
         softdubins deploy --controller tuned.toml --camera frames --calibration cal.toml \
             --generator sim --goal 100,0 --max-time 30
+        softdubins deploy --bench bench.toml --controller tuned.toml --robot bench-robot.toml \
+            --camera 0 --calibration cal.toml --goal 300,150 --arm
+
+        A controller tuned for a robot file ('tune --robot') needs that file as --robot
+        (the bench robot's), or --any-robot.
         """,
         _deploy,
         runs_hardware=True,
@@ -221,6 +236,11 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
     dep.add_argument("--backend", help="pyvisa backend, '' for the system VISA (default: the "
                                        "bench file's)")
     dep.add_argument("--expected-hash", help="refuse a controller with another content hash")
+    dep.add_argument("--robot", metavar="FILE",
+                     help="the bench robot's robot file (e.g. from 'softdubins identify'); needed "
+                          "when the controller was tuned for a robot file, and must be that "
+                          "file")
+    _add_any_robot_option(dep)
     dep.add_argument("--max-time", type=float,
                      help="maximum run time, s (default: the bench file's)")
     dep.add_argument("--lost-timeout", type=float,
@@ -311,11 +331,57 @@ def _twin_controller(path: str | None) -> Any:
     return load_checked_controller(path)
 
 
+def _robot_text(name: str, content_hash: str) -> str:
+    return f"robot {name!r} ({content_hash})"
+
+
+def _check_tuned_robot(ctrl: Any, path: str | None, robot: Any, *, any_robot: bool,
+                      needed: bool) -> None:
+    """Refuse a controller tuned for another robot file than ``robot`` (``--any-robot``
+    accepts it).
+
+    Parameters
+    ----------
+    ctrl : hybrid.controller.Controller
+        The controller; ``ctrl.robot`` is the robot file it was tuned for, or None
+        (then anything goes).
+    path : str or None
+        The controller file, for the message.
+    robot : hybrid.robot.Robot or None
+        The robot of ``--robot``, or None when it was not given.
+    any_robot : bool
+        ``--any-robot``: accept any robot.
+    needed : bool
+        Whether a controller tuned for a robot file needs ``--robot`` (deploy) or may
+        run on its own modes without it (twin).
+
+    Raises
+    ------
+    UsageError
+        Naming both robots (names and content hashes).
+    """
+    tuned = ctrl.robot
+    if tuned is None or any_robot:
+        return
+    where = f"controller {path!r}" if path else f"controller {ctrl.name!r}"
+    wanted = _robot_text(tuned.name, tuned.content_hash)
+    if robot is None:
+        if needed:
+            raise UsageError(f"{where} was tuned for {wanted}: give that robot file with "
+                             "--robot, or pass --any-robot")
+        return
+    if robot.content_hash != tuned.content_hash:
+        raise UsageError(f"--robot {robot.source} is {_robot_text(robot.name, robot.content_hash)}"
+                         f", but {where} was tuned for {wanted}; pass --any-robot to run it "
+                         "anyway")
+
+
 def _twin(args: argparse.Namespace) -> CommandResult:
     from hardware.twin import ALL_SCENARIOS, run_scenario
 
     ctrl = _twin_controller(args.controller)
     robot = robot_from_args(args)
+    _check_tuned_robot(ctrl, args.controller, robot, any_robot=args.any_robot, needed=False)
     out = None if args.out is None else Path(args.out)
     def run_ended(run: Any) -> bool:
         finishing()  # a signal from now on waits for the result (and stops the scenario)
@@ -387,6 +453,8 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
 
     bench, overridden = _deploy_bench(args)
     ctrl = load_checked_controller(args.controller, args.expected_hash)
+    robot = robot_from_args(args)
+    _check_tuned_robot(ctrl, args.controller, robot, any_robot=args.any_robot, needed=True)
     goals = [parse_floats(g, name="--goal", counts=(2,), angle_index=None)
              for g in args.goal.split(";") if g.strip()]
     if not goals:
@@ -424,12 +492,21 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
                               "output_off": result_off}
     result["bench"] = {"path": args.bench, "content_hash": bench.content_hash,
                        "overridden": overridden}
+    result["robot"] = _robot_summary(ctrl, robot, args.any_robot)
     text = (f"{'ARMED' if args.arm else 'dry run'}: {result['reason']}"
             f"{' (' + result['detail'] + ')' if result['detail'] else ''}; "
             f"{result['frames']} frames, {result['time_s']:.1f} s, reached "
             f"{result['reached']}, output {'OFF' if result['output_off'] else 'NOT CONFIRMED OFF'}"
             f"; log {result['log_path']}")
     return run_exit(result, text, [result["reason"]], result["reached"], result["output_off"])
+
+
+def _robot_summary(ctrl: Any, robot: Any, any_robot: bool) -> dict[str, Any]:
+    """The robot of a deploy run: ``--robot``'s record, the one the controller was tuned
+    for, and whether --any-robot was given."""
+    return {"given": None if robot is None else robot.record(),
+            "tuned_for": None if ctrl.robot is None else ctrl.robot.to_dict(),
+            "any_robot": any_robot}
 
 
 #: deploy options that override a bench file setting, (option, attribute, bench field), in
