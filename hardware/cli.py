@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from hardware import identify_cli
 from hybrid.cli import (
     CommandResult,
     LazyChoices,
@@ -76,6 +77,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _register_deploy(subparsers)
     _register_bench(subparsers)
     _register_demo(subparsers)
+    identify_cli.register(subparsers)
 
 
 def _register_twin(subparsers: argparse._SubParsersAction) -> None:

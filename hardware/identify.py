@@ -1,0 +1,695 @@
+"""Identification of a robot from bench logs: what it does at each drive frequency.
+
+From the executor's logs of a frequency sweep (``softdubins sweep``) or of any run,
+:func:`identify` estimates per drive frequency the robot's forward speed, lateral slip
+and yaw rate with 95 % intervals; classifies each frequency; chooses one frequency per
+mode (S+, S-, R); and estimates R_min, the per-frame process noise and the latency.
+:meth:`Identification.robot` turns the result into a robot file
+(:mod:`hybrid.robot`) with the evidence it rests on.
+
+The model of a log (what the estimates assume)
+-----------------------------------------------
+Row k of a log is a tracked pose ``p_k`` (world frame, mm, rad) at frame time ``t_k``
+and the drive state set after it.  The drive set after row k moves the robot between
+rows ``k + L`` and ``k + L + 1`` (L = latency in frames; L = 0 when the next frame
+already shows the motion).  While driven, each increment is the robot's motion plus
+process noise ``w`` (independent per frame, per component), and every pose carries a
+measurement error ``m`` (independent per frame), so an increment is
+``Δp_k = motion·Δt + w_k + m_{k+1} - m_k``: a moving average of order one.  Hence
+
+* the speed along the heading (the sum of the increments projected on the mid-heading
+  of each pair of rows, over the time they span) is unbiased, and the variance of that
+  sum is ``M·γ0 + 2·P·γ1`` (``γ0, γ1``: lag-0 and lag-1 autocovariances of the
+  residual increments, ``M`` increments, ``P`` adjacent pairs) — the interval uses it,
+  so measurement noise does not make it too narrow;
+* the process variance per frame is ``γ0 + 2·γ1`` (the measurement's share cancels),
+  its excess kurtosis is that of the increments divided by ``(σ_w²/γ0)²`` when the
+  measurement error is Gaussian; the noise kind is the nearer of ``gauss`` (0) and
+  ``uniform`` (-1.2);
+* the latency is the L that best separates still from driven increments over all the
+  driven stretches together (least squares, each stretch fitted by its mean motion).
+
+A single bad frame (a tracking glitch) is dropped: a pose that departs from the
+midpoint of its neighbours by more than :attr:`IdentifyConfig.outlier_sd` robust
+standard deviations is removed (the worst first, then its neighbours are checked
+again), and the increment across the gap spans two frames.  Rows flagged untracked
+(``quality`` 0 or no pose) are never used.
+
+Classes: a frequency *moves* when its speed or its yaw rate differs from zero by more
+than ``z_moving`` standard errors and by at least ``min_speed_mm_s`` (or
+``min_yaw_rate_rad_s``); it *turns* when its yaw rate does.  ``S+``/``S-``: moves,
+does not turn, forward/backward; ``R``: turns clockwise moving forward; ``left``: turns
+counter-clockwise (the robot has no left mode: reported, never used); ``other``: turns
+clockwise backward; ``none``: does not move.
+
+The chosen frequency of a mode is the fastest frequency of its class (largest |speed|
+for S±, largest |yaw rate| for R) among those whose neighbours in the sweep are of the
+same class, so that a small drift of the robot's response does not change the mode the
+controller drives; a class met only at isolated frequencies falls back to its fastest.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hardware.runlog import RunLog, read_log
+from hybrid.checks import check_int, check_number
+from hybrid.geometry import wrap_pi
+from hybrid.robot import Motion, ResponseRow, Robot
+
+__all__ = [
+    "SWEEP_INDEX",
+    "Estimate",
+    "FrequencyResponse",
+    "Identification",
+    "IdentifyConfig",
+    "LogSource",
+    "NoiseEstimate",
+    "identify",
+    "load_logs",
+]
+
+log = logging.getLogger(__name__)
+
+#: File name of a sweep's index in its folder.
+SWEEP_INDEX: Final = "sweep.json"
+Z95: Final = 1.959963984540054
+_KURTOSIS: Final = {"gauss": 0.0, "uniform": -1.2}
+_MODES: Final = ("S+", "S-", "R")
+
+
+# ----------------------------------------------------------------------- inputs
+
+@dataclass(frozen=True)
+class LogSource:
+    """One executor log and what is known of where it came from.
+
+    Parameters
+    ----------
+    path : Path
+    sha256 : str
+        ``"sha256:<hex>"`` of the file's bytes.
+    calibration_hash : str or None
+        Content hash of the calibration the run used (from a sweep index), None if
+        unknown (a log given on its own).
+    log : RunLog
+    """
+
+    path: Path
+    sha256: str
+    calibration_hash: str | None
+    log: RunLog = field(repr=False)
+
+
+def _file_hash(path: Path) -> str:
+    return "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def load_logs(paths: Iterable[str | Path]) -> list[LogSource]:
+    """The logs of sweep folders (with a ``sweep.json`` index) and of single CSV files.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file: not a log, a torn or malformed row, a log that differs
+        from its index's hash, a folder without an index, or logs of different
+        calibrations mixed.
+    OSError
+        A file cannot be read.
+    """
+    sources: list[LogSource] = []
+    for given in paths:
+        path = Path(given)
+        if path.is_dir():
+            sources += _sweep_logs(path)
+        elif path.is_file():
+            sources.append(LogSource(path, _file_hash(path), None, read_log(path)))
+        else:
+            raise ValueError(f"{str(path)!r}: no such log file or sweep folder")
+    if not sources:
+        raise ValueError("no logs given")
+    calibrations = sorted({s.calibration_hash for s in sources if s.calibration_hash})
+    if len(calibrations) > 1:
+        raise ValueError(f"the logs come from {len(calibrations)} different calibrations "
+                         f"({', '.join(c[:19] for c in calibrations)}): identify each "
+                         "calibration's logs on their own")
+    return sources
+
+
+def _sweep_logs(folder: Path) -> list[LogSource]:
+    index_path = folder / SWEEP_INDEX
+    if not index_path.is_file():
+        raise ValueError(f"{str(folder)!r} has no {SWEEP_INDEX}: not a sweep folder "
+                         "(give its CSV logs one by one)")
+    try:
+        index = json.loads(index_path.read_text())
+        runs = index["runs"]
+        calibration = (index.get("calibration") or {}).get("content_hash")
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise ValueError(f"{str(index_path)!r} is not a sweep index: {exc}") from None
+    out = []
+    for run in runs:
+        if not run.get("log"):
+            continue  # a run that ended before its log was opened
+        path = folder / str(run["log"])
+        digest = _file_hash(path)
+        indexed = str(run.get("log_sha256")).removeprefix("sha256:")
+        if digest.removeprefix("sha256:") != indexed:
+            raise ValueError(f"{str(path)!r} differs from its sweep index (sha256 "
+                             f"{digest[7:19]}..., index {indexed[:12]}...): it was changed "
+                             "after the sweep")
+        out.append(LogSource(path, digest, calibration, read_log(path)))
+    return out
+
+
+# ----------------------------------------------------------------------- settings
+
+@dataclass(frozen=True)
+class IdentifyConfig:
+    """Settings of the identification.
+
+    Parameters
+    ----------
+    min_frames : int
+        Least tracked, driven increments a frequency needs.
+    max_latency_frames : int
+        Largest latency considered, frames.
+    outlier_sd : float
+        A pose this many robust standard deviations off the midpoint of its
+        neighbours is dropped as a bad frame.
+    z_moving : float
+        Standard errors by which a speed or yaw rate must differ from zero to count as
+        motion (3.29: two-sided 0.1 %).
+    min_speed_mm_s, min_yaw_rate_rad_s : float
+        Smallest speed (mm/s) and yaw rate (rad/s) that count as motion.
+    """
+
+    min_frames: int = 30
+    max_latency_frames: int = 5
+    outlier_sd: float = 8.0
+    z_moving: float = 3.29
+    min_speed_mm_s: float = 0.5
+    min_yaw_rate_rad_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        check_int("min_frames", self.min_frames, 3)
+        check_int("max_latency_frames", self.max_latency_frames, 0, 100)
+        for name in ("outlier_sd", "z_moving", "min_speed_mm_s", "min_yaw_rate_rad_s"):
+            check_number(name, getattr(self, name), (0.0, math.inf), low_open=True)
+
+
+# ----------------------------------------------------------------------- results
+
+@dataclass(frozen=True)
+class Estimate:
+    """An estimate with its standard error and 95 % interval."""
+
+    value: float
+    se: float
+
+    @property
+    def ci(self) -> tuple[float, float]:
+        """The 95 % interval ``(lo, hi)`` (normal, ±1.96 standard errors)."""
+        return (self.value - Z95 * self.se, self.value + Z95 * self.se)
+
+    def differs_from_zero(self, z: float, least: float) -> bool:
+        """Whether ``|value|`` exceeds both ``z`` standard errors and ``least``."""
+        return abs(self.value) > max(z * self.se, least)
+
+
+@dataclass(frozen=True)
+class FrequencyResponse:
+    """What the robot did at one drive frequency.
+
+    Attributes
+    ----------
+    frequency_hz : float
+    increments : int
+        Driven increments used (tracked, not dropped).
+    speed, slip : Estimate
+        Along and across the heading (left positive), mm/s.
+    yaw : Estimate
+        Yaw rate, rad/s, counter-clockwise positive.
+    label : str
+        Class (see the module docstring).
+    logs : tuple of str
+        Names of the logs it was measured in.
+    """
+
+    frequency_hz: float
+    increments: int
+    speed: Estimate
+    slip: Estimate
+    yaw: Estimate
+    label: str
+    logs: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data: values, intervals, class."""
+        return {"frequency_hz": self.frequency_hz, "class": self.label,
+                "increments": self.increments,
+                "speed_mm_s": self.speed.value, "speed_mm_s_ci": list(self.speed.ci),
+                "slip_mm_s": self.slip.value, "slip_mm_s_ci": list(self.slip.ci),
+                "yaw_rate_rad_s": self.yaw.value, "yaw_rate_rad_s_ci": list(self.yaw.ci)}
+
+
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """Per-frame process noise: kind, amplitude (as a robot file's), per component.
+
+    Attributes
+    ----------
+    kind : {"gauss", "uniform"}
+    amplitude : float
+        In R_min units on x, y and rad on θ, per frame (robot file convention).
+    process_sd : dict of str to float
+        Process noise standard deviation per frame: ``x``, ``y`` in mm, ``theta`` rad.
+    measurement_sd : dict of str to float
+        Tracking noise standard deviation per pose, same units.
+    excess_kurtosis : float
+        Of the process noise, pooled over the components (gauss 0, uniform -1.2).
+    excess_kurtosis_se : float
+        Its standard error (``sqrt(24/n)`` per component, divided by the process share of
+        the increments' variance squared): when tracking noise dominates the increments
+        the kind cannot be told apart, and :attr:`kind_certain` is False.
+    """
+
+    kind: str
+    amplitude: float
+    process_sd: Mapping[str, float]
+    measurement_sd: Mapping[str, float]
+    excess_kurtosis: float
+    excess_kurtosis_se: float
+
+    @property
+    def kind_certain(self) -> bool:
+        """Whether the kind is 2 standard errors nearer its value than the other kind's."""
+        return abs(self.excess_kurtosis + 0.6) > 2.0 * self.excess_kurtosis_se
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data."""
+        return {"kind": self.kind, "amplitude": self.amplitude,
+                "process_sd": dict(self.process_sd),
+                "measurement_sd": dict(self.measurement_sd),
+                "excess_kurtosis": self.excess_kurtosis,
+                "excess_kurtosis_se": self.excess_kurtosis_se, "kind_certain": self.kind_certain}
+
+
+@dataclass(frozen=True)
+class Identification:
+    """Everything :func:`identify` found (see :meth:`robot` for the robot file)."""
+
+    response: tuple[FrequencyResponse, ...]
+    modes: Mapping[str, FrequencyResponse]
+    rmin: Estimate
+    noise: NoiseEstimate
+    latency_frames: int
+    sample_time_s: float
+    sources: tuple[LogSource, ...] = field(repr=False)
+
+    def evidence(self) -> dict[str, Any]:
+        """What the result rests on: each log's name, hash and frame count."""
+        calibration = next((s.calibration_hash for s in self.sources if s.calibration_hash),
+                           None)
+        return {"method": "softdubins identify", "calibration": calibration or "unknown",
+                "logs": [{"file": s.path.name, "sha256": s.sha256, "frames": s.log.frames}
+                         for s in self.sources]}
+
+    def robot(self, name: str = "identified") -> Robot:
+        """The identified robot: modes at the chosen frequencies, the response table,
+        noise, latency, R_min (its length unit) and the evidence."""
+        r = self.rmin.value
+        motions = {m: Motion(fr.frequency_hz, fr.speed.value / r, fr.yaw.value)
+                   for m, fr in self.modes.items()}
+        rows = tuple(ResponseRow(fr.frequency_hz, fr.speed.value, fr.yaw.value, fr.label)
+                     for fr in self.response)
+        return Robot(motions, r, noise=self.noise.kind, amplitude=self.noise.amplitude,
+                     latency_frames=self.latency_frames, response=rows,
+                     evidence=self.evidence(), name=name,
+                     description=f"identified from {len(self.sources)} log(s)")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The command line's result (``identify --json``), without the file fields."""
+        r = self.rmin.value
+        modes = {m: {"frequency_hz": fr.frequency_hz, "u1": fr.speed.value / r,
+                     "u2": fr.yaw.value, "speed_mm_s": fr.speed.value,
+                     "speed_mm_s_ci": list(fr.speed.ci), "yaw_rate_rad_s": fr.yaw.value,
+                     "yaw_rate_rad_s_ci": list(fr.yaw.ci)} for m, fr in self.modes.items()}
+        return {"rmin_mm": r, "rmin_mm_ci": list(self.rmin.ci), "modes": modes,
+                "noise": self.noise.to_dict(), "latency_frames": self.latency_frames,
+                "sample_time_s": self.sample_time_s,
+                "response": [fr.to_dict() for fr in self.response],
+                "logs": self.evidence()["logs"]}
+
+
+# ----------------------------------------------------------------------- stretches
+
+@dataclass
+class _Stretch:
+    """The rows of one log around one stretch driven at one frequency."""
+
+    source: LogSource
+    frequency_hz: float
+    first_on: int   # row index of the first ON row
+    last_on: int    # row index of the last ON row
+    t: NDArray[np.float64]
+    pose: NDArray[np.float64]   # (n, 3), NaN where untracked
+    good: NDArray[np.bool_]
+
+
+def _stretches(source: LogSource) -> list[_Stretch]:
+    lg = source.log
+    name = source.path.name
+    t, on, hz = lg["t"], lg["output_on"], lg["frequency_hz"]
+    if np.any(~np.isfinite(t)):
+        raise ValueError(f"{name!r}: rows without a frame time (t is empty or NaN)")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError(f"{name!r}: frame times do not increase")
+    pose = np.column_stack([lg["raw_x_mm"], lg["raw_y_mm"], lg["raw_theta"]])
+    good = (lg["quality"] == 1) & np.all(np.isfinite(pose), axis=1)
+    driven = on == 1
+    if np.any(driven & ~np.isfinite(hz)):
+        raise ValueError(f"{name!r}: rows with the output ON but no frequency")
+    out, k, n = [], 0, len(t)
+    while k < n:
+        if not driven[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < n and driven[j + 1] and hz[j + 1] == hz[k]:
+            j += 1
+        out.append(_Stretch(source, float(hz[k]), k, j, t, pose, good.copy()))
+        k = j + 1
+    return out
+
+
+def _drop_bad_frames(stretch: _Stretch, lo: int, hi: int, scale: NDArray[np.float64],
+                     limit: float) -> int:
+    """Drop poses in rows ``lo..hi`` that depart from their neighbours' midpoint; returns
+    how many were dropped."""
+    good, pose = stretch.good, stretch.pose
+    dropped = 0
+    while True:
+        rows = np.flatnonzero(good[lo:hi + 1]) + lo
+        if len(rows) < 3:
+            return dropped
+        mid = 0.5 * (pose[rows[:-2]] + pose[rows[2:]])
+        dev = pose[rows[1:-1]] - mid
+        dev[:, 2] = wrap_pi(dev[:, 2])
+        score = np.max(np.abs(dev) / scale, axis=1)
+        worst = int(np.argmax(score))
+        if score[worst] <= limit:
+            return dropped
+        good[rows[worst + 1]] = False
+        dropped += 1
+
+
+@dataclass(frozen=True)
+class _Increments:
+    """Increments between consecutive good rows of a stretch.
+
+    Attributes
+    ----------
+    body : ndarray, (m, 3)
+        Forward, lateral (mm, on the mid-heading of the pair) and heading change (rad).
+    world : ndarray, (m, 3)
+        ``Δx, Δy`` (mm), ``Δθ`` (rad).
+    mid : ndarray, (m,)
+        Mid-heading of each pair, rad.
+    dt : ndarray, (m,)
+        Time spanned, s.
+    unit : ndarray of bool, (m,)
+        True for an increment between adjacent rows (no dropped frame between).
+    start : ndarray of int, (m,)
+        Row index where each increment starts.
+    """
+
+    body: NDArray[np.float64]
+    world: NDArray[np.float64]
+    mid: NDArray[np.float64]
+    dt: NDArray[np.float64]
+    unit: NDArray[np.bool_]
+    start: NDArray[np.int_]
+
+
+def _increments(stretch: _Stretch, lo: int, hi: int) -> _Increments:
+    """The increments between consecutive good rows in ``lo..hi``."""
+    rows = np.flatnonzero(stretch.good[lo:hi + 1]) + lo
+    a, b = rows[:-1], rows[1:]
+    p, t = stretch.pose, stretch.t
+    dx, dy = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1]
+    dth = wrap_pi(p[b, 2] - p[a, 2])
+    mid = p[a, 2] + 0.5 * dth
+    c, s = np.cos(mid), np.sin(mid)
+    return _Increments(np.column_stack([dx * c + dy * s, -dx * s + dy * c, dth]),
+                       np.column_stack([dx, dy, dth]), mid, t[b] - t[a], (b - a) == 1, a)
+
+
+# ----------------------------------------------------------------------- estimation
+
+def _autocov(e: NDArray[np.float64], unit: NDArray[np.bool_]) -> tuple[float, float, int]:
+    """``(γ0, γ1, pairs)`` of residual increments ``e`` (adjacent unit increments)."""
+    g0 = float(np.mean(e * e)) if len(e) else 0.0
+    pair = unit[:-1] & unit[1:]
+    g1 = float(np.mean(e[:-1][pair] * e[1:][pair])) if np.any(pair) else 0.0
+    return g0, g1, int(np.sum(pair))
+
+
+def _rate(parts: Sequence[tuple[NDArray[np.float64], NDArray[np.float64],
+                                NDArray[np.bool_]]],
+          pooled: tuple[float, float] = (0.0, 0.0)) -> Estimate:
+    """Rate = Σ increments / Σ time over stretches, with the MA(1) standard error.
+
+    ``pooled`` = ``(σ_w², σ_m²)`` per frame from every moving frequency: the variance of
+    the sum is the larger of this frequency's own ``M·γ0 + 2·P·γ1`` and the pooled
+    ``M·σ_w² + 2·σ_m²`` per stretch (one frequency's own lag-1 estimate is noisy when the
+    tracking noise dominates an increment).
+    """
+    total = sum(float(np.sum(x)) for x, _, _ in parts)
+    time = sum(float(np.sum(dt)) for _, dt, _ in parts)
+    rate = total / time
+    own = model = 0.0
+    for x, dt, unit in parts:
+        g0, g1, pairs = _autocov(x - rate * dt, unit)
+        own += max(len(x) * g0 + 2.0 * pairs * g1, g0)
+        model += len(x) * pooled[0] + 2.0 * pooled[1]
+    return Estimate(rate, math.sqrt(max(own, model)) / time)
+
+
+def _latency(stretches: Sequence[_Stretch], lmax: int) -> int:
+    """The latency (frames) that best separates still from driven increments."""
+    sse = np.zeros(lmax + 1)
+    windows = []
+    for st in stretches:
+        lo, hi = max(st.first_on - lmax, 0), min(st.last_on + lmax + 1, len(st.t) - 1)
+        windows.append((st, _increments(st, lo, hi)))
+    pooled = np.concatenate([inc.body[inc.unit] for _, inc in windows])
+    # Scale of each component from the differences of increments (robust, motion-free).
+    scale = (np.maximum(1.4826 * np.median(np.abs(np.diff(pooled, axis=0)), axis=0)
+                        / math.sqrt(2), 1e-9) if len(pooled) > 2 else np.ones(3))
+    for lat in range(lmax + 1):
+        for st, inc in windows:
+            z = inc.body[inc.unit] / scale
+            k = inc.start[inc.unit]
+            on = (k >= st.first_on + lat) & (k <= st.last_on + lat)
+            if np.any(on):
+                sse[lat] += float(np.sum((z[on] - z[on].mean(axis=0)) ** 2))
+            sse[lat] += float(np.sum(z[~on] ** 2))
+    return int(np.argmin(sse))
+
+
+def _classify(speed: Estimate, yaw: Estimate, cfg: IdentifyConfig) -> str:
+    turns = yaw.differs_from_zero(cfg.z_moving, cfg.min_yaw_rate_rad_s)
+    moves = turns or speed.differs_from_zero(cfg.z_moving, cfg.min_speed_mm_s)
+    if not moves:
+        return "none"
+    if turns:
+        return "left" if yaw.value > 0 else ("R" if speed.value > 0 else "other")
+    return "S+" if speed.value > 0 else "S-"
+
+
+def _choose_modes(response: Sequence[FrequencyResponse]) -> dict[str, FrequencyResponse]:
+    """One frequency per mode: the middle of the widest band of its class.
+
+    A band is a run of consecutive swept frequencies of one class.  Its middle is the
+    frequency farthest from a change of class, so a drift of the robot's response
+    (temperature, wear) is least likely to change what the frequency does; and the choice
+    does not depend on the noisy speeds, so the chosen frequency's estimate is not
+    biased upward, as "the fastest of several equally fast" would be (ties of width: the
+    faster band by its mean; even bands: the lower of the two middles).
+    """
+    out = {}
+    for mode in _MODES:
+        bands: list[list[int]] = []
+        for i, fr in enumerate(response):
+            if fr.label != mode:
+                continue
+            if bands and bands[-1][-1] == i - 1:
+                bands[-1].append(i)
+            else:
+                bands.append([i])
+        if not bands:
+            continue
+
+        def rank(band: list[int], mode: str = mode) -> tuple[int, float]:
+            pace = [abs(response[i].yaw.value if mode == "R" else response[i].speed.value)
+                    for i in band]
+            return len(band), float(np.mean(pace))
+
+        band = max(bands, key=rank)
+        out[mode] = response[band[(len(band) - 1) // 2]]
+    return out
+
+
+def _noise(parts: Sequence[tuple[NDArray[np.float64], NDArray[np.bool_]]],
+           rmin_mm: float) -> NoiseEstimate:
+    """Process and measurement noise from residual world increments (unit ones only)."""
+    keys = ("x", "y", "theta")
+    process, measure, kurt, weight = {}, {}, [], []
+    for c, key in enumerate(keys):
+        g0 = g1 = m4 = 0.0
+        n = pairs = 0
+        for e, unit in parts:
+            col = e[:, c]
+            a, b, p = _autocov(col, unit)
+            g0, g1 = g0 + a * len(col), g1 + b * p
+            m4 += float(np.sum(col ** 4))
+            n, pairs = n + len(col), pairs + p
+        g0, g1, m4 = g0 / max(n, 1), g1 / max(pairs, 1), m4 / max(n, 1)
+        var_w = max(g0 + 2.0 * g1, 1e-18)
+        process[key], measure[key] = math.sqrt(var_w), math.sqrt(max(-g1, 0.0))
+        share = var_w / g0 if g0 > 0 else 0.0
+        if share > 0.05:
+            kurt.append((m4 / g0 ** 2 - 3.0) / share ** 2)
+            weight.append(n * share ** 4)
+    excess = float(np.average(kurt, weights=weight)) if kurt else 0.0
+    excess_se = math.sqrt(24.0 / sum(weight)) if weight else math.inf
+    kind = min(_KURTOSIS, key=lambda k: abs(_KURTOSIS[k] - excess))
+    normalised = [process["x"] / rmin_mm, process["y"] / rmin_mm, process["theta"]]
+    w = [1.0 / max(measure[k] ** 2 + process[k] ** 2, 1e-18) ** 2 for k in keys]
+    w = [wi * (s ** 4) for wi, s in zip(w, (rmin_mm, rmin_mm, 1.0), strict=True)]
+    sd = math.sqrt(float(np.average(np.square(normalised), weights=w)))
+    return NoiseEstimate(kind, sd * (math.sqrt(3.0) if kind == "uniform" else 1.0),
+                         process, measure, excess, excess_se)
+
+
+def identify(sources: Sequence[LogSource], config: IdentifyConfig | None = None
+             ) -> Identification:
+    """Identify the robot from its logs (see the module docstring for the method).
+
+    Parameters
+    ----------
+    sources : sequence of LogSource
+        From :func:`load_logs`.
+    config : IdentifyConfig, optional
+
+    Returns
+    -------
+    Identification
+
+    Raises
+    ------
+    ValueError
+        One line: no stretch driven with the output on, too few tracked frames at a
+        frequency, a robot that never moved, or a mode (S+, S-, R) that no frequency
+        drives.
+    """
+    cfg = config or IdentifyConfig()
+    stretches = [st for s in sources for st in _stretches(s)]
+    if not stretches:
+        raise ValueError("no log has frames with the output ON: nothing to identify (was "
+                         "the sweep armed?)")
+    lat = _latency(stretches, cfg.max_latency_frames)
+    by_hz = _driven_increments(stretches, lat, cfg)
+    # Two passes: each frequency's own variance gives the classes; the moving ones give
+    # the pooled noise, which then bounds every frequency's variance from below.
+    first = [_frequency_response(hz, by_hz[hz], cfg) for hz in sorted(by_hz)]
+    sd = _noise(_residuals(first, by_hz), 1.0)
+    pooled = [(float(np.mean([sd.process_sd[k] ** 2 for k in keys])),
+               float(np.mean([sd.measurement_sd[k] ** 2 for k in keys])))
+              for keys in (("x", "y"), ("x", "y"), ("theta",))]
+    response = [_frequency_response(hz, by_hz[hz], cfg, pooled) for hz in sorted(by_hz)]
+    if all(fr.label == "none" for fr in response):
+        raise ValueError(f"the robot never moved: no frequency of {_hz_list(by_hz)} Hz moved "
+                         "it beyond its interval (is the amplifier on, the robot on the "
+                         "electrodes?)")
+    modes = _choose_modes(response)
+    missing = [m for m in _MODES if m not in modes]
+    if missing:
+        found = ", ".join(f"{fr.frequency_hz:g} Hz {fr.label}" for fr in response)
+        raise ValueError(f"no frequency drives mode {', '.join(missing)}: a robot file "
+                         f"needs S+, S- and R; found {found}")
+    r = modes["R"]
+    rmin = r.speed.value / abs(r.yaw.value)  # the radius of the R arc, mm
+    rmin_se = rmin * math.hypot(r.speed.se / r.speed.value, r.yaw.se / r.yaw.value)
+    dt = float(np.median(np.concatenate([np.diff(st.t) for st in stretches])))
+    return Identification(tuple(response), modes, Estimate(rmin, rmin_se),
+                          _noise(_residuals(response, by_hz), rmin), lat, dt, tuple(sources))
+
+
+def _driven_increments(stretches: Sequence[_Stretch], lat: int, cfg: IdentifyConfig
+                       ) -> dict[float, list[tuple[_Stretch, _Increments]]]:
+    """Per frequency, the driven increments of each stretch (latency applied, bad frames
+    dropped)."""
+    by_hz: dict[float, list[tuple[_Stretch, _Increments]]] = {}
+    for st in stretches:
+        lo, hi = st.first_on + lat, min(st.last_on + lat + 1, len(st.t) - 1)
+        rows = np.flatnonzero(st.good[lo:hi + 1]) + lo
+        if len(rows) >= 3:
+            step = np.diff(st.pose[rows], axis=0)
+            step[:, 2] = wrap_pi(step[:, 2])
+            scale = np.maximum(1.4826 * np.median(np.abs(step - np.median(step, axis=0)),
+                                                  axis=0), 1e-6)
+            dropped = _drop_bad_frames(st, lo, hi, scale, cfg.outlier_sd)
+            if dropped:
+                log.info("%s at %g Hz: %d bad frame(s) dropped", st.source.path.name,
+                         st.frequency_hz, dropped)
+        by_hz.setdefault(st.frequency_hz, []).append((st, _increments(st, lo, hi)))
+    return by_hz
+
+
+def _residuals(response: Sequence[FrequencyResponse],
+               by_hz: Mapping[float, Sequence[tuple[_Stretch, _Increments]]]
+               ) -> list[tuple[NDArray[np.float64], NDArray[np.bool_]]]:
+    """World residual increments of the frequencies that move the robot."""
+    return [_world_residuals(inc, fr) for fr in response if fr.label != "none"
+            for _, inc in by_hz[fr.frequency_hz]]
+
+
+def _hz_list(by_hz: Mapping[float, Any]) -> str:
+    return ", ".join(f"{hz:g}" for hz in sorted(by_hz))
+
+
+def _frequency_response(hz: float, parts: Sequence[tuple[_Stretch, _Increments]],
+                        cfg: IdentifyConfig,
+                        pooled: Sequence[tuple[float, float]] = ((0.0, 0.0),) * 3
+                        ) -> FrequencyResponse:
+    count = sum(len(inc.dt) for _, inc in parts)
+    if count < cfg.min_frames:
+        names = ", ".join(sorted({st.source.path.name for st, _ in parts}))
+        raise ValueError(f"{hz:g} Hz ({names}): only {count} tracked increments with the "
+                         f"output ON, at least {cfg.min_frames} are needed (sweep it again "
+                         "with a longer --dwell)")
+    est = [_rate([(inc.body[:, c], inc.dt, inc.unit) for _, inc in parts], pooled[c])
+           for c in range(3)]
+    return FrequencyResponse(hz, count, est[0], est[1], est[2], _classify(est[0], est[2], cfg),
+                             tuple(sorted({st.source.path.name for st, _ in parts})))
+
+
+def _world_residuals(inc: _Increments, fr: FrequencyResponse
+                     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """World-frame increments minus the frequency's mean motion."""
+    c, s = np.cos(inc.mid), np.sin(inc.mid)
+    v, w = fr.speed.value * inc.dt, fr.slip.value * inc.dt
+    e = inc.world - np.column_stack([v * c - w * s, v * s + w * c, fr.yaw.value * inc.dt])
+    return e, inc.unit
