@@ -78,6 +78,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _register_bench(subparsers)
     _register_demo(subparsers)
     identify_cli.register(subparsers)
+    __import__("hardware.sweep_cli", fromlist=["register"]).register(subparsers)
 
 
 def _register_twin(subparsers: argparse._SubParsersAction) -> None:
