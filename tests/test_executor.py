@@ -6,6 +6,7 @@ VISA session) and a complete, pandas-readable log.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import signal
@@ -197,6 +198,11 @@ def test_a_failed_off_is_reported_honestly_and_exits_non_zero(tmp_path):
     run = run_twin(CTRL, SHORT, log_path=path, image_size=SMALL, faults=Faults(off_fails=100))
     res = run.result
     assert run.output_on_after and not res.output_off    # the instrument is still ON
+    log = read_log(path)  # the log says so too, and records the goal it pursued
+    assert log.end is not None and log.end["output_on"] == "1" and not log.output_confirmed_off
+    assert log.goals_mm.tolist() == [[g * CTRL.rmin_mm for g in SHORT.goals[0]]]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.reason = "done"  # type: ignore[misc]  # a result cannot be edited after the run
     out = run_exit(res.to_dict(), "", [res.reason], res.reached, res.output_off)
     assert out.exit_code == 1 and "NOT confirmed OFF" in out.error
     assert run_exit({}, "", ["done"], True, True).exit_code == 0

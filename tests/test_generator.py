@@ -395,3 +395,29 @@ def test_frequencies_finer_than_a_microhertz_are_refused_whichever_way_they_roun
         with pytest.raises(ValueError, match="µHz"):
             GeneratorConfig((bad,))
     assert GeneratorConfig((10.000001,)).frequencies_hz == (10.000001,)
+
+
+def test_a_reconnect_that_fails_is_retried_and_never_raises():
+    # attempt 1: OFF not read back; attempt 2: the port cannot be reopened (any exception);
+    # attempt 3: reopened, OFF confirmed.
+    res = ScriptedResource([*CONNECT, w(":OUTP1 OFF"), q(":OUTP1?", "ON"), *SHUTDOWN])
+
+    class FlakyManager(ScriptedManager):
+        def open_resource(self, name, **kwargs):
+            self.opened.append(name)
+            if len(self.opened) == 2:
+                raise RuntimeError("USB re-enumeration")
+            return self.resource
+
+    manager = FlakyManager(res)
+    gen = DG822(CONFIG, "USB0::FAKE::INSTR", resource_manager=manager)
+    gen.connect()
+    gen.shutdown()
+    assert gen.confirmed_off and res.script == [] and len(manager.opened) == 3
+
+
+def test_an_error_queue_answer_that_is_not_a_number_is_a_generator_error():
+    gen, res = _driver([*CONNECT, q(":SYST:ERR?", "garbled"), *SHUTDOWN])
+    with gen, pytest.raises(GeneratorError, match=r":SYST:ERR\? answered 'garbled'"):
+        gen.errors()
+    assert res.script == [] and gen.confirmed_off

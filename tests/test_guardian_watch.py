@@ -212,3 +212,15 @@ def test_an_answer_that_arrives_late_in_pieces_is_read_whole():
         writer.join()
         os.close(read_fd)
         os.close(write_fd)
+
+
+def test_a_live_guardian_answers_heartbeats_for_longer_than_its_timeout(tmp_path):
+    guardian = start_guardian(SIM_RESOURCE, sim_backend(), tmp_path / "g.log",
+                              heartbeat_timeout_s=0.3)
+    try:
+        end = time.monotonic() + 1.2  # four timeouts: only echoes keep it alive
+        while time.monotonic() < end:
+            guardian.heartbeat()
+            time.sleep(0.02)
+    finally:
+        guardian.finish(True)

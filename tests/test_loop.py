@@ -129,3 +129,12 @@ def test_goals_must_be_a_table_of_pairs():
     for bad in (np.array([1.0, 2.0]), np.zeros((2, 3)), np.zeros((1, 2, 2))):
         with pytest.raises(ValueError, match="goals"):
             Mission(bad)
+
+
+def test_the_first_actuated_mode_is_not_a_switch_whichever_it_is():
+    mission = Mission.of((10.0, 0.0))
+    right = np.array([[0.0, 0.0, 1.5]])  # goal on the right: R from the first sample
+    state = LoopState.start(mission, right)
+    codes = [_step(mission, state, right).code[0] for _ in range(3)]
+    assert [CTRL.automaton.names[c] for c in codes] == ["R"] * 3
+    assert state.switches.tolist() == [0]
