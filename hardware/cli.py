@@ -12,7 +12,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hardware import identify_cli
 from hybrid.cli import (
     CommandResult,
     LazyChoices,
@@ -77,8 +76,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _register_deploy(subparsers)
     _register_bench(subparsers)
     _register_demo(subparsers)
+    from hardware import identify_cli, sweep_cli  # light: they import their work lazily
+
+    sweep_cli.register(subparsers)
     identify_cli.register(subparsers)
-    __import__("hardware.sweep_cli", fromlist=["register"]).register(subparsers)
 
 
 def _register_twin(subparsers: argparse._SubParsersAction) -> None:
