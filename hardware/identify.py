@@ -403,7 +403,9 @@ def _drop_bad_frames(stretch: _Stretch, lo: int, hi: int, scale: NDArray[np.floa
         rows = np.flatnonzero(good[lo:hi + 1]) + lo
         if len(rows) < 3:
             return dropped
-        mid = 0.5 * (pose[rows[:-2]] + pose[rows[2:]])
+        before, after = pose[rows[:-2]], pose[rows[2:]]
+        mid = 0.5 * (before + after)
+        mid[:, 2] = before[:, 2] + 0.5 * wrap_pi(after[:, 2] - before[:, 2])  # across ±π
         dev = pose[rows[1:-1]] - mid
         dev[:, 2] = wrap_pi(dev[:, 2])
         score = np.max(np.abs(dev) / scale, axis=1)

@@ -39,10 +39,12 @@ def hidden_robot(noise: str = "gauss", amplitude: float = 0.015, latency: int = 
 
 def write_log(path: Path, robot: Robot, hz: float, *, seed: int, dwell_s: float = 20.0,
               tracking_sd: tuple[float, float, float] = (0.05, 0.05, 0.002),
-              glitch_at: int | None = None, untracked: tuple[int, ...] = ()) -> Path:
+              glitch_at: int | None = None, untracked: tuple[int, ...] = (),
+              heading: float | None = None) -> Path:
     """A log as the sweep writes it: OFF, ON at ``hz`` for ``dwell_s``, OFF."""
     rng = np.random.default_rng([seed, 1])
-    plant = Plant(robot, (0.0, 0.0, rng.uniform(-math.pi, math.pi)), DT, seed=seed)
+    theta = rng.uniform(-math.pi, math.pi) if heading is None else heading
+    plant = Plant(robot, (0.0, 0.0, theta), DT, seed=seed)
     states = [0] * OFF_FRAMES + [1] * round(dwell_s / DT) + [0] * OFF_FRAMES
     log = CsvLog(path, False)
     log.open()
@@ -53,8 +55,8 @@ def write_log(path: Path, robot: Robot, hz: float, *, seed: int, dwell_s: float 
         if k == glitch_at:
             pose[:2] += 25.0
         row = {"frame_id": k, "t": k * DT, "raw_x_mm": pose[0], "raw_y_mm": pose[1],
-               "raw_theta": pose[2], "quality": 1, "frequency_hz": hz, "output_on": on,
-               "mode": "SWEEP"}
+               "raw_theta": math.remainder(pose[2], math.tau),  # as a tracker: (-π, π]
+               "quality": 1, "frequency_hz": hz, "output_on": on, "mode": "SWEEP"}
         if k in untracked:
             row.update(raw_x_mm=None, raw_y_mm=None, raw_theta=None, quality=0)
         log.write(row)
@@ -158,6 +160,18 @@ def test_one_bad_frame_and_untracked_frames_do_not_move_the_estimates(tmp_path):
     assert b.increments == a.increments - 4  # 3 untracked rows, 1 dropped glitch
     assert abs(b.speed.value - a.speed.value) < 0.2 * a.speed.se
     assert abs(b.yaw.value - a.yaw.value) < 0.2 * a.yaw.se
+
+
+@pytest.mark.parametrize("hz, heading", [(15.0, math.pi), (80.0, -math.pi + 0.2)])
+def test_headings_across_plus_minus_pi_are_continuous(tmp_path, hz, heading):
+    # S- backing up with its heading at ±π; R turning clockwise through -π to +π
+    robot = hidden_robot()
+    fr = identify_one(write_log(tmp_path / "pi.csv", robot, hz, seed=2, heading=heading),
+                      IdentifyConfig())
+    speed, yaw = _truth(robot, hz)
+    assert fr.increments == round(20.0 / DT)  # no frame dropped
+    assert abs(fr.speed.value - speed) < 4 * fr.speed.se
+    assert abs(fr.yaw.value - yaw) < 4 * fr.yaw.se
 
 
 def identify_one(path: Path, cfg: IdentifyConfig):
