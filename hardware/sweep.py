@@ -188,7 +188,9 @@ class SweepSettings:
     frequencies_hz : sequence of float
         The frequencies, in the order driven, Hz (see :func:`check_frequencies`).
     dwell_s : float
-        Time with the output ON at each frequency, s (frame time).
+        Time with the output ON at each frequency, s (frame time); the default 20 s
+        measures a speed or yaw rate within about 5 % at the paper's noise level
+        (0.01 R_min and 0.01 rad per frame; see :mod:`hardware.identify`).
     off_before_s, off_after_s : float
         Time with the output OFF before switching it ON and after switching it OFF,
         s (frame time).
@@ -202,7 +204,7 @@ class SweepSettings:
     """
 
     frequencies_hz: tuple[float, ...]
-    dwell_s: float = 8.0
+    dwell_s: float = 20.0
     off_before_s: float = 0.5
     off_after_s: float = 0.5
     edge_margin_px: float = 40.0

@@ -43,8 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--frequencies", required=True, metavar="START:STOP:STEP|F1,F2,...",
                    help="Hz: a range, STOP included (5:95:5), or a list (10,20,30); at most "
                         "200, each > 0 and within the generator's range, none twice")
-    p.add_argument("--dwell", type=float, default=8.0, metavar="S",
-                   help="time with the output ON at each frequency, s (default 8)")
+    p.add_argument("--dwell", type=float, default=20.0, metavar="S",
+                   help="time with the output ON at each frequency, s (default 20: at the "
+                        "paper's noise level a speed or yaw rate is then measured within "
+                        "about 5 %%)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="folder for the logs (sweep-<f>Hz.csv, one per frequency) and the "
                         "index sweep.json; a new or empty one unless --force")

@@ -1,0 +1,91 @@
+"""Sweep the twin's hidden robot, identify it, and compare with the truth.
+
+The robot is unlike the paper's (other bands, speeds and R_min, one frame of latency);
+identification sees only the logs of the rendered camera.  The coverage study over 40
+seeds is slow-marked; one seed runs by default.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hardware.bench import Bench
+from hardware.identify import identify, load_logs
+from hardware.sweep import (
+    SweepIndex,
+    SweepSettings,
+    TwinRig,
+    calibration_record,
+    prepare_out_dir,
+    run_sweep,
+    twin_calibration,
+)
+from hybrid.robot import ResponseRow, Robot
+
+#: The hidden robot: S- 10-20 Hz, S+ 30-45 Hz, R 50-65 Hz (radius 25 mm), still elsewhere.
+LAB = Robot({}, 25.0, response=tuple(ResponseRow(*row) for row in (
+    (5, 0, 0), (10, -6.5, 0), (20, -6.5, 0), (25, 0, 0), (30, 13.0, 0), (45, 13.0, 0),
+    (50, 9.0, -0.36), (65, 9.0, -0.36), (70, 0, 0), (95, 0, 0))),
+    noise="gauss", amplitude=0.01, latency_frames=1, integrator="exact", name="lab")
+#: One frequency inside each band, and one where the robot stands still.
+FREQUENCIES = (15.0, 35.0, 55.0, 80.0)
+CLASSES = {15.0: "S-", 35.0: "S+", 55.0: "R", 80.0: "none"}
+
+
+def sweep_and_identify(folder: Path, seed: int, frequencies=FREQUENCIES):
+    settings = SweepSettings(frequencies)  # the default dwell
+    out = prepare_out_dir(folder)
+    rig = TwinRig(settings, Bench(), arm=True, robot=LAB, seed=seed,
+                  calibration=twin_calibration(LAB, (480, 360)))
+    assert rig.calibration is not None
+    index = SweepIndex(out, settings, armed=True, twin=True, robot=LAB.record(),
+                       calibration=calibration_record(rig.calibration, None),
+                       sample_time_s=rig.sample_time_s, seed=seed)
+    run_sweep(index, rig)
+    assert index.output_off and index.complete
+    return identify(load_logs([out]))
+
+
+def _truth(hz: float) -> tuple[float, float]:
+    m = LAB.motion_at(hz)
+    return m.u1 * LAB.rmin_mm, m.u2
+
+
+def check_one(res) -> dict[str, bool]:
+    """Per quantity: inside its 95 % interval; and the other properties asserted."""
+    assert {fr.frequency_hz: fr.label for fr in res.response} == CLASSES
+    assert res.latency_frames == LAB.latency_frames
+    assert res.noise.amplitude * res.rmin.value == pytest.approx(
+        LAB.amplitude * LAB.rmin_mm, rel=0.2)
+    inside = {}
+    for mode, fr in res.modes.items():
+        speed, yaw = _truth(fr.frequency_hz)
+        for key, est, true in (("speed", fr.speed, speed), ("yaw", fr.yaw, yaw)):
+            lo, hi = est.ci
+            inside[f"{mode} {key}"] = lo <= true <= hi
+            inside[f"{mode} {key} 5%"] = abs(est.value - true) <= 0.05 * abs(true) or true == 0
+    return inside
+
+
+def test_one_sweep_of_the_twin_recovers_its_hidden_robot(tmp_path):
+    res = sweep_and_identify(tmp_path / "sweep", seed=0)
+    inside = check_one(res)
+    assert all(inside.values()), inside
+    assert res.rmin.ci[0] <= 9.0 / 0.36 <= res.rmin.ci[1]
+
+
+@pytest.mark.slow
+def test_coverage_of_the_intervals_over_40_seeds(tmp_path):
+    seeds = range(40)
+    counts: dict[str, int] = {}
+    for seed in seeds:
+        for key, ok in check_one(sweep_and_identify(tmp_path / f"s{seed}", seed)).items():
+            counts[key] = counts.get(key, 0) + ok
+    share = {k: v / len(seeds) for k, v in counts.items()}
+    print("share of seeds:", share)
+    # 95 % intervals: each quantity inside in >= 90 % of the seeds (36 of 40)
+    assert all(share[k] >= 0.9 for k in share if not k.endswith("5%")), share
+    # at the default dwell and this noise: within 5 % of the truth in >= 90 % of seeds
+    assert all(share[k] >= 0.9 for k in share if k.endswith("5%")), share
