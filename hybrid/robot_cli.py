@@ -23,6 +23,12 @@ softdubins robot --out nominal.toml
 softdubins robot --out slow.toml --speed-scale 0.8
 softdubins robot --controller tuned.toml --out late.toml --latency 2 --noise uniform
 softdubins robot --out wide.toml --rmin-scale 1.2 --integrator exact --json
+softdubins robot --out lab.toml --rmin-mm 25 --response "5,0,0;10,-6.5,0;20,-6.5,0;25,0,0"
+
+--response gives what the robot does at any drive frequency: rows of frequency (Hz),
+speed along the heading (mm/s, + forward) and yaw rate (rad/s, CCW +), in increasing
+frequency, linear between rows, standing still outside them; the robot then has no
+named motions (a file from 'softdubins identify' has both).
 """
 
 
@@ -48,6 +54,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--integrator", choices=["euler", "exact"], default="euler",
                    help="eq. (20) Euler step or exact arcs (default euler)")
     p.add_argument("--name", help="the robot's name (default: derived from the controller)")
+    p.add_argument("--response", metavar="F,SPEED,YAW;...",
+                   help="the response table instead of the controller's modes: rows of Hz, "
+                        "mm/s, rad/s (see below)")
+    p.add_argument("--rmin-mm", type=float, metavar="MM",
+                   help="with --response: the robot's length unit R_min, mm (default: the "
+                        "controller's)")
 
 
 def add_robot_option(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +76,25 @@ def robot_from_args(args: argparse.Namespace) -> Any:
     from hybrid.robot import load_robot
 
     return load_robot(args.robot)
+
+
+def _with_response(robot: Any, text: str, rmin_mm: float | None) -> Any:
+    """``robot`` moving by the response rows of ``--response`` (no named motions)."""
+    from hybrid.cli import parse_floats
+    from hybrid.robot import ResponseRow
+
+    rows = [parse_floats(part, name="--response", counts=(3,), angle_index=None)
+            for part in text.split(";") if part.strip()]
+    if not rows:
+        raise UsageError("--response needs at least one row F,SPEED,YAW")
+    try:
+        table = tuple(ResponseRow(*row) for row in rows)
+        return robot.replace(motions={}, response=table,
+                             rmin_mm=robot.rmin_mm if rmin_mm is None else rmin_mm,
+                             name=f"{robot.name}-response",
+                             description="moves by a response table")
+    except ValueError as exc:
+        raise UsageError(f"--response: {exc}") from None
 
 
 def _positive(name: str, value: float) -> float:
@@ -85,6 +116,10 @@ def _robot(args: argparse.Namespace) -> CommandResult:
     ctrl = load_controller(args.controller) if args.controller else paper_controller()
     robot = nominal_robot(ctrl, noise=args.noise, amplitude=args.amplitude,
                           latency_frames=args.latency, integrator=args.integrator)
+    if args.response is not None:
+        robot = _with_response(robot, args.response, args.rmin_mm)
+    elif args.rmin_mm is not None:
+        raise UsageError("--rmin-mm needs --response (a scaled robot: --rmin-scale)")
     if speed != 1.0 or rmin != 1.0:
         robot = robot.scaled(speed=speed, rmin=rmin)
     changed = [f"speed x{speed:g}"] * (speed != 1.0) + [f"R_min x{rmin:g}"] * (rmin != 1.0)
@@ -95,8 +130,11 @@ def _robot(args: argparse.Namespace) -> CommandResult:
     path = save_robot(robot, args.out)
     out = {"path": str(path), "name": robot.name, "content_hash": robot.content_hash,
            "robot": robot.content()}
-    motions = ", ".join(f"{n} {m.frequency_hz:g} Hz (u1 {m.u1:g}/s, u2 {m.u2:g} rad/s)"
-                        for n, m in robot.motions.items())
+    motions = ", ".join([f"{n} {m.frequency_hz:g} Hz (u1 {m.u1:g}/s, u2 {m.u2:g} rad/s)"
+                         for n, m in robot.motions.items()]
+                        + [f"response at {len(robot.response)} frequencies, "
+                           f"{robot.response[0].frequency_hz:g}-"
+                           f"{robot.response[-1].frequency_hz:g} Hz"] * bool(robot.response))
     text = (f"robot {path} ({robot.content_hash})\n"
             f"  {motions}\n"
             f"  noise {robot.noise} {robot.amplitude:g}, latency {robot.latency_frames} "

@@ -414,3 +414,16 @@ def test_a_robot_without_the_controllers_frequencies_is_refused() -> None:
     other = paper_controller(frequencies={"R": 55.0})
     with pytest.raises(ValueError, match="no motion at 55 Hz"):
         simulate(other, nominal_robot(ctrl), Campaign([0, 0, 0], GOAL))
+
+
+def test_cli_a_response_table_at_the_mode_frequencies_is_the_nominal_robot(tmp_path) -> None:
+    # The paper's modes as a measured table (mm/s): S- 10 Hz, S+ 30 Hz, R 50 Hz, R_min 30.
+    table = tmp_path / "table.toml"
+    made = _cli_json(["robot", "--out", str(table), "--rmin-mm", "30", "--response",
+                      "10,-12.3,0;30,11.1,0;50,11.1,-0.37"])
+    assert made["robot"]["motions"] == {} and len(made["robot"]["response"]) == 3
+    run = ["simulate", "--start", "0,0,30", "--deg", "--goal", "10,0", "--runs", "100"]
+    default, from_table = _cli_json(run), _cli_json([*run, "--robot", str(table)])
+    assert from_table["reach_rate"] == default["reach_rate"]
+    assert from_table["mean_time"] == pytest.approx(default["mean_time"], abs=1e-9)
+    assert from_table["mean_switches"] == pytest.approx(default["mean_switches"], abs=1e-9)
