@@ -338,3 +338,25 @@ def test_optional_fields_left_out_of_a_file_take_their_defaults() -> None:
     ctrl = controller_from_dict(data, verify_hash=False)
     assert (ctrl.hysteresis, ctrl.name, ctrl.description, ctrl.evidence) == (
         0.0, "controller", "", ())
+
+
+@pytest.mark.parametrize("name, u1, u2", [
+    ("S+", 0.0, 0.0), ("S+", -0.3, 0.0), ("S-", 0.3, 0.0), ("S-", 0.0, 0.0),
+    ("R", 0.3, 0.3), ("R", -0.3, -0.3), ("R", -0.5, -0.3), ("R", 0.0, -0.3), ("R", 0.3, 0.0)])
+def test_a_robot_motion_that_does_not_do_what_its_mode_must_is_refused(name, u1, u2):
+    from hybrid.controller import modes_from_robot
+    from hybrid.robot import Motion, Robot
+
+    motions = {"S+": Motion(30.0, 0.4, 0.0), "S-": Motion(10.0, -0.4, 0.0),
+               "R": Motion(50.0, 0.4, -0.4)}
+    assert set(modes_from_robot(Robot(motions, 25.0))) == {"S+", "S-", "R"}
+    motions[name] = Motion(motions[name].frequency_hz, u1, u2)
+    with pytest.raises(ValueError, match=f"no usable mode {re.escape(name)}: it must"):
+        modes_from_robot(Robot(motions, 25.0))
+
+
+@pytest.mark.parametrize("hysteresis", [-0.01, math.pi / 2 + 0.01, 2.0])
+def test_hysteresis_beyond_a_quarter_turn_is_refused(hysteresis):
+    with pytest.raises(ValueError, match="hysteresis"):
+        paper_controller().replace(hysteresis=hysteresis)
+    assert paper_controller().replace(hysteresis=1.5).hysteresis == 1.5

@@ -10,6 +10,7 @@ import dataclasses
 import math
 import os
 import signal
+import time
 
 import numpy as np
 import pandas as pd
@@ -220,10 +221,13 @@ def test_shutdown_reconnects_until_off_is_confirmed(tmp_path, failures):
 
 
 def test_hung_camera_trips_the_watchdog(tmp_path):
+    start = time.monotonic()
     run, df, _ = _run(tmp_path, faults=Faults(camera_hang_frame=20, hang_s=20.0),
                       frame_timeout_s=0.3)
     assert run.result.reason == "camera_timeout" and run.result.output_off
     assert len(df) == 20
+    # the watchdog interrupts the hung read: the run does not wait out the 20 s hang
+    assert time.monotonic() - start < 10.0
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

@@ -139,6 +139,24 @@ def test_the_safety_defaults_of_a_run():
             cfg.motion_window_s, cfg.motion_timeout_s, cfg.motion_fraction) == (
         1.0, 3.0, 10.0, 0.5, 1.0, 3.0, 0.3)
     assert cfg.expected_hash is None and cfg.fsync is False
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.arm = True  # type: ignore[misc]  # a run's settings cannot change under it
+
+
+@pytest.mark.parametrize("field, value", [
+    ("filter_alpha", 0.0), ("filter_alpha", 1.5), ("motion_fraction", 1.5),
+    ("motion_fraction", -0.1), ("max_run_time_s", 0.0), ("frame_timeout_s", -1.0)])
+def test_settings_out_of_range_are_refused_naming_them(field, value):
+    with pytest.raises(ValueError, match=field):
+        ExecutorConfig(goals_mm=((70.0, 0.0),), **{field: value})
+
+
+def test_the_run_ends_at_its_maximum_time_whatever_the_frame_times():
+    # 1.03 s is no frame's time (frames at k/15 s): the first frame past it ends the run.
+    poses = [[0.0, 0.0, 0.0]] * 40
+    result, rows = _dry_run(poses, max_run_time_s=1.03, motion_timeout_s=100.0)
+    assert result.reason == "max_time" and result.frames == 17  # t = 16/15 s > 1.03 s
+    assert rows[-1]["t"] - rows[0]["t"] > 1.03 >= rows[-2]["t"] - rows[0]["t"]
 
 
 class _CameraThatCannotOpen(SyntheticSource):

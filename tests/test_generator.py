@@ -414,6 +414,7 @@ def test_a_reconnect_that_fails_is_retried_and_never_raises():
     gen.connect()
     gen.shutdown()
     assert gen.confirmed_off and res.script == [] and len(manager.opened) == 3
+    assert res.timeout == round(CONFIG.timeout_s * 1000)  # the reopened port's, ms
 
 
 def test_an_error_queue_answer_that_is_not_a_number_is_a_generator_error():

@@ -50,7 +50,9 @@ def test_lost_tracking_selects_safe_and_resumes():
     mission = Mission.of((10.0, 0.0))
     state = LoopState.start(mission, np.array([[0.0, 0.0, 0.0]]))
     first = _step(mission, state, [[0.0, 0.0, 0.0]]).code[0]
-    assert _step(mission, state, [[math.nan] * 3]).code.tolist() == [SAFE]
+    lost = _step(mission, state, [[math.nan] * 3])
+    assert lost.code.tolist() == [SAFE] and not lost.finished[0]  # SAFE is not DONE
+    assert state.goals_reached.tolist() == [0]
     assert _step(mission, state, [[0.0, 0.0, 0.0]]).code[0] == first
 
 
@@ -90,6 +92,8 @@ def test_goal_indices_are_clipped_to_the_first_and_last_goal():
     m = Mission(np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]))
     np.testing.assert_array_equal(m.goal_of([-1, 0, 1, 2, 3, 7])[:, 0], [1, 1, 2, 3, 3, 3])
     np.testing.assert_array_equal(m.is_final([0, 1, 2, 3]), [False, False, True, True])
+    two = Mission(np.array([[1.0, 0.0], [2.0, 0.0]]))  # an even number of goals too
+    np.testing.assert_array_equal(two.goal_of([-3, 0, 1, 2, 9])[:, 0], [1, 1, 2, 2, 2])
 
 
 def test_a_single_waypoint_may_be_given_as_a_flat_pair():
@@ -138,3 +142,23 @@ def test_the_first_actuated_mode_is_not_a_switch_whichever_it_is():
     codes = [_step(mission, state, right).code[0] for _ in range(3)]
     assert [CTRL.automaton.names[c] for c in codes] == ["R"] * 3
     assert state.switches.tolist() == [0]
+
+
+def test_reaching_the_goal_is_not_a_switch():
+    mission = Mission.of((10.0, 0.0))
+    state = LoopState.start(mission, np.array([[0.0, 0.0, 0.0]]))
+    for pose in ([[0.0, 0.0, 0.0]], [[5.0, 0.0, 0.0]], [[10.0, 0.0, 0.0]], [[10.0, 0.0, 0.0]]):
+        decision = _step(mission, state, pose)
+    assert decision.finished[0] and state.switches.tolist() == [0]  # S+ all the way, then DONE
+
+
+def test_the_first_decision_has_no_previous_mode_to_hold():
+    # With hysteresis, a mode is held while the pose stays inside the band around its
+    # guard; at the first sample no mode is held, whichever pose the run starts from.
+    held = CTRL.replace(hysteresis=0.3)
+    mission = Mission.of((10.0, 0.0))
+    for heading in np.linspace(-math.pi, math.pi, 73):
+        pose = np.array([[0.0, 0.0, heading]])
+        with_h = control_step(held, mission, LoopState.start(mission, pose), pose)
+        plain = control_step(CTRL, mission, LoopState.start(mission, pose), pose)
+        assert with_h.code[0] == plain.code[0], heading
