@@ -36,6 +36,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the starts and the noise")
     p.add_argument("--time-limit", type=float, default=180.0, metavar="S",
                    help="time limit of every run, s (default 180)")
+    p.add_argument("--goal-radius-mm", type=float, metavar="MM",
+                   help="every controller stops within this distance of the goal, mm "
+                        "(default: each its own goal radius, which differ in mm when their "
+                        "R_min do)")
 
 
 def _compare(args: argparse.Namespace) -> CommandResult:
@@ -49,10 +53,15 @@ def _compare(args: argparse.Namespace) -> CommandResult:
             raise UsageError(f"{name} must be an integer >= {low}, got {value}")
     if not (math.isfinite(args.time_limit) and 0 < args.time_limit <= 1e5):
         raise UsageError(f"--time-limit must be in (0, 100000] s, got {args.time_limit}")
+    radius = args.goal_radius_mm
+    if radius is not None and not (math.isfinite(radius) and radius > 0):
+        raise UsageError(f"--goal-radius-mm must be a finite number > 0, got {radius}")
     robot = load_robot(args.robot)
     controllers = []
     for given in args.controllers:
         ctrl = paper_controller() if given == "paper" else load_controller(given)
+        if radius is not None:
+            ctrl = ctrl.replace(goal_radius=radius / ctrl.rmin_mm)
         controllers.append((given if given == "paper" else Path(given).stem, ctrl))
     res = compare_on_robot(controllers, robot, starts=args.starts, runs=args.runs,
                            seed=args.seed, time_limit_s=args.time_limit)

@@ -76,3 +76,9 @@ def test_the_command_prints_the_table_and_the_json(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "hybrid", "compare", "paper", "--robot",
                           str(robot), "--runs", "0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--runs must be an integer >= 1" in bad.stderr
+    same = subprocess.run([sys.executable, "-m", "hybrid", "compare", "paper", str(ctrl),
+                           "--robot", str(robot), "--starts", "2", "--runs", "2",
+                           "--goal-radius-mm", "12", "--json"],
+                          capture_output=True, text=True, timeout=300)
+    assert [r["goal_radius_mm"] for r in json.loads(same.stdout)["rows"]] == \
+        pytest.approx([12.0, 12.0])
