@@ -88,7 +88,7 @@ def _with_response(robot: Any, text: str, rmin_mm: float | None) -> Any:
     if not rows:
         raise UsageError("--response needs at least one row F,SPEED,YAW")
     try:
-        table = tuple(ResponseRow(*row) for row in rows)
+        table = tuple(ResponseRow(hz, speed, yaw) for hz, speed, yaw in rows)
         return robot.replace(motions={}, response=table,
                              rmin_mm=robot.rmin_mm if rmin_mm is None else rmin_mm,
                              name=f"{robot.name}-response",
