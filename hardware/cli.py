@@ -147,7 +147,8 @@ def _register_demo(subparsers: argparse._SubParsersAction) -> None:
     demo = add_command(
         subparsers,
         "demo",
-        "the whole workflow in one folder: plan, verify, stability, tune, export, digital twin",
+        "the whole workflow in one folder: plan, verify, stability, tune, export, digital "
+        "twin, then a new robot on the twin swept, identified and tuned for",
         """
         softdubins demo --out out/demo
         softdubins demo --quick --out /tmp/demo --json
@@ -158,7 +159,8 @@ def _register_demo(subparsers: argparse._SubParsersAction) -> None:
                       help="folder for the report, figures, controller file and logs "
                            "(default: demo); must be new, empty or an earlier demo's")
     demo.add_argument("--quick", action="store_true",
-                      help="smaller studies (about a minute on an idle 2-core machine)")
+                      help="smaller studies and a four-frequency lab sweep (about 9 min "
+                           "on a busy 2-core machine)")
 
 
 def _demo(args: argparse.Namespace) -> CommandResult:

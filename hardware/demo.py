@@ -1,11 +1,12 @@
-"""The end-to-end demo: plan, verify, study, tune, export, then the digital twin.
+"""The end-to-end demo: plan, verify, study, tune, export, the digital twin, then the lab.
 
 Every step is a ``softdubins`` command run in this process through the dispatcher
 (:func:`hybrid.cli.run_command`) with the argument list a user would type, so the
 report can quote the exact commands and this layer never imports ``analysis``.
 The dispatcher hands back each step's result; its stdout, stderr and log records
 go to ``logs/NN_<step>.txt``.  A failing step is recorded and the demo carries on
-where it can (the twin falls back to the default controller when tuning failed).
+where it can (the twin falls back to the default controller when tuning failed; a
+step whose input file an earlier step did not write is not run and gets an error).
 Ctrl-C (and a twin run ended by SIGINT) stops the demo after the running step's
 log is written; the steps not run are marked so, and the report is still written.
 
@@ -15,6 +16,10 @@ Output folder::
     summary.json             every step: command, exit code, seconds, parsed result
     controller.toml          the tuned controller (written by ``tune``)
     plan/ verify/ stability/ tune/ export/ twin/   each command's own output
+    lab/                     the lab's first day: a twin whose robot is not the paper's
+                             (true-robot.toml) swept, identified (identified.toml,
+                             response.png), a controller tuned on it (controller.toml),
+                             compared and run on the true robot (twin/)
     figures/                 the paper's figures (full demo only: ``softdubins figures``)
     logs/                    captured stdout, stderr and log records of every step
 """
@@ -37,8 +42,8 @@ from typing import Any
 
 from hardware.report import build_report, render_html, render_markdown
 
-__all__ = ["DemoResult", "Step", "StepResult", "check_out_dir", "demo_steps", "run_demo",
-           "run_step"]
+__all__ = ["DemoResult", "Step", "StepResult", "check_out_dir", "demo_steps", "lab_steps",
+           "run_demo", "run_step"]
 
 _LOG = logging.getLogger(__name__)
 
@@ -47,6 +52,18 @@ Dispatcher = Callable[[Sequence[str]], tuple[int, dict[str, Any] | None]]
 
 #: Start and goal of the demo's planning and export checks (R_min units, deg).
 PLAN_START, PLAN_GOAL = "0,0,30", "10,0"
+
+#: The lab twin's hidden robot (``robot --response``: rows of Hz, mm/s, rad/s, linear
+#: between rows): S- at 10-20 Hz (-6.5 mm/s), S+ at 30-45 Hz (13 mm/s), R at 50-65 Hz
+#: (9 mm/s, -0.36 rad/s: a clockwise arc of radius 25 mm), still at 5, 25 and 70-95 Hz.
+LAB_RESPONSE = ("5,0,0;10,-6.5,0;20,-6.5,0;25,0,0;30,13,0;45,13,0;50,9,-0.36;65,9,-0.36;"
+                "70,0,0;95,0,0")
+
+#: The rest of the lab robot: R_min 25 mm, twice the twin's default process noise
+#: (gauss 0.01 R_min units per frame), one frame of latency, exact arcs.
+LAB_ROBOT = ("--rmin-mm", "25", "--response", LAB_RESPONSE, "--noise", "gauss",
+             "--amplitude", "0.01", "--latency", "1", "--integrator", "exact",
+             "--name", "lab-robot")
 
 
 @dataclass(frozen=True)
@@ -61,11 +78,15 @@ class Step:
         Arguments after ``softdubins``, exactly as a user would type them.
     purpose : str
         One line for the report.
+    needs : tuple of (str, str), optional
+        Input files and the step that writes each: the step runs only if that step
+        succeeded and the file exists.
     """
 
     name: str
     argv: tuple[str, ...]
     purpose: str
+    needs: tuple[tuple[str, str], ...] = ()
 
     @property
     def command(self) -> str:
@@ -149,16 +170,20 @@ class DemoResult:
 
 
 def _budget(quick: bool) -> dict[str, list[str]]:
-    """Arguments that set the size of each study (quick: well under 2 minutes)."""
+    """Arguments that set the size of each study, sweep and comparison."""
     if quick:
         return {"stability": ["--runs", "200"],
                 "tune": ["--budget", "16", "--population", "8", "--runs", "4",
                          "--held-out-runs", "40", "--robustness-runs", "0"],
-                "simulate": ["--runs", "100"]}
+                "simulate": ["--runs", "100"],
+                "sweep": ["--frequencies", "15,35,55,80", "--dwell", "10"],
+                "compare": ["--starts", "20", "--runs", "5"]}
     return {"stability": ["--layout", "all", "--runs", "1000"],
             "tune": ["--budget", "40", "--population", "8", "--runs", "32",
                      "--held-out-runs", "500", "--robustness-runs", "200"],
-            "simulate": ["--runs", "1000"]}
+            "simulate": ["--runs", "1000"],
+            "sweep": ["--frequencies", "5:95:5"],
+            "compare": ["--starts", "100", "--runs", "20"]}
 
 
 def demo_steps(out: str | Path, *, quick: bool = False,
@@ -201,12 +226,75 @@ def demo_steps(out: str | Path, *, quick: bool = False,
                                  str(o / "twin"), "--json"),
                    f"executor on the digital twin, scenario {s!r} (paper §V)")
               for s in SCENARIOS]
+    steps += lab_steps(o, quick=quick, controller=ctrl,
+                       controller_step=None if controller else "tune")
     if not quick:
         steps.append(Step("figures", ("figures", "--runs", "300", "--twin-logs",
                                       str(o / "twin"), "--out", str(o / "figures"), "--json"),
                           "the paper's figures (paper's controller; Fig. 10 from the twin "
                           "logs above)"))
     return steps
+
+
+def lab_steps(out: str | Path, *, quick: bool = False, controller: str | Path,
+              controller_step: str | None = "tune") -> list[Step]:
+    """The lab's first day: a new robot swept, identified, tuned for, compared and twinned.
+
+    Parameters
+    ----------
+    out : str or Path
+        The demo folder; everything is written under ``out/lab``.
+    quick : bool, optional
+        Fewer frequencies, shorter dwell, fewer comparison runs.
+    controller : str or Path
+        The controller tuned for the paper's robot (compared with the lab's).
+    controller_step : str or None, optional
+        The step that writes ``controller`` (None: an existing file, not checked).
+    """
+    lab = Path(out) / "lab"
+    b = _budget(quick)
+    true, sweep = str(lab / "true-robot.toml"), str(lab / "sweep")
+    ident, ctrl = str(lab / "identified.toml"), str(lab / "controller.toml")
+    theirs = ((str(controller), controller_step),) if controller_step else ()
+    return [
+        Step("lab-robot", ("robot", "--out", true, *LAB_ROBOT, "--json"),
+             "the lab twin's hidden robot: other speeds, R_min 25 mm (the paper's 30), "
+             "more noise, one frame of latency"),
+        Step("lab-sweep", ("sweep", "--twin", true, *b["sweep"], "--out", sweep, "--arm",
+                           "--force", "--json"),
+             "sweep the drive frequency on the lab twin, one logged run each",
+             needs=((true, "lab-robot"),)),
+        Step("lab-identify", ("identify", sweep, "--out", ident, "--plot",
+                              str(lab / "response.png"), "--force", "--json"),
+             "identify the robot from the sweep logs: modes, R_min, noise, latency",
+             needs=((str(lab / "sweep" / "sweep.json"), "lab-sweep"),)),
+        Step("lab-tune", ("tune", "--robot", ident, "--out", ctrl, *b["tune"], "--quiet",
+                          "--json"),
+             "tune a controller on the identified robot file",
+             needs=((ident, "lab-identify"),)),
+        Step("lab-compare", ("compare", str(controller), ctrl, "--robot", true, *b["compare"],
+                             "--seed", "1", "--json"),
+             "the controllers tuned for the paper's and for the identified robot, both on "
+             "the true robot (held-out seed)",
+             needs=(*theirs, (ctrl, "lab-tune"), (true, "lab-robot"))),
+        Step("lab-twin", ("twin", "--scenario", "quadrants", "--controller", ctrl, "--robot",
+                          true, "--any-robot", "--out", str(lab / "twin"), "--json"),
+             "executor on the lab twin with the lab's controller (--any-robot: it was tuned "
+             "for the identified file, not the hidden true robot)",
+             needs=((ctrl, "lab-tune"), (true, "lab-robot"))),
+    ]
+
+
+def _missing_input(step: Step, done: dict[str, StepResult]) -> str:
+    """Why ``step`` cannot run: an input its step did not write ("" if none is missing)."""
+    for path, producer in step.needs:
+        res = done.get(producer)
+        if res is None or not res.ok:
+            why = "did not run" if res is None else "failed"
+            return f"{path} was not written ({producer} {why})"
+        if not Path(path).is_file():
+            return f"{path} was not written by {producer}"
+    return ""
 
 
 def _dispatcher() -> Dispatcher:
@@ -327,7 +415,7 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
     out_dir : str or Path
         The demo folder (created; existing files of the same names are replaced).
     quick : bool, optional
-        Smaller studies (about a minute on an idle 2-core machine).
+        Smaller studies, a four-frequency lab sweep.
     progress : callable, optional
         ``progress(index, total, step_result, elapsed_s)`` after each step.
     announce : callable, optional
@@ -356,8 +444,11 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
         tune = by_name.get("tune")
         if step.name.startswith("twin") and (tune is None or not tune.ok or not ctrl.exists()):
             step = _fallback_twin(step)
+        missing = _missing_input(step, by_name)
         if step.name == "export" and not ctrl.exists():
             res = StepResult(step, 1, error=f"{ctrl} was not written (tune failed)")
+        elif missing:
+            res = StepResult(step, 1, error=missing)
         else:
             if announce is not None:
                 announce(i, len(steps), step)
@@ -380,7 +471,8 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
 
 
 #: What the demo writes into its folder (removed before a new demo in the same folder).
-GENERATED = ("plan", "verify", "stability", "tune", "export", "twin", "figures", "logs")
+GENERATED = ("plan", "verify", "stability", "tune", "export", "twin", "lab", "figures",
+             "logs")
 
 
 #: Marks a folder as written by the demo (so a later demo may replace its contents).
