@@ -141,7 +141,8 @@ def _export(r: dict[str, Any], out: Path, links: _Links, note: str) -> list[Bloc
             *links.image(out / "export" / "closed_loop.png", "closed loop with the tuned file")]
 
 
-def _twin(results: Sequence[dict[str, Any]], out: Path, links: _Links) -> list[Block]:
+def _twin(results: Sequence[dict[str, Any]], folder: Path, links: _Links) -> list[Block]:
+    """Twin rows: one per step, the frame logs and plot found in ``folder``."""
     rows = []
     images: list[Block] = []
     for s in results:
@@ -149,16 +150,146 @@ def _twin(results: Sequence[dict[str, Any]], out: Path, links: _Links) -> list[B
         if r is None:
             rows.append([s["name"], s["status"], "", "", "", "", ""])
             continue
-        logs = sorted((out / "twin").glob(f"{r['scenario']}_*.csv"))
+        logs = sorted(folder.glob(f"{r['scenario']}_*.csv"))
         rows.append([r["scenario"], "reached" if r["reached"] else "NOT reached",
                      f"{r['time']:.1f} s", str(r["frames"]),
                      _num(r["max_tracking_error_mm"], ".3g"),
                      "OFF" if r.get("output_off") else "ON (!)",
                      ", ".join(links.link(p, p.name) for p in logs)])
-        images += links.image(r.get("plot", out / "twin" / f"{r['scenario']}.png"),
+        images += links.image(r.get("plot", folder / f"{r['scenario']}.png"),
                               f"twin {r['scenario']}")
     return [("table", ["scenario", "result", "time", "frames", "max tracking error (mm)",
                        "output after", "frame logs (CSV)"], rows), *images]
+
+
+#: The lab's steps, in the demo's order.
+LAB_STEPS = ("lab-robot", "lab-sweep", "lab-identify", "lab-tune", "lab-compare", "lab-twin")
+
+#: Modes of the identified-vs-true table, in its order.
+_LAB_MODES = ("S+", "S-", "R")
+
+
+def _ci(value: Any, ci: Sequence[Any], fmt: str) -> str:
+    return f"{_num(value, fmt)} [{_num(ci[0], fmt)}, {_num(ci[1], fmt)}]"
+
+
+def _true_motion(robot: Any, hz: float) -> tuple[float, float]:
+    """The true robot's speed (mm/s) and yaw rate (rad/s) at ``hz`` (0, 0 if still)."""
+    motion = robot.motion_at(hz)
+    return (0.0, 0.0) if motion is None else (motion.u1 * robot.rmin_mm, motion.u2)
+
+
+def _lab_modes(r: dict[str, Any], robot: Any) -> Block:
+    rows = []
+    for name in _LAB_MODES:
+        m = r["modes"][name]
+        speed, yaw = _true_motion(robot, m["frequency_hz"])
+        rows.append([name, _num(m["frequency_hz"], "g"),
+                     _ci(m["speed_mm_s"], m["speed_mm_s_ci"], ".2f"), _num(speed, ".2f"),
+                     _ci(m["yaw_rate_rad_s"], m["yaw_rate_rad_s_ci"], ".3f"), _num(yaw, ".3f")])
+    return ("table", ["mode", "chosen frequency (Hz)", "speed identified [95 % CI] (mm/s)",
+                      "speed true (mm/s)", "yaw rate identified [95 % CI] (rad/s)",
+                      "yaw rate true (rad/s)"], rows)
+
+
+def _lab_robot_rows(r: dict[str, Any], robot: Any) -> Block:
+    hz = r["modes"]["R"]["frequency_hz"]
+    speed, yaw = _true_motion(robot, hz)
+    true_rmin = speed / abs(yaw) if yaw else None
+    noise = r["noise"]
+    amp_mm = noise["amplitude"] * r["rmin_mm"]
+    rows = [["R_min (mm)", _ci(r["rmin_mm"], r["rmin_mm_ci"], ".2f"),
+             f"{_num(true_rmin, '.2f')} (true speed / |yaw rate| at {hz:g} Hz)"],
+            ["latency (frames)", _num(r["latency_frames"]), _num(robot.latency_frames)],
+            ["noise kind", str(noise["kind"]), robot.noise],
+            ["noise amplitude (mm per frame)",
+             f"{_num(amp_mm, '.3f')} ({_num(noise['amplitude'], '.3g')} identified R_min)",
+             f"{_num(robot.amplitude * robot.rmin_mm, '.3f')} "
+             f"({_num(robot.amplitude, '.3g')} R_min)"]]
+    return ("table", ["quantity", "identified [95 % CI]", "true"], rows)
+
+
+def _lab_identified(r: dict[str, Any], out: Path, links: _Links) -> list[Block]:
+    from hybrid.robot import load_robot
+
+    true_file = out / "lab" / "true-robot.toml"
+    try:
+        robot = load_robot(true_file)
+    except (OSError, ValueError) as exc:
+        return [("p", f"The true robot file {links.link(true_file)} could not be read "
+                      f"({type(exc).__name__}: {exc}).")]
+    return [("p", f"What `identify` found in the sweep logs ({links.link(r['robot_file'])}) "
+                  f"against the hidden robot ({links.link(true_file)}); the true values are "
+                  "the true robot's motion at the frequency `identify` chose for each mode."),
+            _lab_modes(r, robot), _lab_robot_rows(r, robot),
+            *links.image(r.get("plot", out / "lab" / "response.png"),
+                         "identified speed and yaw rate against frequency")]
+
+
+#: Who the compare rows are, in the order of the ``lab-compare`` command.
+_COMPARED = ("tuned for the paper's robot (controller.toml)",
+             "tuned for the identified robot (lab/controller.toml)")
+
+
+def _faster(ratio: Any) -> str:
+    """What a paired time ratio (lab / paper) says, or nothing when it is not a number."""
+    if not isinstance(ratio, int | float) or not math.isfinite(ratio) or ratio == 1:
+        return ""
+    return (" (the controller tuned on the identified robot is "
+            + ("faster)" if ratio < 1 else "slower)"))
+
+
+def _lab_compare(r: dict[str, Any]) -> list[Block]:
+    rows = [[_COMPARED[k] if k < len(_COMPARED) else row["name"],
+             _ci(row["reach_rate"], row["reach_ci"], ".3f"), _num(row["mean_time_s"], ".1f"),
+             _num(row["median_time_s"], ".1f"), _num(row["goal_radius_mm"], ".2f")]
+            for k, row in enumerate(r["rows"])]
+    ratios = list(r["paired_time_ratio"].values())
+    ratio = "" if not ratios else (
+        " Paired time ratio (identified-robot controller / paper-robot controller, mean "
+        f"over the runs both reach): {_num(ratios[0], '.3f')}{_faster(ratios[0])}.")
+    return [("p", "The controller tuned for the paper's robot (the demo's `tune`) and the one "
+                  "tuned for the identified robot, both on the true robot, from the same "
+                  f"{r['starts']} random starts with {r['runs_per_start']} runs each under the "
+                  f"same noise, seed {r['seed']} (held out: not a tuning seed); each stops at "
+                  f"its own goal radius." + ratio),
+            ("table", ["controller", "reach rate [95 % CI]", "mean time (s)",
+                       "median time (s)", "goal radius (mm)"], rows)]
+
+
+def _lab_part(by_name: dict[str, dict[str, Any]], name: str, what: str,
+              make: Callable[[dict[str, Any]], list[Block]], links: _Links) -> list[Block]:
+    """A lab step's blocks, or a line saying the step failed (nothing if it is absent)."""
+    s = by_name.get(name)
+    if s is None:
+        return []
+    if s["status"] != "ok" or s["result"] is None:
+        return [("p", f"No {what}: step {name} {s['status']} (its error is listed above).")]
+    return _section(name, functools.partial(make, s["result"]), s, links)
+
+
+def _lab(by_name: dict[str, dict[str, Any]], out: Path, links: _Links) -> list[Block]:
+    """The lab's first day: a robot unlike the paper's, swept, identified, tuned for."""
+    steps = [by_name[n] for n in LAB_STEPS if n in by_name]
+    if not steps:
+        return []
+    items = [f"**{s['name']}** ({s['purpose']}): `{s['command']}` — {s['status']}"
+             + (f": {s['error']}" if s["error"] else "") for s in steps]
+    twin = [by_name["lab-twin"]] if "lab-twin" in by_name else []
+    return [("h2", "A new robot on the bench (the lab's first day)"),
+            ("p", "The digital twin's robot is replaced by one that is not the paper's; the "
+                  "lab sweeps it, identifies it from the sweep logs, tunes a controller on the "
+                  "identified robot file, then runs that controller on the true robot."),
+            ("list", items),
+            *_lab_part(by_name, "lab-identify", "identified-vs-true table",
+                       lambda r: _lab_identified(r, out, links), links),
+            *_lab_part(by_name, "lab-compare", "comparison on the true robot", _lab_compare,
+                       links),
+            *_lab_part(by_name, "lab-twin", "lab twin run",
+                       lambda r: [("p", "The unchanged executor with the lab's controller on "
+                                        "the twin of the true robot (`--any-robot`: the "
+                                        "controller was tuned for the identified file):"),
+                                  *_twin(twin, out / "lab" / "twin", links)], links)]
 
 
 def _figures(r: dict[str, Any], links: _Links) -> list[Block]:
@@ -251,7 +382,8 @@ def build_report(summary: dict[str, Any], out: Path) -> list[Block]:
                ("p", "The unchanged executor runs on a simulated robot, a rendered camera and a "
                      "simulated DG822; every frame is logged. Commands: "
                      + "; ".join(f"`{s['command']}`" for s in twins) + "."),
-               *_section("twin", lambda: _twin(twins, out, links), twins[0], links),
+               *_section("twin", lambda: _twin(twins, out / "twin", links), twins[0], links),
+               *_lab(by_name, out, links),
                *step_section("figures", "The paper's figures"),
                ("h2", "All files"), _all_files(out, links)]
     return blocks
