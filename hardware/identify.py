@@ -555,32 +555,34 @@ def _choose_modes(response: Sequence[FrequencyResponse]) -> dict[str, FrequencyR
 
 def _noise(parts: Sequence[tuple[NDArray[np.float64], NDArray[np.bool_]]],
            rmin_mm: float) -> NoiseEstimate:
-    """Process and measurement noise from residual world increments (unit ones only)."""
-    keys = ("x", "y", "theta")
-    process, measure, kurt, weight = {}, {}, [], []
+    """Process and measurement noise from residual world increments (unit ones only).
+
+    Per component: ``σ_w² = γ0 + 2γ1``, ``σ_m² = -γ1``; the excess kurtosis of the
+    process noise is that of the increments over ``(σ_w²/γ0)²`` (Gaussian tracking
+    noise adds no fourth cumulant).  The amplitude pools x, y (in R_min) and θ (rad),
+    each weighted by the inverse variance of its ``σ_w²`` estimate (∝ n / γ0²).
+    """
+    keys, units = ("x", "y", "theta"), (rmin_mm, rmin_mm, 1.0)
+    process, measure, kurt, kurt_w, var_n, var_w = {}, {}, [], [], [], []
     for c, key in enumerate(keys):
-        g0 = g1 = m4 = 0.0
-        n = pairs = 0
-        for e, unit in parts:
-            col = e[:, c]
-            a, b, p = _autocov(col, unit)
-            g0, g1 = g0 + a * len(col), g1 + b * p
-            m4 += float(np.sum(col ** 4))
-            n, pairs = n + len(col), pairs + p
-        g0, g1, m4 = g0 / max(n, 1), g1 / max(pairs, 1), m4 / max(n, 1)
-        var_w = max(g0 + 2.0 * g1, 1e-18)
-        process[key], measure[key] = math.sqrt(var_w), math.sqrt(max(-g1, 0.0))
-        share = var_w / g0 if g0 > 0 else 0.0
+        cols = [(e[:, c], unit) for e, unit in parts]
+        n = sum(len(col) for col, _ in cols)
+        stats = [_autocov(col, unit) for col, unit in cols]
+        g0 = sum(a * len(col) for (a, _, _), (col, _) in zip(stats, cols, strict=True)) / max(n, 1)
+        g1 = sum(b * p for _, b, p in stats) / max(sum(p for *_, p in stats), 1)
+        m4 = sum(float(np.sum(col ** 4)) for col, _ in cols) / max(n, 1)
+        var_c = max(g0 + 2.0 * g1, 1e-18)
+        process[key], measure[key] = math.sqrt(var_c), math.sqrt(max(-g1, 0.0))
+        share = var_c / g0 if g0 > 0 else 0.0
         if share > 0.05:
             kurt.append((m4 / g0 ** 2 - 3.0) / share ** 2)
-            weight.append(n * share ** 4)
-    excess = float(np.average(kurt, weights=weight)) if kurt else 0.0
-    excess_se = math.sqrt(24.0 / sum(weight)) if weight else math.inf
+            kurt_w.append(n * share ** 4)  # ∝ 1 / its variance, 24 / (n·share⁴)
+        var_n.append(var_c / units[c] ** 2)
+        var_w.append(n * (units[c] ** 2 / max(g0, 1e-18)) ** 2)
+    excess = float(np.average(kurt, weights=kurt_w)) if kurt else 0.0
+    excess_se = math.sqrt(24.0 / sum(kurt_w)) if kurt_w else math.inf
     kind = min(_KURTOSIS, key=lambda k: abs(_KURTOSIS[k] - excess))
-    normalised = [process["x"] / rmin_mm, process["y"] / rmin_mm, process["theta"]]
-    w = [1.0 / max(measure[k] ** 2 + process[k] ** 2, 1e-18) ** 2 for k in keys]
-    w = [wi * (s ** 4) for wi, s in zip(w, (rmin_mm, rmin_mm, 1.0), strict=True)]
-    sd = math.sqrt(float(np.average(np.square(normalised), weights=w)))
+    sd = math.sqrt(float(np.average(var_n, weights=var_w))) if sum(var_w) > 0 else 0.0
     return NoiseEstimate(kind, sd * (math.sqrt(3.0) if kind == "uniform" else 1.0),
                          process, measure, excess, excess_se)
 
