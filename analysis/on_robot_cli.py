@@ -57,12 +57,14 @@ def _compare(args: argparse.Namespace) -> CommandResult:
     if radius is not None and not (math.isfinite(radius) and radius > 0):
         raise UsageError(f"--goal-radius-mm must be a finite number > 0, got {radius}")
     robot = load_robot(args.robot)
+    stems = [given if given == "paper" else Path(given).stem for given in args.controllers]
     controllers = []
-    for given in args.controllers:
+    for given, stem in zip(args.controllers, stems, strict=True):
         ctrl = paper_controller() if given == "paper" else load_controller(given)
         if radius is not None:
             ctrl = ctrl.replace(goal_radius=radius / ctrl.rmin_mm)
-        controllers.append((given if given == "paper" else Path(given).stem, ctrl))
+        # a row is named by its file's stem, by its path where two stems are the same
+        controllers.append((stem if stems.count(stem) == 1 else given, ctrl))
     res = compare_on_robot(controllers, robot, starts=args.starts, runs=args.runs,
                            seed=args.seed, time_limit_s=args.time_limit)
     data = res.to_dict()

@@ -272,10 +272,11 @@ def lab_steps(out: str | Path, *, quick: bool = False, controller: str | Path,
                           "--json"),
              "tune a controller on the identified robot file",
              needs=((ident, "lab-identify"),)),
+        # --goal-radius-mm: one stopping distance (the paper's 0.25 R_min) for both
         Step("lab-compare", ("compare", str(controller), ctrl, "--robot", true, *b["compare"],
-                             "--seed", "1", "--json"),
+                             "--seed", "1", "--goal-radius-mm", "7.5", "--json"),
              "the controllers tuned for the paper's and for the identified robot, both on "
-             "the true robot (held-out seed)",
+             "the true robot (held-out seed, the same goal radius in mm)",
              needs=(*theirs, (ctrl, "lab-tune"), (true, "lab-robot"))),
         Step("lab-twin", ("twin", "--scenario", "quadrants", "--controller", ctrl, "--robot",
                           true, "--any-robot", "--out", str(lab / "twin"), "--json"),

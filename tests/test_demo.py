@@ -184,7 +184,7 @@ def test_the_quick_demo_ends_with_the_lab_steps_in_order(tmp_path):
                          lab / "response.png", "--force", "--json"],
         "lab-tune": ["tune", "--robot", ident, "--out", ctrl, *budget, "--quiet", "--json"],
         "lab-compare": ["compare", out / "controller.toml", ctrl, "--robot", true, "--starts",
-                        "20", "--runs", "5", "--seed", "1", "--json"],
+                        "20", "--runs", "5", "--seed", "1", "--goal-radius-mm", "7.5", "--json"],
         "lab-twin": ["twin", "--scenario", "quadrants", "--controller", ctrl, "--robot", true,
                      "--any-robot", "--out", lab / "twin", "--json"],
     }
@@ -195,8 +195,8 @@ def test_the_quick_demo_ends_with_the_lab_steps_in_order(tmp_path):
                             "65,9,-0.36;70,0,0;95,0,0")
     full = {s.name: s.argv for s in demo_steps(out, quick=False)}
     assert "5:95:5" in full["lab-sweep"] and "--dwell" not in full["lab-sweep"]
-    assert full["lab-compare"][-7:] == ("--starts", "100", "--runs", "20", "--seed", "1",
-                                        "--json")
+    assert full["lab-compare"][-9:] == ("--starts", "100", "--runs", "20", "--seed", "1",
+                                        "--goal-radius-mm", "7.5", "--json")
     assert list(full)[-2:] == ["lab-twin", "figures"]
 
 

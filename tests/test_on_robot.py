@@ -82,3 +82,14 @@ def test_the_command_prints_the_table_and_the_json(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert [r["goal_radius_mm"] for r in json.loads(same.stdout)["rows"]] == \
         pytest.approx([12.0, 12.0])
+
+
+def test_rows_of_files_with_the_same_name_are_named_by_their_paths(tmp_path):
+    a = save_controller(CTRL, tmp_path / "a" / "controller.toml")
+    b = save_controller(CTRL, tmp_path / "b" / "controller.toml")
+    robot = save_robot(ROBOT, tmp_path / "r.toml")
+    run = subprocess.run([sys.executable, "-m", "hybrid", "compare", str(a), str(b), "--robot",
+                          str(robot), "--starts", "2", "--runs", "1", "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert [r["name"] for r in json.loads(run.stdout)["rows"]] == [str(a), str(b)]
