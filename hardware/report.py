@@ -244,6 +244,9 @@ def _lab_compare(r: dict[str, Any]) -> list[Block]:
              _ci(row["reach_rate"], row["reach_ci"], ".3f"), _num(row["mean_time_s"], ".1f"),
              _num(row["median_time_s"], ".1f"), _num(row["goal_radius_mm"], ".2f")]
             for k, row in enumerate(r["rows"])]
+    radii = {round(row["goal_radius_mm"], 6) for row in r["rows"]}
+    stop = (f"both stop within {_num(next(iter(radii)), '.3g')} mm of the goal" if len(radii) == 1
+            else "each stops at its own goal radius")
     ratios = list(r["paired_time_ratio"].values())
     ratio = "" if not ratios else (
         " Paired time ratio (identified-robot controller / paper-robot controller, mean "
@@ -251,8 +254,8 @@ def _lab_compare(r: dict[str, Any]) -> list[Block]:
     return [("p", "The controller tuned for the paper's robot (the demo's `tune`) and the one "
                   "tuned for the identified robot, both on the true robot, from the same "
                   f"{r['starts']} random starts with {r['runs_per_start']} runs each under the "
-                  f"same noise, seed {r['seed']} (held out: not a tuning seed); each stops at "
-                  f"its own goal radius." + ratio),
+                  f"same noise, seed {r['seed']} (held out: not a tuning seed); {stop}."
+                  + ratio),
             ("table", ["controller", "reach rate [95 % CI]", "mean time (s)",
                        "median time (s)", "goal radius (mm)"], rows)]
 

@@ -225,6 +225,7 @@ def test_the_report_sets_the_identified_robot_beside_the_true_one(tmp_path):
     assert "| tuned for the identified robot (lab/controller.toml) | 0.990" in lab
     assert "seed 1 (held out" in lab
     assert "reach): 0.750 (the controller tuned on the identified robot is faster)." in lab
+    assert "both stop within 7.5 mm of the goal" in lab  # the same radius in mm
     assert "| quadrants | reached |" in lab and "lab/twin/quadrants_0.csv" in lab
     for link in _links(out / "report.md"):
         assert (out / link).is_file(), link
