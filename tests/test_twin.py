@@ -153,3 +153,27 @@ def test_a_second_sigterm_while_finishing_does_not_lose_the_result(tmp_path):
     assert proc.returncode == 143, stderr
     reply = json.loads(stdout)
     assert reply["reasons"][-1] == "SIGTERM" and reply["output_off"]
+
+
+def test_the_twin_robot_moves_by_its_response_at_whatever_frequency_is_driven(tmp_path):
+    from hardware.twin import TwinScenario, run_twin
+    from hybrid.controller import on_robot
+    from hybrid.robot import Motion, ResponseRow, Robot
+
+    # The true robot walks at any frequency of its bands; the controller drives 12, 36
+    # and 58 Hz, none of them a row of the table: it reaches by the interpolated motion.
+    rows = tuple(ResponseRow(*r) for r in ((5, 0, 0), (10, -9.0, 0), (20, -9.0, 0),
+                                            (25, 0, 0), (30, 11.0, 0), (45, 11.0, 0),
+                                            (50, 10.0, -0.4), (65, 10.0, -0.4), (70, 0, 0)))
+    true = Robot({}, 25.0, response=rows, integrator="exact")
+    believed = Robot({"S+": Motion(36.0, 0.44, 0.0), "S-": Motion(12.0, -0.36, 0.0),
+                      "R": Motion(58.0, 0.4, -0.4)}, 25.0)
+    ctrl = on_robot(CTRL, believed)
+    scenario = TwinScenario("short", starts=((0.0, 0.0, 0.3),), goals=((3.0, 1.0),),
+                            max_run_time_s=40.0)
+    run = run_twin(ctrl, scenario, robot=true, image_size=(480, 360))
+    assert run.result.reached and run.result.output_off and not run.output_on_after
+    assert run.final_error_mm < 0.5 * ctrl.rmin_mm  # the true robot is at the goal
+    still = run_twin(ctrl, scenario, robot=true.replace(response=rows[:1]),
+                     image_size=(480, 360))  # only 5 Hz known: the robot never moves
+    assert not still.result.reached and still.result.reason == "motion_implausible"
