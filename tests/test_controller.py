@@ -316,7 +316,9 @@ def test_evidence_runs_and_interval_are_checked_naming_them() -> None:
     assert paper_controller(evidence=({"metric": "m", "value": 0.5, "runs": 1},))
     bad_entries = [({"metric": "m", "value": 0.5, "runs": 0}, "evidence[0].runs"),
                    ({"metric": "m", "value": 0.5, "ci": [0.1, 0.5, 0.9]}, "evidence[0].ci"),
-                   ({"metric": "m", "value": 0.5, "ci": [0.1]}, "evidence[0].ci")]
+                   ({"metric": "m", "value": 0.5, "ci": [0.1]}, "evidence[0].ci"),
+                   ({"metric": "m", "value": 0.5, "ci": [0.1, 0.4]}, "evidence[0].ci"),
+                   ({"metric": "m", "value": 0.5, "ci": [0.6, 0.9]}, "evidence[0].ci")]
     for entry, field in bad_entries:
         with pytest.raises(ValueError, match=re.escape(field)):
             paper_controller(evidence=(entry,))
@@ -360,3 +362,12 @@ def test_hysteresis_beyond_a_quarter_turn_is_refused(hysteresis):
     with pytest.raises(ValueError, match="hysteresis"):
         paper_controller().replace(hysteresis=hysteresis)
     assert paper_controller().replace(hysteresis=1.5).hysteresis == 1.5
+
+
+@pytest.mark.parametrize("key, name", [("S+", "R"), ("R", "S+"), ("S-", "S+")])
+def test_a_mode_filed_under_another_modes_name_is_refused(key, name):
+    ctrl = paper_controller()
+    modes = dict(ctrl.modes)
+    modes[key] = ModeSpec(name, modes[key].u1, modes[key].u2, modes[key].frequency_hz)
+    with pytest.raises(ValueError, match="mode"):
+        ctrl.replace(modes=modes)

@@ -184,3 +184,41 @@ def test_a_camera_or_a_first_frame_that_fails_its_check_ends_the_run_before_driv
                    tracker=_DoubtfulTracker(cal)).run()
     assert res.reason == "check_failed" and "first frame" in res.detail
     assert res.output_off and res.frames == 0
+
+
+class _DoubtfulAfter(Tracker):
+    """The real tracker; from frame ``k`` on its detections keep a pose but lose quality."""
+
+    def __init__(self, calibration, k: int) -> None:
+        super().__init__(calibration)
+        self.k, self.calls = k, 0
+
+    def track(self, image):
+        det = super().track(image)
+        self.calls += 1
+        return (det if self.calls <= self.k
+                else dataclasses.replace(det, quality=False, reason="ambiguous"))
+
+
+def test_a_pose_of_doubtful_quality_is_not_used_mid_run():
+    cal = twin_calibration(SHORT, CTRL.rmin_mm, SMALL)
+    rows: list[dict] = []
+    camera = SyntheticSource(RobotRenderer(cal), [[0.5 * k, 0.0, 0.0] for k in range(30)])
+    cfg = ExecutorConfig(goals_mm=((70.0, 0.0),), arm=False, lost_timeout_s=100.0)
+    Executor(CTRL, camera, DG822(GeneratorConfig(FREQS)), cal, cfg,
+             tracker=_DoubtfulAfter(cal, 10), on_frame=rows.append).run()
+    doubtful = rows[10:]
+    assert doubtful and all(r["mode"] == "SAFE" and math.isnan(r["x_mm"]) for r in doubtful)
+    assert all(r["mode"] != "SAFE" for r in rows[:10])
+
+
+def test_the_logged_latency_is_the_clock_time_from_frame_to_command():
+    ticks = iter(np.arange(0.0, 1000.0, 0.125))  # every reading of the clock: +125 ms
+    cal = twin_calibration(SHORT, CTRL.rmin_mm, SMALL)
+    rows: list[dict] = []
+    camera = SyntheticSource(RobotRenderer(cal), [[0.0, 0.0, 0.0]] * 6)
+    cfg = ExecutorConfig(goals_mm=((70.0, 0.0),), arm=False, frame_timeout_s=1e4)
+    Executor(CTRL, camera, DG822(GeneratorConfig(FREQS)), cal, cfg,
+             clock=lambda: float(next(ticks)), on_frame=rows.append).run()
+    latencies = {round(r["latency_ms"], 6) for r in rows}
+    assert latencies and all(ms > 0 and ms % 125.0 == 0 for ms in latencies), latencies

@@ -224,3 +224,19 @@ def test_a_live_guardian_answers_heartbeats_for_longer_than_its_timeout(tmp_path
             time.sleep(0.02)
     finally:
         guardian.finish(True)
+
+
+def test_a_guardian_is_lost_after_two_seconds_without_an_echo_by_default():
+    guardian = start_guardian(SIM_RESOURCE, sim_backend())
+    guardian.heartbeat()
+    guardian.process.send_signal(signal.SIGSTOP)  # alive, but answering nothing
+    try:
+        start = time.monotonic()
+        with pytest.raises(GuardianLost, match="no heartbeat"):
+            while time.monotonic() - start < 10.0:
+                guardian.heartbeat()
+                time.sleep(0.05)
+        assert 2.0 <= time.monotonic() - start < 8.0  # not before the 2 s default
+    finally:
+        guardian.process.send_signal(signal.SIGCONT)
+        guardian.release()

@@ -162,3 +162,13 @@ def test_the_first_decision_has_no_previous_mode_to_hold():
         with_h = control_step(held, mission, LoopState.start(mission, pose), pose)
         plain = control_step(CTRL, mission, LoopState.start(mission, pose), pose)
         assert with_h.code[0] == plain.code[0], heading
+
+
+def test_the_distance_to_the_goal_is_euclidean_in_both_axes():
+    mission = Mission.of((3.0, 5.0))
+    pose = np.array([[0.0, 1.0, 0.0], [3.0, -2.0, 1.0]])
+    np.testing.assert_allclose(mission.distance(pose, np.zeros(2, dtype=np.intp)), [5.0, 7.0])
+    state = LoopState.start(mission, pose)
+    decision = control_step(CTRL, mission, state, pose)
+    with pytest.raises(AttributeError):
+        decision.code = decision.code  # type: ignore[misc]  # a decision is not edited

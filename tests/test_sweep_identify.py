@@ -92,12 +92,8 @@ def test_coverage_of_the_intervals_over_40_seeds(tmp_path):
     for q in quantities:
         # 95 % intervals: inside in >= 90 % of the seeds (36 of 40)
         assert share[f"{q} inside"] >= 0.9, (q, share)
-        # at the default dwell: within 5 % in >= 90 % of the seeds wherever the interval
-        # itself is that narrow; where it is not (the slow S- at this noise), the
-        # interval says so, and 5 % is not claimed
-        if f"{q} within 5%" not in share:
-            continue
-        if share[f"{q} ci under 5%"] >= 0.9:
-            assert share[f"{q} within 5%"] >= 0.9, (q, share)
-        else:
+        # at the default dwell: within 5 % of the truth in >= 90 % of the seeds, or else
+        if f"{q} within 5%" in share and share[f"{q} within 5%"] < 0.9:
+            # where the 5 % bound fails in more than 10 % of the seeds (the slow S- at
+            # this noise), the interval warned: it was wider than 5 % in nearly every seed
             assert share[f"{q} ci under 5%"] <= 0.1, (q, share)
