@@ -130,11 +130,13 @@ def _robot(args: argparse.Namespace) -> CommandResult:
     path = save_robot(robot, args.out)
     out = {"path": str(path), "name": robot.name, "content_hash": robot.content_hash,
            "robot": robot.content()}
-    motions = ", ".join([f"{n} {m.frequency_hz:g} Hz (u1 {m.u1:g}/s, u2 {m.u2:g} rad/s)"
-                         for n, m in robot.motions.items()]
-                        + [f"response at {len(robot.response)} frequencies, "
-                           f"{robot.response[0].frequency_hz:g}-"
-                           f"{robot.response[-1].frequency_hz:g} Hz"] * bool(robot.response))
+    parts = [f"{n} {m.frequency_hz:g} Hz (u1 {m.u1:g}/s, u2 {m.u2:g} rad/s)"
+             for n, m in robot.motions.items()]
+    if robot.response:
+        rows = robot.response
+        parts.append(f"response at {len(rows)} frequencies, {rows[0].frequency_hz:g}-"
+                     f"{rows[-1].frequency_hz:g} Hz")
+    motions = ", ".join(parts)
     text = (f"robot {path} ({robot.content_hash})\n"
             f"  {motions}\n"
             f"  noise {robot.noise} {robot.amplitude:g}, latency {robot.latency_frames} "
