@@ -21,16 +21,18 @@ from hybrid.cli import CommandResult, UsageError, add_command, finishing, signal
 __all__ = ["EXAMPLES", "register"]
 
 EXAMPLES = """
-softdubins sweep --twin robot.toml --frequencies 5:95:5 --dwell 8 --out sweeps/twin --arm
+softdubins sweep --twin robot.toml --frequencies 5:95:5 --out sweeps/twin --arm
 softdubins sweep --bench bench.toml --camera 0 --calibration cal.toml \\
     --frequencies 10,20,30 --out sweeps/dry
 softdubins sweep --bench bench.toml --camera 0 --calibration cal.toml \\
-    --frequencies 5:95:5 --dwell 8 --pause 20 --out sweeps/bench --arm --json
+    --frequencies 5:95:5 --dwell 30 --pause 20 --out sweeps/bench --arm --json
 
 Each frequency is one executor run: 0.5 s with the output OFF, --dwell s ON at the
 frequency, 0.5 s OFF (a dry run without --arm).  Between frequencies the operator puts
 the robot back in the middle of the view and presses Enter (or --pause S waits S
-seconds); the twin puts it back at the centre itself, with a random heading.
+seconds); the twin puts it back at the centre itself, with a random heading.  A longer
+--dwell narrows the intervals of 'softdubins identify' (a speed's relative error goes as
+1/(speed * sqrt(dwell))); a slow mode may need it.
 """
 
 
