@@ -42,10 +42,15 @@ does not turn, forward/backward; ``R``: turns clockwise moving forward; ``left``
 counter-clockwise (the robot has no left mode: reported, never used); ``other``: turns
 clockwise backward; ``none``: does not move.
 
-The chosen frequency of a mode is the fastest frequency of its class (largest |speed|
-for S±, largest |yaw rate| for R) among those whose neighbours in the sweep are of the
-same class, so that a small drift of the robot's response does not change the mode the
-controller drives; a class met only at isolated frequencies falls back to its fastest.
+The chosen frequency of a mode is the middle of the widest band of its class (a run of
+consecutive swept frequencies of that class; ties: the faster band): the frequency
+farthest from a change of class, so that a drift of the robot's response does not change
+the mode the controller drives, chosen without looking at the noisy speeds, so that its
+estimate is not biased upward as "the fastest of several equally fast" would be.
+
+Precision: the relative standard error of a speed is about ``σ_w·sqrt(f/T)/v`` (``σ_w``
+process noise per frame, mm; ``f`` frame rate; ``T`` time driven; ``v`` speed): a slow
+mode needs a longer dwell, or a second sweep, for the same relative interval.
 """
 
 from __future__ import annotations
