@@ -67,7 +67,7 @@ from hardware.camera import Frame, FrameSource
 from hardware.generator import DG822, GeneratorError
 from hardware.guardian import Guardian, GuardianLost
 from hardware.plausibility import FrameCheck, MotionCheck, Refusal
-from hardware.runlog import END_MODE, LogError, save_image
+from hardware.runlog import END_MODE, LogError, pose_cells, save_image
 from hardware.runlog import CsvLog as _CsvLog
 from hardware.tracker import Detection, Tracker
 from hybrid.checks import check_number
@@ -708,9 +708,7 @@ class Executor(ExecutorCore):
         return {
             "frame_id": frame.frame_id, "t": frame.timestamp, "wall_time": time.time(),
             "latency_ms": 1000.0 * (self.clock() - t_in),
-            "raw_x_mm": _at(det.pose_mm, 0), "raw_y_mm": _at(det.pose_mm, 1),
-            "raw_theta": _at(det.pose_mm, 2),
-            "x_mm": _at(pose_mm, 0), "y_mm": _at(pose_mm, 1), "theta": _at(pose_mm, 2),
+            **pose_cells(det.pose_mm, pose_mm),
             "goal_index": index, "goal_x_mm": goal[0], "goal_y_mm": goal[1],
             "s": float(obs.s[0]), "s_ratio": float(obs.s_ratio[0]), "v": float(obs.v[0]),
             "v_t": float(decision.threshold[0]) if valid else math.nan,
@@ -724,10 +722,6 @@ class Executor(ExecutorCore):
         """Drive the mode of ``code`` (output OFF for DONE and SAFE); the command text."""
         off = code >= self.controller.automaton.done_code
         return self._drive(None if off else self._frequencies[code])
-
-
-def _at(pose: NDArray[np.float64] | None, i: int) -> float:
-    return math.nan if pose is None else float(pose[i])
 
 
 @contextmanager

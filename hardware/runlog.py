@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["END_MODE", "LOG_COLUMNS", "TEXT_COLUMNS", "CsvLog", "LogError", "RunLog", "read_log",
-           "save_image"]
+__all__ = ["END_MODE", "LOG_COLUMNS", "TEXT_COLUMNS", "CsvLog", "LogError", "RunLog", "pose_cells",
+           "read_log", "save_image"]
 
 #: Columns of the per-frame CSV log.
 LOG_COLUMNS = (
@@ -102,6 +102,17 @@ def save_image(path: Path, image: NDArray[Any]) -> bool:
         return bool(cv2.imwrite(str(path), image))
     except (cv2.error, OSError):
         return False
+
+
+def pose_cells(raw: NDArray[np.float64] | None, pose: NDArray[np.float64] | None
+               ) -> dict[str, float]:
+    """The six pose cells of a row: the tracked (``raw_*``) and the used pose, x and y in
+    mm and θ in rad, NaN (an empty cell) where there is none."""
+    cells = {}
+    for prefix, value in (("raw_", raw), ("", pose)):
+        for i, name in enumerate(("x_mm", "y_mm", "theta")):
+            cells[prefix + name] = math.nan if value is None else float(value[i])
+    return cells
 
 
 def _cell(value: Any) -> Any:

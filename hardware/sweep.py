@@ -70,7 +70,7 @@ from hardware.generator import DG822, SIM_RESOURCE, sim_backend
 from hardware.guardian import Guardian, start_guardian
 from hardware.plausibility import MotionCheck
 from hardware.render import RenderNoise, RobotRenderer
-from hardware.runlog import read_log
+from hardware.runlog import pose_cells, read_log
 from hardware.tracker import Detection, Tracker
 from hardware.twin import InstrumentProbe, instrument_backend
 from hybrid.checks import check_number, content_hash
@@ -380,21 +380,15 @@ class SweepExecutor(ExecutorCore):
     def _row(self, frame: Frame, det: Detection, t_in: float,
              pose_mm: NDArray[np.float64] | None, command: str) -> dict[str, Any]:
         st = self._state
-        raw = det.pose_mm
         return {
             "frame_id": frame.frame_id, "t": frame.timestamp, "wall_time": time.time(),
             "latency_ms": 1000.0 * (self.clock() - t_in),
-            "raw_x_mm": _at(raw, 0), "raw_y_mm": _at(raw, 1), "raw_theta": _at(raw, 2),
-            "x_mm": _at(pose_mm, 0), "y_mm": _at(pose_mm, 1), "theta": _at(pose_mm, 2),
+            **pose_cells(det.pose_mm, pose_mm),
             "mode": st.mode, "command": command,
             "frequency_hz": self.generator.frequency_hz, "output_on": int(st.output_on),
             "quality": int(det.quality), "search": det.search,
             "foot_distance_mm": det.foot_distance_mm,
         }
-
-
-def _at(pose: NDArray[np.float64] | None, i: int) -> float:
-    return math.nan if pose is None else float(pose[i])
 
 
 # ------------------------------------------------------------------------ index
