@@ -42,7 +42,9 @@ Cost, measured on the shared 2-core machine: 12-21 s of tests per mutant on aver
 survivor of the executor 50-110 s), so ``--jobs 2`` ran 140 and 160 mutants in 26-27 min
 and 120 in 14 min; the full set of 1,686 would take 3-5 h: use ``--sample``.  Once tests
 have been written for the survivors of one sample, that sample's score is no longer an
-estimate of the whole: estimate with a fresh ``--seed``.
+estimate of the whole: estimate with a fresh ``--seed``.  Survivors that no test can kill
+(a log message's text, a buffer size, a negative sentinel, an identity CPython guarantees)
+are equivalent: read each one, and report the score over the others beside the raw one.
 
 Run:  python tests/benchmarks/mutation.py [--modules hardware/executor.py ...]
           [--sample N --seed S] [--jobs 2] [--mutants ID ...] [--mutants-from FILE]
