@@ -8,7 +8,7 @@ from typing import Any
 
 from hybrid.cli import CommandResult, UsageError, add_command
 
-__all__ = ["plot_response", "register"]
+__all__ = ["register"]
 
 EXAMPLES = """
 softdubins identify sweep/ --out robot.toml
@@ -50,7 +50,7 @@ def _identify(args: argparse.Namespace) -> CommandResult:
     save_robot(robot, out)
     data = {**result.to_dict(), "robot_file": str(out), "content_hash": robot.content_hash}
     if args.plot:
-        from analysis.figures import save
+        from hardware.figures import plot_response, save
 
         data["plot"] = str(save(plot_response(result), args.plot))
     return CommandResult(data, _text(data))
@@ -79,50 +79,3 @@ def _text(data: dict[str, Any]) -> str:
     if "plot" in data:
         lines.append(f"plot {data['plot']}")
     return "\n".join(lines)
-
-
-def plot_response(result: Any, truth: Any = None) -> Any:
-    """Speed and yaw rate against frequency with their 95 % intervals.
-
-    Parameters
-    ----------
-    result : hardware.identify.Identification
-    truth : hybrid.robot.Robot, optional
-        A robot whose response is drawn for comparison (the twin's hidden robot).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        The chosen frequency of each mode is marked.
-    """
-    import numpy as np
-
-    from analysis.figures import pyplot
-
-    plt = pyplot()
-    fig, (ax_v, ax_w) = plt.subplots(2, 1, sharex=True, figsize=(7.0, 5.5))
-    hz = np.array([fr.frequency_hz for fr in result.response])
-    for ax, key, unit in ((ax_v, "speed", "speed along heading, mm/s"),
-                          (ax_w, "yaw", "yaw rate, rad/s (CCW +)")):
-        est = [getattr(fr, key) for fr in result.response]
-        value = np.array([e.value for e in est])
-        half = np.array([e.ci[1] - e.value for e in est])
-        ax.errorbar(hz, value, yerr=half, fmt="o", ms=3, capsize=2, label="identified (95 %)")
-        if truth is not None:
-            fine = np.linspace(hz.min(), hz.max(), 400)
-            motions = [truth.motion_at(f) for f in fine]
-            ref = [0.0 if m is None else (m.u1 * truth.rmin_mm if key == "speed" else m.u2)
-                   for m in motions]
-            ax.plot(fine, ref, "-", lw=1, color="0.4", label=f"true ({truth.name})")
-        for mode, fr in result.modes.items():
-            ax.axvline(fr.frequency_hz, color="C3", lw=0.8, ls="--")
-            if ax is ax_v:
-                ax.annotate(mode, (fr.frequency_hz, 1.0), xycoords=("data", "axes fraction"),
-                            ha="center", va="bottom", color="C3")
-        ax.axhline(0.0, color="0.7", lw=0.5)
-        ax.set_ylabel(unit)
-    ax_v.legend(loc="best", fontsize=8)
-    ax_w.set_xlabel("drive frequency, Hz")
-    fig.suptitle(f"robot response (R_min {result.rmin.value:.1f} mm, latency "
-                 f"{result.latency_frames} frame(s))", y=1.02)
-    return fig
