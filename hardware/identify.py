@@ -55,7 +55,6 @@ mode needs a longer dwell, or a second sweep, for the same relative interval.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import math
@@ -68,7 +67,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hardware.runlog import RunLog, read_log
-from hybrid.checks import check_int, check_number
+from hybrid.checks import check_int, check_number, file_hash
 from hybrid.geometry import wrap_pi
 from hybrid.robot import Motion, ResponseRow, Robot
 
@@ -116,10 +115,6 @@ class LogSource:
     log: RunLog = field(repr=False)
 
 
-def _file_hash(path: Path) -> str:
-    return "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def load_logs(paths: Iterable[str | Path]) -> list[LogSource]:
     """The logs of sweep folders (with a ``sweep.json`` index) and of single CSV files.
 
@@ -138,7 +133,7 @@ def load_logs(paths: Iterable[str | Path]) -> list[LogSource]:
         if path.is_dir():
             sources += _sweep_logs(path)
         elif path.is_file():
-            sources.append(LogSource(path, _file_hash(path), None, read_log(path)))
+            sources.append(LogSource(path, file_hash(path), None, read_log(path)))
         else:
             raise ValueError(f"{str(path)!r}: no such log file or sweep folder")
     if not sources:
@@ -167,7 +162,7 @@ def _sweep_logs(folder: Path) -> list[LogSource]:
         if not run.get("log"):
             continue  # a run that ended before its log was opened
         path = folder / str(run["log"])
-        digest = _file_hash(path)
+        digest = file_hash(path)
         indexed = str(run.get("log_sha256")).removeprefix("sha256:")
         if digest.removeprefix("sha256:") != indexed:
             raise ValueError(f"{str(path)!r} differs from its sweep index (sha256 "

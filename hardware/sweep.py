@@ -48,7 +48,6 @@ at frame k reflects the drive state set after frame k-1.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import math
@@ -73,7 +72,7 @@ from hardware.render import RenderNoise, RobotRenderer
 from hardware.runlog import pose_cells, read_log
 from hardware.tracker import Detection, Tracker
 from hardware.twin import InstrumentProbe, instrument_backend
-from hybrid.checks import check_number, content_hash
+from hybrid.checks import check_number, content_hash, file_hash
 from hybrid.controller import DEFAULT_SAMPLE_TIME, ModeSpec
 from hybrid.plant import Plant
 from hybrid.robot import Robot
@@ -445,7 +444,7 @@ class SweepRun:
     def from_result(cls, frequency_hz: float, result: RunResult, **extra: Any) -> SweepRun:
         """The record of an executor run (its log file hashed)."""
         path = None if result.log_path is None else Path(result.log_path)
-        digest = (hashlib.sha256(path.read_bytes()).hexdigest()
+        digest = (file_hash(path).removeprefix("sha256:")
                   if path is not None and path.is_file() else None)
         return cls(frequency_hz, "" if path is None else path.name, digest, result.frames,
                    result.reason, result.output_off, result.detail, result.time_s, **extra)

@@ -27,6 +27,7 @@ __all__ = [
     "check_text",
     "check_vector",
     "content_hash",
+    "file_hash",
     "none_if_nan",
     "read_record",
     "verify_hash",
@@ -107,6 +108,11 @@ def content_hash(content: Mapping[str, Any]) -> str:
     """``"sha256:<hex>"`` of the canonical JSON of ``content`` (sorted keys, no NaN)."""
     text = json.dumps(content, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
+
+
+def file_hash(path: str | Path) -> str:
+    """``"sha256:<hex>"`` of a file's bytes (a log, an image: what a record rests on)."""
+    return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def none_if_nan(x: float) -> float | None:
