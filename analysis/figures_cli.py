@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from hybrid.cli import CommandResult, UsageError, add_command, status
+from hybrid.cli import CommandResult, add_command, check_at_least, status
 
 __all__ = ["register"]
 
@@ -44,10 +44,8 @@ def _figures(args: argparse.Namespace) -> CommandResult:
     from analysis.paper_figures import make_figures
     from hybrid.controller import load_controller
 
-    for name, value, low in (("--runs", args.runs, 1), ("--workers", args.workers, 1),
-                             ("--seed", args.seed, 0)):
-        if value < low:
-            raise UsageError(f"{name} must be an integer >= {low}, got {value}")
+    check_at_least(("--runs", args.runs, 1), ("--workers", args.workers, 1),
+                   ("--seed", args.seed, 0))
     ctrl = load_controller(args.controller) if args.controller else None
 
     def show(item: Any) -> None:

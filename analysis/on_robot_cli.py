@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from hybrid.cli import CommandResult, UsageError, add_command
+from hybrid.cli import CommandResult, UsageError, add_command, check_at_least
 
 __all__ = ["register"]
 
@@ -47,10 +47,8 @@ def _compare(args: argparse.Namespace) -> CommandResult:
     from hybrid.controller import load_controller, paper_controller
     from hybrid.robot import load_robot
 
-    for name, value, low in (("--starts", args.starts, 1), ("--runs", args.runs, 1),
-                             ("--seed", args.seed, 0)):
-        if value < low:
-            raise UsageError(f"{name} must be an integer >= {low}, got {value}")
+    check_at_least(("--starts", args.starts, 1), ("--runs", args.runs, 1),
+                   ("--seed", args.seed, 0))
     if not (math.isfinite(args.time_limit) and 0 < args.time_limit <= 1e5):
         raise UsageError(f"--time-limit must be in (0, 100000] s, got {args.time_limit}")
     radius = args.goal_radius_mm

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hybrid.cli import CommandResult, UsageError, add_command, status
+from hybrid.cli import CommandResult, UsageError, add_command, check_at_least, status
 from hybrid.robot_cli import add_robot_option, robot_from_args
 
 __all__ = ["register"]
@@ -80,19 +80,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--quiet", action="store_true", help="no progress line on stderr")
 
 
-def _positive(name: str, value: int | None, low: int = 1) -> None:
-    if value is not None and value < low:
-        raise UsageError(f"{name} must be an integer >= {low}, got {value!r}")
-
-
 def _stability(args: argparse.Namespace) -> CommandResult:
     from analysis.stability import PAPER_SCENARIO, run_stability
     from hybrid.controller import load_controller, paper_controller
     from hybrid.guards import LAYOUTS
 
-    _positive("--runs", args.runs)
-    _positive("--workers", args.workers)
-    _positive("--seed", args.seed, 0)
+    check_at_least(("--runs", args.runs, 1), ("--workers", args.workers, 1),
+                   ("--seed", args.seed, 0))
     names = list(LAYOUTS) if args.layout == "all" else [args.layout]
     if args.layout not in (None, "all") and args.layout not in LAYOUTS:
         raise UsageError(f"--layout must be one of {', '.join(LAYOUTS)} or all, "
@@ -181,12 +175,10 @@ def _tune(args: argparse.Namespace) -> CommandResult:
     from hybrid.controller import load_controller
 
     budget = DEFAULT_BUDGET if args.budget is None else args.budget
-    for name, value, low in (("--budget", budget, args.population), ("--runs", args.runs, 1),
-                             ("--population", args.population, 5),
-                             ("--workers", args.workers, 1), ("--seed", args.seed, 0),
-                             ("--held-out-runs", args.held_out_runs, 1),
-                             ("--robustness-runs", args.robustness_runs, 0)):
-        _positive(name, value, low)
+    check_at_least(("--budget", budget, args.population), ("--runs", args.runs, 1),
+                   ("--population", args.population, 5), ("--workers", args.workers, 1),
+                   ("--seed", args.seed, 0), ("--held-out-runs", args.held_out_runs, 1),
+                   ("--robustness-runs", args.robustness_runs, 0))
     start = time.perf_counter()
     robot = _tune_robot(args)
     result = tune(budget=budget, seed=args.seed, runs=args.runs, population=args.population,

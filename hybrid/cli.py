@@ -48,6 +48,7 @@ __all__ = [
     "UsageError",
     "add_command",
     "build_parser",
+    "check_at_least",
     "command_choices",
     "finishing",
     "main",
@@ -124,6 +125,14 @@ class LazyChoices:
 
     def __len__(self) -> int:
         return len(self._get())
+
+
+def check_at_least(*options: tuple[str, int | None, int]) -> None:
+    """Refuse an integer option below its least value: ``(name, value, low)`` each;
+    a value of None (an option not given) passes."""
+    for name, value, low in options:
+        if value is not None and value < low:
+            raise UsageError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
 def parse_floats(text: str, *, name: str, counts: Sequence[int], degrees: bool = False,
