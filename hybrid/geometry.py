@@ -114,7 +114,9 @@ def wrap_pi(angle: ArrayLike) -> NDArray[np.float64]:
         The wrapped angles, in radians.
     """
     wrapped = math.pi - np.mod(math.pi - np.asarray(angle, dtype=float), TWO_PI)
-    return np.asarray(wrapped)
+    # One ulp above π, π - angle rounds so that np.mod returns 2π and the result is
+    # -π, outside the half-open range: fold it back onto +π.
+    return np.asarray(np.where(wrapped <= -math.pi, math.pi, wrapped))
 
 
 @dataclass(frozen=True)

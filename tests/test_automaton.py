@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hybrid.automaton import DONE, SAFE, Automaton, observe
@@ -67,6 +67,7 @@ def test_done_is_absorbing_and_safe_is_not() -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(-20, 20), st.floats(-20, 20), st.floats(-7, 7))
+@example(2.0, 1e-15, 1e-15)     # goal dead behind: v was -π, outside every guard
 def test_done_exactly_inside_goal_radius(x, y, th) -> None:
     a = automaton(goal_radius=0.5)
     obs = observe([x, y, th], [0.0, 0.0], 10.0)

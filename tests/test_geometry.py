@@ -41,6 +41,16 @@ def test_wrap_pi_keeps_pi():
     assert wrap_pi(-math.pi) == pytest.approx(math.pi)
 
 
+@pytest.mark.parametrize("ulps", [1, 2, 3])
+def test_wrap_pi_one_ulp_above_pi_stays_in_range(ulps):
+    """π + 1 ulp once rounded to exactly -π (found by a fresh CI install's examples)."""
+    x = float(np.nextafter(math.pi, 4.0))
+    for _ in range(ulps - 1):
+        x = float(np.nextafter(x, 4.0))
+    for angle in (x, -x, x + TWO_PI, x - 3 * TWO_PI):
+        assert -math.pi < float(wrap_pi(angle)) <= math.pi
+
+
 def test_planning_frame_matches_paper_eq4_eq5():
     frame = planning_frame(Pose(1.0, 1.0, 0.5), 4.0, 5.0, 2.0, rmin=2.0)
     gamma = math.atan2(4.0, 3.0)
