@@ -279,6 +279,10 @@ def instrument_backend(instrument: str | None) -> tuple[str, str]:
     return (SIM_RESOURCE, sim_backend()) if instrument is None else (instrument, "@py")
 
 
+#: How long the probe waits for the reply of an interrupted query, ms.
+PENDING_REPLY_WAIT_MS = 300
+
+
 class InstrumentProbe:
     """A second session on the twin's DG822: what is really set on it.
 
@@ -307,9 +311,9 @@ class InstrumentProbe:
 
     def state(self) -> tuple[bool, float]:
         """``(output_on, frequency_hz)`` as the instrument reports them."""
-        if self._dirty:  # a query was interrupted: drop its reply
+        if self._dirty:
             self._dirty = False
-            self._res.read()
+            self._drop_pending_reply()
         try:
             on = self._res.query(":OUTP1?").strip().upper() in ("ON", "1")
             hz = float(self._res.query(":SOUR1:FREQ?"))
@@ -317,6 +321,24 @@ class InstrumentProbe:
             self._dirty = True
             raise
         return on, hz
+
+    def _drop_pending_reply(self) -> None:
+        """Drop the reply of an interrupted query, if it was sent at all.
+
+        A signal may land before the query's write (no reply comes), between its write
+        and read (a reply waits) or after its read (nothing waits): wait briefly for a
+        reply and drop it, and take a timeout as "there was none".
+        """
+        import pyvisa
+
+        timeout_ms = self._res.timeout
+        self._res.timeout = PENDING_REPLY_WAIT_MS
+        try:
+            self._res.read()
+        except pyvisa.errors.VisaIOError:
+            pass
+        finally:
+            self._res.timeout = timeout_ms
 
 
 def twin_robot(controller: Controller) -> Robot:

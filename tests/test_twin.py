@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from hardware.runlog import LOG_COLUMNS, read_log
-from hardware.twin import SCENARIOS, run_scenario
+from hardware.twin import SCENARIOS, InstrumentProbe, run_scenario
 from hybrid.cli import main
 from hybrid.controller import paper_controller, save_controller
 
@@ -177,3 +177,31 @@ def test_the_twin_robot_moves_by_its_response_at_whatever_frequency_is_driven(tm
     still = run_twin(ctrl, scenario, robot=true.replace(response=rows[:1]),
                      image_size=(480, 360))  # only 5 Hz known: the robot never moves
     assert not still.result.reached and still.result.reason == "motion_implausible"
+
+
+def _interrupt(res, method: str, after: bool) -> None:
+    """Make ``res.method`` raise KeyboardInterrupt once, before or after its real work."""
+    real = getattr(res, method)
+
+    def once(*args, **kwargs):
+        setattr(res, method, real)
+        if after:
+            real(*args, **kwargs)
+        raise KeyboardInterrupt
+
+    setattr(res, method, once)
+
+
+@pytest.mark.parametrize(("method", "after"),
+                         [("write", False), ("write", True), ("read", True)],
+                         ids=["before-write", "between-write-and-read", "after-read"])
+def test_probe_reads_true_state_after_an_interrupted_query(method, after):
+    """A signal can land at any point of the probe's query; the next reading is still
+    the instrument's own, neither a stale reply nor a timeout."""
+    with InstrumentProbe() as probe:
+        truth = probe.state()
+        _interrupt(probe._res, method, after)
+        with pytest.raises(KeyboardInterrupt):
+            probe.state()
+        assert probe.state() == truth
+        assert probe.state() == truth
