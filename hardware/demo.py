@@ -176,7 +176,8 @@ def _budget(quick: bool) -> dict[str, list[str]]:
                 "tune": ["--budget", "16", "--population", "8", "--runs", "4",
                          "--held-out-runs", "40", "--robustness-runs", "0"],
                 "simulate": ["--runs", "100"],
-                "sweep": ["--frequencies", "15,35,55,80", "--dwell", "10"],
+                "sweep": ["--frequencies", "15,35,55,80", "--dwell", "10",
+                          "--max-runs", "1"],
                 "compare": ["--starts", "20", "--runs", "5"]}
     return {"stability": ["--layout", "all", "--runs", "1000"],
             "tune": ["--budget", "40", "--population", "8", "--runs", "32",

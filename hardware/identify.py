@@ -50,7 +50,10 @@ estimate is not biased upward as "the fastest of several equally fast" would be.
 
 Precision: the relative standard error of a speed is about ``σ_w·sqrt(f/T)/v`` (``σ_w``
 process noise per frame, mm; ``f`` frame rate; ``T`` time driven; ``v`` speed): a slow
-mode needs a longer dwell, or a second sweep, for the same relative interval.
+mode needs a longer dwell, or more runs, for the same relative interval.  A sweep
+drives a frequency again until :meth:`FrequencyResponse.relative_half_width` of
+:func:`measure_response` meets its precision target (:class:`hardware.sweep.SweepSettings`),
+and :func:`identify` pools every run of a frequency.
 """
 
 from __future__ import annotations
@@ -81,6 +84,7 @@ __all__ = [
     "NoiseEstimate",
     "identify",
     "load_logs",
+    "measure_response",
 ]
 
 log = logging.getLogger(__name__)
@@ -254,6 +258,17 @@ class FrequencyResponse:
     label: str
     logs: tuple[str, ...]
 
+    def relative_half_width(self, config: IdentifyConfig | None = None) -> float | None:
+        """The widest relative 95 % half-width, ``1.96·se / |value|``, of the speed and
+        the yaw rate, each counted when it moves (differs from zero as in the classes);
+        None when neither does."""
+        cfg = config or IdentifyConfig()
+        widths = [Z95 * est.se / abs(est.value)
+                  for est, least in ((self.speed, cfg.min_speed_mm_s),
+                                     (self.yaw, cfg.min_yaw_rate_rad_s))
+                  if est.differs_from_zero(cfg.z_moving, least)]
+        return max(widths, default=None)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain data: values, intervals, class."""
         return {"frequency_hz": self.frequency_hz, "class": self.label,
@@ -344,7 +359,9 @@ class Identification:
         modes = {m: {"frequency_hz": fr.frequency_hz, "u1": fr.speed.value / r,
                      "u2": fr.yaw.value, "speed_mm_s": fr.speed.value,
                      "speed_mm_s_ci": list(fr.speed.ci), "yaw_rate_rad_s": fr.yaw.value,
-                     "yaw_rate_rad_s_ci": list(fr.yaw.ci)} for m, fr in self.modes.items()}
+                     "yaw_rate_rad_s_ci": list(fr.yaw.ci),
+                     "half_width": fr.relative_half_width(), "runs": len(fr.logs)}
+                 for m, fr in self.modes.items()}
         return {"rmin_mm": r, "rmin_mm_ci": list(self.rmin.ci), "modes": modes,
                 "noise": self.noise.to_dict(), "latency_frames": self.latency_frames,
                 "sample_time_s": self.sample_time_s,
@@ -609,20 +626,7 @@ def identify(sources: Sequence[LogSource], config: IdentifyConfig | None = None
         drives.
     """
     cfg = config or IdentifyConfig()
-    stretches = [st for s in sources for st in _stretches(s)]
-    if not stretches:
-        raise ValueError("no log has frames with the output ON: nothing to identify (was "
-                         "the sweep armed?)")
-    lat = _latency(stretches, cfg.max_latency_frames)
-    by_hz = _driven_increments(stretches, lat, cfg)
-    # Two passes: each frequency's own variance gives the classes; the moving ones give
-    # the pooled noise, which then bounds every frequency's variance from below.
-    first = [_frequency_response(hz, by_hz[hz], cfg) for hz in sorted(by_hz)]
-    sd = _noise(_residuals(first, by_hz), 1.0)
-    pooled = [(float(np.mean([sd.process_sd[k] ** 2 for k in keys])),
-               float(np.mean([sd.measurement_sd[k] ** 2 for k in keys])))
-              for keys in (("x", "y"), ("x", "y"), ("theta",))]
-    response = [_frequency_response(hz, by_hz[hz], cfg, pooled) for hz in sorted(by_hz)]
+    stretches, lat, by_hz, response = _analyse(sources, cfg)
     if all(fr.label == "none" for fr in response):
         raise ValueError(f"the robot never moved: no frequency of {_hz_list(by_hz)} Hz moved "
                          "it beyond its interval (is the amplifier on, the robot on the "
@@ -639,6 +643,48 @@ def identify(sources: Sequence[LogSource], config: IdentifyConfig | None = None
     dt = float(np.median(np.concatenate([np.diff(st.t) for st in stretches])))
     return Identification(tuple(response), modes, Estimate(rmin, rmin_se),
                           _noise(_residuals(response, by_hz), rmin), lat, dt, tuple(sources))
+
+
+def measure_response(sources: Sequence[LogSource], config: IdentifyConfig | None = None
+                     ) -> dict[float, FrequencyResponse]:
+    """Each logged frequency's response, as :func:`identify` estimates it, without
+    choosing modes: a sweep uses it to decide whether a frequency needs another run.
+
+    Returns
+    -------
+    dict of float to FrequencyResponse
+        By frequency, Hz.
+
+    Raises
+    ------
+    ValueError
+        One line: no frames with the output ON, or too few tracked frames at a
+        frequency.
+    """
+    response = _analyse(sources, config or IdentifyConfig())[3]
+    return {fr.frequency_hz: fr for fr in response}
+
+
+def _analyse(sources: Sequence[LogSource], cfg: IdentifyConfig
+             ) -> tuple[list[_Stretch], int, dict[float, list[tuple[_Stretch, _Increments]]],
+                        list[FrequencyResponse]]:
+    """The driven stretches, the latency, the increments by frequency and the response."""
+    stretches = [st for s in sources for st in _stretches(s)]
+    if not stretches:
+        raise ValueError("no log has frames with the output ON: nothing to identify (was "
+                         "the sweep armed?)")
+    lat = _latency(stretches, cfg.max_latency_frames)
+    by_hz = _driven_increments(stretches, lat, cfg)
+    # Two passes: each frequency's own variance gives the classes; the moving ones give
+    # the pooled noise, which then bounds every frequency's variance from below (one
+    # frequency's own lag-1 covariance is too noisy to trust alone).
+    first = [_frequency_response(hz, by_hz[hz], cfg) for hz in sorted(by_hz)]
+    sd = _noise(_residuals(first, by_hz), 1.0)
+    pooled = [(float(np.mean([sd.process_sd[k] ** 2 for k in keys])),
+               float(np.mean([sd.measurement_sd[k] ** 2 for k in keys])))
+              for keys in (("x", "y"), ("x", "y"), ("theta",))]
+    response = [_frequency_response(hz, by_hz[hz], cfg, pooled) for hz in sorted(by_hz)]
+    return stretches, lat, by_hz, response
 
 
 def _driven_increments(stretches: Sequence[_Stretch], lat: int, cfg: IdentifyConfig

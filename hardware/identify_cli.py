@@ -56,6 +56,11 @@ def _identify(args: argparse.Namespace) -> CommandResult:
     return CommandResult(data, _text(data))
 
 
+#: A chosen mode whose speed or yaw rate is less precise than this (relative 95 %
+#: half-width) gets a note.
+LOOSE = 0.05
+
+
 def _text(data: dict[str, Any]) -> str:
     lines = ["  freq Hz  class  speed mm/s [95 %]        slip mm/s   yaw rad/s [95 %]"]
     for row in data["response"]:
@@ -76,6 +81,12 @@ def _text(data: dict[str, Any]) -> str:
               f"{noise['excess_kurtosis_se']:.2f}"
               f"{'' if noise['kind_certain'] else ': the kind is uncertain'})",
               f"wrote {data['robot_file']} ({data['content_hash']})"]
+    for mode, v in data["modes"].items():
+        if v["half_width"] is not None and v["half_width"] > LOOSE:
+            lines.append(f"note: {mode} is known to ±{100 * v['half_width']:.1f} % only "
+                         f"({v['runs']} run(s) at {v['frequency_hz']:g} Hz): sweep "
+                         f"{v['frequency_hz']:g} Hz again and identify all the folders "
+                         "together")
     if "plot" in data:
         lines.append(f"plot {data['plot']}")
     return "\n".join(lines)

@@ -31,9 +31,17 @@ good pose, plus the bench's ``jump_margin_mm`` and ``jump_margin_rad``.  The fra
 checks (size, format, frozen content) are the executor's.  The generator of a run
 allows exactly that run's frequency, and nothing else can be set.
 
+An armed sweep drives a frequency again (the robot put back first) while its speed or
+yaw rate, estimated from all its runs so far, has a relative 95 % half-width above
+:attr:`SweepSettings.precision` (the noise pooled over the sweep's runs, as
+``identify`` pools it), up to :attr:`SweepSettings.max_runs` runs: a slow mode
+needs more driving than a fast one for the same relative precision, and cannot get it
+from one longer run once the view's edge stops it.
+
 Every row's ``frequency_hz`` is the swept frequency, ``output_on`` the output's state
 after the frame's command and ``mode`` the phase.  Each run's log is
-``sweep-<f>Hz.csv`` (:meth:`SweepSettings.log_name`) in the output folder;
+``sweep-<f>Hz.csv``, ``sweep-<f>Hz-run2.csv``, ... (:meth:`SweepSettings.log_name`) in
+the output folder;
 ``sweep.json`` (:class:`SweepIndex`, schema :data:`SWEEP_SCHEMA`) lists the runs with
 the SHA-256 of their logs and is rewritten atomically after every run, so an
 interrupted sweep keeps what it recorded.  The sweep stops after a run that did not
@@ -54,7 +62,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -67,12 +75,13 @@ from hardware.camera import Frame, FrameSource, SyntheticSource
 from hardware.executor import ExecutorConfig, ExecutorCore, RunResult
 from hardware.generator import DG822, SIM_RESOURCE, sim_backend
 from hardware.guardian import Guardian, start_guardian
+from hardware.identify import load_logs, measure_response
 from hardware.plausibility import MotionCheck
 from hardware.render import RenderNoise, RobotRenderer
 from hardware.runlog import pose_cells, read_log
 from hardware.tracker import Detection, Tracker
 from hardware.twin import InstrumentProbe, instrument_backend
-from hybrid.checks import check_number, content_hash, file_hash
+from hybrid.checks import check_int, check_number, content_hash, file_hash
 from hybrid.controller import DEFAULT_SAMPLE_TIME, ModeSpec
 from hybrid.plant import Plant
 from hybrid.robot import Robot
@@ -187,9 +196,9 @@ class SweepSettings:
     frequencies_hz : sequence of float
         The frequencies, in the order driven, Hz (see :func:`check_frequencies`).
     dwell_s : float
-        Time with the output ON at each frequency, s (frame time); the default 20 s
-        measures a speed or yaw rate within about 5 % at the paper's noise level
-        (0.01 R_min and 0.01 rad per frame; see :mod:`hardware.identify`).
+        Time with the output ON in each run, s (frame time); at the paper's noise level
+        (0.01 R_min and 0.01 rad per frame) 20 s measures a fast mode's speed or yaw rate
+        within about 5 %, a slow one needs more runs (``precision``).
     off_before_s, off_after_s : float
         Time with the output OFF before switching it ON and after switching it OFF,
         s (frame time).
@@ -200,6 +209,13 @@ class SweepSettings:
         Fastest the robot can move at any frequency, mm/s (bounds pose jumps).
     max_yaw_rate_rad_s : float
         Fastest it can turn, rad/s (bounds heading jumps), at most 10.
+    precision : float
+        Target of a frequency's relative 95 % half-width (0.04: ±4 %): an armed sweep
+        drives a frequency again while the speed or yaw rate it moves by, estimated
+        from all its runs (:func:`hardware.identify.measure_response`), is less
+        precise; 0: one run each.  A frequency that does not move is not repeated.
+    max_runs : int
+        Most runs of one frequency, 1 to 20.
     """
 
     frequencies_hz: tuple[float, ...]
@@ -209,6 +225,8 @@ class SweepSettings:
     edge_margin_px: float = 40.0
     max_speed_mm_s: float = 50.0
     max_yaw_rate_rad_s: float = 2.0
+    precision: float = 0.04
+    max_runs: int = 3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "frequencies_hz", check_frequencies(self.frequencies_hz))
@@ -219,24 +237,30 @@ class SweepSettings:
                                                         low_open=True))
         object.__setattr__(self, "edge_margin_px",
                            check_number("edge_margin_px", self.edge_margin_px, (0.0, 1e4)))
+        object.__setattr__(self, "precision",
+                           check_number("precision", self.precision, (0.0, 1.0)))
+        check_int("max_runs", self.max_runs, 1, 20)
 
     @property
     def run_s(self) -> float:
         """Frame time of one run, OFF before, ON and OFF after, s."""
         return self.off_before_s + self.dwell_s + self.off_after_s
 
-    def log_name(self, frequency_hz: float) -> str:
-        """The log file of a frequency, e.g. ``sweep-030.000Hz.csv`` (µHz digits when a
-        frequency of the sweep needs them)."""
+    def log_name(self, frequency_hz: float, run: int = 1) -> str:
+        """The log file of a frequency's run, e.g. ``sweep-030.000Hz.csv`` for the first
+        and ``sweep-030.000Hz-run2.csv`` for the second (µHz digits when a frequency of
+        the sweep needs them)."""
         d = 3 if all(round(f, 3) == f for f in self.frequencies_hz) else 6
-        return f"sweep-{frequency_hz:0{4 + d}.{d}f}Hz.csv"
+        again = "" if run == 1 else f"-run{run}"
+        return f"sweep-{frequency_hz:0{4 + d}.{d}f}Hz{again}.csv"
 
     def to_dict(self) -> dict[str, Any]:
         """The settings but the frequencies."""
         return {"dwell_s": self.dwell_s, "off_before_s": self.off_before_s,
                 "off_after_s": self.off_after_s, "edge_margin_px": self.edge_margin_px,
                 "max_speed_mm_s": self.max_speed_mm_s,
-                "max_yaw_rate_rad_s": self.max_yaw_rate_rad_s}
+                "max_yaw_rate_rad_s": self.max_yaw_rate_rad_s, "precision": self.precision,
+                "max_runs": self.max_runs}
 
 
 # --------------------------------------------------------------------- executor
@@ -417,6 +441,12 @@ class SweepRun:
         Twin: where the robot was put back, ``(x, y, theta)`` (world frame, mm, rad).
     guardian : mapping, optional
         ``{"record", "output_off"}`` when a guardian watched the run.
+    run : int
+        Which run of its frequency, from 1.
+    half_width : float, optional
+        The frequency's relative 95 % half-width from its runs so far
+        (:meth:`hardware.identify.FrequencyResponse.relative_half_width`); None when
+        not measured (a dry run, no motion, or too few frames).
     """
 
     frequency_hz: float
@@ -429,6 +459,8 @@ class SweepRun:
     time_s: float = 0.0
     start_mm: tuple[float, float, float] | None = None
     guardian: Mapping[str, Any] | None = None
+    run: int = 1
+    half_width: float | None = None
 
     @property
     def stopped_early(self) -> bool:
@@ -455,7 +487,7 @@ class SweepRun:
             "frequency_hz": self.frequency_hz, "log": self.log, "log_sha256": self.log_sha256,
             "frames": self.frames, "reason": self.reason, "output_off": self.output_off,
             "stopped_early": self.stopped_early, "detail": self.detail,
-            "time_s": self.time_s}
+            "time_s": self.time_s, "run": self.run, "half_width": self.half_width}
         if self.start_mm is not None:
             out["start_mm"] = list(self.start_mm)
         if self.guardian is not None:
@@ -499,6 +531,8 @@ class SweepIndex:
         self._sample_time_s = sample_time_s
         self._intervals: list[float] = []
         self.runs: list[SweepRun] = []
+        #: Set by :func:`run_sweep` when it went through every frequency.
+        self.finished = False
 
     @property
     def path(self) -> Path:
@@ -517,9 +551,8 @@ class SweepIndex:
 
     @property
     def complete(self) -> bool:
-        """Every frequency was driven and every run ended cleanly."""
-        return (len(self.runs) == len(self.settings.frequencies_hz)
-                and all(r.clean for r in self.runs))
+        """The sweep went through every frequency and every run ended cleanly."""
+        return self.finished and all(r.clean for r in self.runs)
 
     @property
     def sample_time_s(self) -> float | None:
@@ -755,9 +788,10 @@ class TwinRig(_Rig):
 # ------------------------------------------------------------------------ sweep
 
 def run_sweep(index: SweepIndex, rig: Callable[[int, float, Path], SweepRun | None], *,
-              before: Callable[[int, float], bool] | None = None,
+              before: Callable[[int, float, int], bool] | None = None,
               after: Callable[[int, SweepRun], bool] | None = None) -> SweepIndex:
-    """Drive every frequency of ``index.settings`` in order, one run each.
+    """Drive every frequency of ``index.settings`` in order, each until its estimate
+    meets the precision target or for ``max_runs`` runs.
 
     The index is written first (no runs yet) and after every run.  The sweep stops
     after a run that did not end cleanly (:attr:`SweepRun.clean`), when ``before``
@@ -769,13 +803,13 @@ def run_sweep(index: SweepIndex, rig: Callable[[int, float, Path], SweepRun | No
         Where the logs go and what is recorded (its folder prepared by
         :func:`prepare_out_dir`).
     rig : callable
-        ``rig(k, hz, log_path)`` drives frequency number k: a :class:`BenchRig` or a
-        :class:`TwinRig`.
+        ``rig(n, hz, log_path)`` drives run number n (counted over the whole sweep,
+        from 0) at frequency ``hz``: a :class:`BenchRig` or a :class:`TwinRig`.
     before : callable, optional
-        ``before(k, hz)`` before frequency k (the operator puts the robot back);
-        false ends the sweep.
+        ``before(n, hz, run)`` before run number n, the ``run``-th of ``hz`` (the
+        operator puts the robot back); false ends the sweep.
     after : callable, optional
-        ``after(k, run)`` once frequency k is recorded; true ends the sweep.
+        ``after(n, record)`` once run number n is recorded; true ends the sweep.
 
     Returns
     -------
@@ -784,17 +818,54 @@ def run_sweep(index: SweepIndex, rig: Callable[[int, float, Path], SweepRun | No
     """
     index.write()
     settings = index.settings
-    for k, hz in enumerate(settings.frequencies_hz):
-        if before is not None and not before(k, hz):
-            log.info("sweep: ended before %g Hz", hz)
-            break
-        run = rig(k, hz, index.out_dir / settings.log_name(hz))
-        if run is None:
-            log.info("sweep: ended before %g Hz was driven", hz)
-            break
-        index.add(run)
-        log.info("sweep: %g Hz %s (%d frames, output %s)", hz, run.reason, run.frames,
-                 "OFF" if run.output_off else "NOT CONFIRMED OFF")
-        if (after is not None and after(k, run)) or not run.clean:
-            break
+    n = 0
+    for hz in settings.frequencies_hz:
+        for repeat in range(1, settings.max_runs + 1):
+            if before is not None and not before(n, hz, repeat):
+                log.info("sweep: ended before %g Hz", hz)
+                return index
+            run = _drive(index, rig, n, hz, repeat)
+            if run is None:
+                return index
+            if (after is not None and after(n, run)) or not run.clean:
+                return index
+            n += 1
+            if run.half_width is None or run.half_width <= settings.precision:
+                break
+    index.finished = True
+    index.write()
     return index
+
+
+def _drive(index: SweepIndex, rig: Callable[[int, float, Path], SweepRun | None], n: int,
+           hz: float, repeat: int) -> SweepRun | None:
+    """Run number n, the ``repeat``-th of ``hz``: driven, measured (armed, clean) and
+    recorded; None when the rig skipped it."""
+    settings = index.settings
+    run = rig(n, hz, index.out_dir / settings.log_name(hz, repeat))
+    if run is None:
+        log.info("sweep: ended before %g Hz was driven", hz)
+        return None
+    run = replace(run, run=repeat)
+    if index.armed and run.clean and settings.precision > 0:
+        run = replace(run, half_width=_half_width(index, run))
+    index.add(run)
+    log.info("sweep: %g Hz run %d %s (%d frames, output %s, half-width %s)", hz, repeat,
+             run.reason, run.frames, "OFF" if run.output_off else "NOT CONFIRMED OFF",
+             "-" if run.half_width is None else f"{100 * run.half_width:.1f} %")
+    return run
+
+
+def _half_width(index: SweepIndex, run: SweepRun) -> float | None:
+    """The relative 95 % half-width of ``run``'s frequency from its runs so far (``run``
+    not yet in the index), the noise pooled over every clean run of the sweep as
+    :func:`hardware.identify.identify` pools it; None when it does not move or cannot
+    be measured."""
+    logs = [r.log for r in (*index.runs, run) if r.log and r.clean]
+    try:
+        response = measure_response(load_logs(index.out_dir / name for name in logs))
+        return response[run.frequency_hz].relative_half_width()
+    except (OSError, ValueError) as exc:
+        log.info("sweep: %g Hz not measured after run %d: %s", run.frequency_hz,
+                    run.run, exc)
+        return None

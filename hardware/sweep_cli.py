@@ -27,12 +27,14 @@ softdubins sweep --bench bench.toml --camera 0 --calibration cal.toml \\
 softdubins sweep --bench bench.toml --camera 0 --calibration cal.toml \\
     --frequencies 5:95:5 --dwell 30 --pause 20 --out sweeps/bench --arm --json
 
-Each frequency is one executor run: 0.5 s with the output OFF, --dwell s ON at the
-frequency, 0.5 s OFF (a dry run without --arm).  Between frequencies the operator puts
-the robot back in the middle of the view and presses Enter (or --pause S waits S
-seconds); the twin puts it back at the centre itself, with a random heading.  A longer
---dwell narrows the intervals of 'softdubins identify' (a speed's relative error goes as
-1/(speed * sqrt(dwell))); a slow mode may need it.
+Each run is 0.5 s with the output OFF, --dwell s ON at the frequency, 0.5 s OFF (a dry
+run without --arm).  An armed sweep drives a frequency again, up to --max-runs runs,
+while the speed or yaw rate it moves by is known less precisely than --precision (the
+relative half-width of its 95 % interval, from all its runs): a speed's relative error
+goes as 1/(speed * sqrt(time driven)), so a slow mode needs more runs.  Before every
+run the operator puts the robot back in the middle of the view and presses Enter (or
+--pause S waits S seconds); the twin puts it back at the centre itself, with a random
+heading.
 """
 
 
@@ -46,9 +48,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="Hz: a range, STOP included (5:95:5), or a list (10,20,30); at most "
                         "200, each > 0 and within the generator's range, none twice")
     p.add_argument("--dwell", type=float, default=20.0, metavar="S",
-                   help="time with the output ON at each frequency, s (default 20: at the "
-                        "paper's noise level a speed or yaw rate is then measured within "
-                        "about 5 %%)")
+                   help="time with the output ON in each run, s (default 20)")
+    p.add_argument("--precision", type=float, default=0.04, metavar="FRACTION",
+                   help="drive a frequency again while its speed or yaw rate has a 95 %% "
+                        "interval wider than this fraction either side (default 0.04: "
+                        "±4 %%; 0: one run per frequency)")
+    p.add_argument("--max-runs", type=int, default=3, metavar="N",
+                   help="most runs of one frequency (default 3, at most 20)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="folder for the logs (sweep-<f>Hz.csv, one per frequency) and the "
                         "index sweep.json; a new or empty one unless --force")
@@ -107,10 +113,15 @@ def _settings(args: argparse.Namespace) -> Any:
         freqs = parse_frequencies(args.frequencies)
     except ValueError as exc:
         raise UsageError(f"--frequencies {args.frequencies}: {exc}") from None
+    if not 1 <= args.max_runs <= 20:
+        raise UsageError(f"--max-runs must be 1 to 20, got {args.max_runs}")
     return SweepSettings(freqs, dwell_s=_number("--dwell", args.dwell, 0.0, 3600.0),
                          edge_margin_px=_number("--edge-margin", args.edge_margin, 0.0, 1e4,
                                                 low_open=False),
-                         max_speed_mm_s=_number("--max-speed", args.max_speed, 0.0, 1e4))
+                         max_speed_mm_s=_number("--max-speed", args.max_speed, 0.0, 1e4),
+                         precision=_number("--precision", args.precision, 0.0, 1.0,
+                                           low_open=False),
+                         max_runs=args.max_runs)
 
 
 def _bench(args: argparse.Namespace, settings: Any) -> Any:
@@ -169,10 +180,11 @@ def _wait(seconds: float) -> bool:
     return signal_received() is None
 
 
-def _ask_operator(hz: float) -> bool:
+def _ask_operator(hz: float, run: int) -> bool:
     """Ask the operator to put the robot back; whether the sweep goes on."""
+    again = "" if run == 1 else f" again (run {run})"
     status(f"put the robot back in the middle of the view, then press Enter to drive "
-           f"{hz:g} Hz (q then Enter ends the sweep)")
+           f"{hz:g} Hz{again} (q then Enter ends the sweep)")
     while signal_received() is None:
         if select.select([sys.stdin], [], [], 0.2)[0]:
             line = sys.stdin.readline()
@@ -212,21 +224,22 @@ def _sweep(args: argparse.Namespace) -> CommandResult:
     out = _out_dir(args)
     ended_by: list[str] = []
 
-    def before(k: int, hz: float) -> bool:
-        if k == 0:
+    def before(n: int, hz: float, run: int) -> bool:
+        if n == 0:
             return signal_received() is None
         if args.pause is not None:
             go = _wait(args.pause)
         elif robot is not None:  # the twin puts its robot back itself
             go = signal_received() is None
         else:
-            go = _ask_operator(hz)
+            go = _ask_operator(hz, run)
             if not go and signal_received() is None:
                 ended_by.append("operator")
         return go
 
-    def after(k: int, run: Any) -> bool:
-        status(f"[{k + 1}/{len(settings.frequencies_hz)}] {_run_text(run)}")
+    def after(n: int, run: Any) -> bool:
+        position = settings.frequencies_hz.index(run.frequency_hz) + 1
+        status(f"[{position}/{len(settings.frequencies_hz)}] {_run_text(run)}")
         return signal_received() is not None
 
     def stop_requested() -> bool:
@@ -262,9 +275,11 @@ def _sweep(args: argparse.Namespace) -> CommandResult:
 
 
 def _run_text(run: Any) -> str:
+    which = "" if run.run == 1 else f" run {run.run}"
     why = f" ({run.detail})" if run.detail else ""
-    return (f"{run.frequency_hz:g} Hz: {run.reason}{why}, {run.frames} frames, output "
-            f"{'OFF' if run.output_off else 'NOT CONFIRMED OFF'}; {run.log}")
+    width = "" if run.half_width is None else f", ±{100 * run.half_width:.1f} %"
+    return (f"{run.frequency_hz:g} Hz{which}: {run.reason}{why}, {run.frames} frames, "
+            f"output {'OFF' if run.output_off else 'NOT CONFIRMED OFF'}{width}; {run.log}")
 
 
 def _result(index: Any, signal_name: str | None, by_operator: bool) -> CommandResult:
@@ -274,8 +289,9 @@ def _result(index: Any, signal_name: str | None, by_operator: bool) -> CommandRe
     data["interrupted"] = signal_name
     runs = index.runs
     where = "twin" if index.twin else "bench"
-    head = (f"{'ARMED' if index.armed else 'dry run'} sweep on the {where}: {len(runs)} of "
-            f"{len(index.settings.frequencies_hz)} frequencies"
+    driven = len({r.frequency_hz for r in runs})
+    head = (f"{'ARMED' if index.armed else 'dry run'} sweep on the {where}: {driven} of "
+            f"{len(index.settings.frequencies_hz)} frequencies in {len(runs)} runs"
             f"{' (ended by the operator)' if by_operator else ''}, {index.frames} frames, "
             f"output {'OFF' if index.output_off else 'NOT CONFIRMED OFF'}; index {index.path}")
     text = "\n".join([head, *(f"  {_run_text(r)}" for r in runs)])

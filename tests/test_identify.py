@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hardware.identify import IdentifyConfig, identify, load_logs
+from hardware.identify import Z95, IdentifyConfig, identify, load_logs, measure_response
 from hardware.runlog import CsvLog
 from hybrid.plant import Plant
 from hybrid.robot import ResponseRow, Robot, load_robot
@@ -187,6 +187,24 @@ def identify_one(path: Path, cfg: IdentifyConfig):
 
 # ----------------------------------------------------------------------- bad input
 
+def test_runs_of_one_frequency_are_pooled(tmp_path):
+    robot = hidden_robot()
+    logs = [write_log(tmp_path / f"s-{k}.csv", robot, 15.0, seed=50 + k) for k in range(4)]
+    one = measure_response(load_logs(logs[:1]))[15.0]
+    four = measure_response(load_logs(logs))[15.0]
+    assert four.increments == pytest.approx(4 * one.increments, abs=8)
+    assert four.speed.se / one.speed.se == pytest.approx(0.5, rel=0.3)  # 1/sqrt(4)
+    assert four.speed.ci[0] <= -7.5 <= four.speed.ci[1] and four.label == "S-"
+    assert four.relative_half_width() == pytest.approx(Z95 * four.speed.se / 7.5, rel=0.05)
+    folder = sweep_folder(tmp_path / "sweep", robot, FREQUENCIES, seed=4)
+    extra = write_log(tmp_path / "again-15Hz.csv", robot, 15.0, seed=99)
+    res = identify(load_logs([folder, extra]))
+    assert measure_response(load_logs([folder, extra])) == {
+        fr.frequency_hz: fr for fr in res.response}
+    assert {fr.frequency_hz: fr for fr in res.response}[15.0].logs == (
+        "again-15Hz.csv", "sweep-015.000Hz.csv")
+
+
 def test_logs_of_different_calibrations_are_refused(tmp_path):
     robot = hidden_robot()
     a = sweep_folder(tmp_path / "a", robot, (15,), seed=1)
@@ -243,6 +261,21 @@ def test_the_command_writes_the_file_the_plot_and_the_json(tmp_path):
     assert plot.stat().st_size > 10_000
     again = _cli("identify", str(folder), "--out", str(out))
     assert again.returncode == 2 and "exists" in again.stderr and "--force" in again.stderr
+
+
+def test_a_loosely_known_mode_gets_a_note(tmp_path):
+    folder = sweep_folder(tmp_path / "short", hidden_robot(), (15, 45, 80), seed=4,
+                          dwell_s=3.0)
+    run = _cli("identify", str(folder), "--out", str(tmp_path / "r.toml"), "--json")
+    modes = json.loads(run.stdout)["modes"]
+    assert all(v["half_width"] > 0.05 and v["runs"] == 1 for v in modes.values())
+    text = _cli("identify", str(folder), "--out", str(tmp_path / "r.toml"), "--force").stdout
+    for mode, v in modes.items():
+        assert (f"note: {mode} is known to ±{100 * v['half_width']:.1f} % only (1 run(s) at "
+                f"{v['frequency_hz']:g} Hz)") in text
+    full = sweep_folder(tmp_path / "full", hidden_robot(), (15, 45, 80), seed=4,
+                        dwell_s=80.0)
+    assert "note:" not in _cli("identify", str(full), "--out", str(tmp_path / "f.toml")).stdout
 
 
 def test_bad_logs_get_one_line_and_nothing_is_written(tmp_path):

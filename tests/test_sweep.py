@@ -24,6 +24,7 @@ from hardware.bench import Bench
 from hardware.camera import SyntheticSource
 from hardware.executor import ExecutorConfig
 from hardware.generator import DG822, GeneratorConfig
+from hardware.identify import load_logs, measure_response
 from hardware.render import RobotRenderer
 from hardware.runlog import read_log
 from hardware.sweep import (
@@ -53,12 +54,18 @@ ROBOT = Robot(motions={"S+": Motion(20.0, 0.5, 0.0), "R": Motion(40.0, 0.3, -0.3
 #: Fast enough (90 mm/s) to reach the edge of the twin's 480 mm wide view within seconds.
 FAST = Robot(motions={"S+": Motion(20.0, 3.0, 0.0), "S-": Motion(30.0, -3.0, 0.0)},
              rmin_mm=30.0, name="fast")
+#: Slow (3 mm/s forward at 20 Hz) under process noise: 3 s of driving measure its speed to
+#: about ±20 %.
+SLOW = Robot(motions={"S+": Motion(20.0, 0.1, 0.0)}, rmin_mm=30.0, noise="gauss",
+             amplitude=0.005, integrator="exact", name="slow")
 
 
 def _sweep(tmp_path: Path, frequencies: tuple[float, ...], *, robot: Robot = ROBOT,
            dwell_s: float = 1.0, arm: bool = True, bench: Bench | None = None,
            on_frame=None, **settings) -> tuple[SweepIndex, TwinRig]:
-    """A twin sweep in this process (simulated DG822, small images)."""
+    """A twin sweep in this process (simulated DG822, small images); one run per
+    frequency unless ``max_runs`` is given."""
+    settings.setdefault("max_runs", 1)
     sweep = SweepSettings(frequencies, dwell_s=dwell_s, **settings)
     out = prepare_out_dir(tmp_path / "sweep")
     rig = TwinRig(sweep, bench or Bench(), arm=arm, robot=robot, on_frame=on_frame, seed=3,
@@ -192,6 +199,35 @@ def test_a_frequency_stops_early_at_the_edge_of_the_view(tmp_path):
     assert rig.calibration is not None
 
 
+def test_an_imprecise_frequency_is_driven_again_up_to_max_runs(tmp_path):
+    index, _ = _sweep(tmp_path, (20.0, 30.0), robot=SLOW, dwell_s=3.0, max_runs=3,
+                      precision=0.04)
+    data = _check_index(index)
+    runs = data["runs"]
+    assert [(r["frequency_hz"], r["run"]) for r in runs] == [(20.0, 1), (20.0, 2), (20.0, 3),
+                                                             (30.0, 1)]
+    assert [r["log"] for r in runs[:3]] == ["sweep-020.000Hz.csv", "sweep-020.000Hz-run2.csv",
+                                            "sweep-020.000Hz-run3.csv"]
+    widths = [r["half_width"] for r in runs[:3]]
+    assert all(w > 0.04 for w in widths) and widths[2] < widths[0]
+    assert runs[3]["half_width"] is None  # 30 Hz does not move it: one run
+    assert data["complete"] and len({tuple(r["start_mm"]) for r in runs}) == 4
+    # each run's width is that of all the frequency's runs so far, pooled
+    for k in (1, 3):
+        logs = load_logs(index.out_dir / r["log"] for r in runs[:k])
+        width = measure_response(logs)[20.0].relative_half_width()
+        assert width == pytest.approx(widths[k - 1])
+
+
+def test_a_precise_frequency_is_driven_once(tmp_path):
+    index, _ = _sweep(tmp_path, (20.0,), robot=SLOW, dwell_s=3.0, max_runs=3, precision=0.9)
+    (run,) = index.runs
+    assert run.run == 1 and run.half_width is not None and run.half_width <= 0.9
+    off, _ = _sweep(tmp_path / "off", (20.0,), robot=SLOW, dwell_s=3.0, max_runs=3,
+                    precision=0.0)
+    assert [r.run for r in off.runs] == [1] and off.runs[0].half_width is None
+
+
 def test_a_dry_run_never_switches_the_output_on(tmp_path):
     seen = []
     with InstrumentProbe() as probe:
@@ -309,6 +345,8 @@ def test_bad_frequency_lists_are_one_line_usage_errors(tmp_path, capsys, spec, w
     (["--dwell", "400"], "longer than the bench's max_run_time_s 300 s"),
     (["--edge-margin", "-1"], "--edge-margin"), (["--max-speed", "inf"], "--max-speed"),
     (["--pause", "-2"], "--pause"), (["--camera", "0"], "--camera is for the bench"),
+    (["--precision", "-0.1"], "--precision must be >= 0"), (["--precision", "2"], "<= 1"),
+    (["--max-runs", "0"], "--max-runs must be 1 to 20, got 0"),
 ])
 def test_bad_twin_options_are_one_line_usage_errors(tmp_path, capsys, extra, words):
     code, _, err = _run(["sweep", "--twin", str(tmp_path / "robot.toml"), "--frequencies",
@@ -404,3 +442,17 @@ def test_sigint_to_a_sweep_process(tmp_path):
     assert read_log(log).output_confirmed_off
     assert hashlib.sha256(log.read_bytes()).hexdigest() == reply["runs"][0]["log_sha256"]
     assert not (out / "sweep-040.000Hz.csv").exists()
+
+
+@pytest.mark.parametrize(("typed", "goes_on"), [("\n", True), ("q\n", False), ("", False)])
+def test_the_operator_is_asked_before_each_run(monkeypatch, capsys, typed, goes_on):
+    from hardware import sweep_cli
+
+    read, write = os.pipe()
+    os.write(write, typed.encode())
+    os.close(write)
+    with os.fdopen(read) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        assert sweep_cli._ask_operator(15.0, 2) is goes_on
+    prompt = capsys.readouterr().err
+    assert "put the robot back" in prompt and "drive 15 Hz again (run 2)" in prompt
