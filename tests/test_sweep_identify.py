@@ -29,13 +29,15 @@ LAB = Robot({}, 25.0, response=tuple(ResponseRow(*row) for row in (
     (5, 0, 0), (10, -6.5, 0), (20, -6.5, 0), (25, 0, 0), (30, 13.0, 0), (45, 13.0, 0),
     (50, 9.0, -0.36), (65, 9.0, -0.36), (70, 0, 0), (95, 0, 0))),
     noise="gauss", amplitude=0.01, latency_frames=1, integrator="exact", name="lab")
+#: Standard errors either side of a 99.9 % interval.
+Z999 = 3.2905267314919255
 #: One frequency inside each band, and one where the robot stands still.
 FREQUENCIES = (15.0, 35.0, 55.0, 80.0)
 CLASSES = {15.0: "S-", 35.0: "S+", 55.0: "R", 80.0: "none"}
 
 
 def sweep_and_identify(folder: Path, seed: int, frequencies=FREQUENCIES):
-    settings = SweepSettings(frequencies)  # the default dwell
+    settings = SweepSettings(frequencies)  # the default dwell, precision target and runs
     out = prepare_out_dir(folder)
     rig = TwinRig(settings, Bench(), arm=True, robot=LAB, seed=seed,
                   calibration=twin_calibration(LAB, (480, 360)))
@@ -54,8 +56,8 @@ def _truth(hz: float) -> tuple[float, float]:
 
 
 def check_one(res) -> dict[str, bool]:
-    """Per quantity: inside its 95 % interval, within 5 %, and whether its interval's
-    half-width is under 5 %; the other properties asserted."""
+    """Per quantity: inside its 95 % and its 99.9 % interval, and within 5 %; the other
+    properties asserted."""
     assert {fr.frequency_hz: fr.label for fr in res.response} == CLASSES
     assert res.latency_frames == LAB.latency_frames
     assert res.noise.amplitude * res.rmin.value == pytest.approx(
@@ -66,17 +68,21 @@ def check_one(res) -> dict[str, bool]:
         for key, est, true in (("speed", fr.speed, speed), ("yaw", fr.yaw, yaw)):
             lo, hi = est.ci
             out[f"{mode} {key} inside"] = lo <= true <= hi
+            out[f"{mode} {key} inside 99.9%"] = abs(est.value - true) <= Z999 * est.se
             if true != 0.0:  # a relative error of a straight mode's zero yaw rate is moot
                 out[f"{mode} {key} within 5%"] = abs(est.value - true) <= 0.05 * abs(true)
-                out[f"{mode} {key} ci under 5%"] = (hi - lo) / 2 <= 0.05 * abs(est.value)
     return out
 
 
 def test_one_sweep_of_the_twin_recovers_its_hidden_robot(tmp_path):
+    """One seed cannot test a 95 % coverage (with six intervals one misses in a quarter
+    of the seeds): it checks within 5 % and the 99.9 % intervals; the slow study below
+    measures the coverage."""
     res = sweep_and_identify(tmp_path / "sweep", seed=0)
     checks = check_one(res)
-    assert all(ok for k, ok in checks.items() if not k.endswith("under 5%")), checks
-    assert res.rmin.ci[0] <= 9.0 / 0.36 <= res.rmin.ci[1]
+    assert all(ok for k, ok in checks.items() if not k.endswith(" inside")), checks
+    lo, hi = res.rmin.value - Z999 * res.rmin.se, res.rmin.value + Z999 * res.rmin.se
+    assert lo <= 9.0 / 0.36 <= hi
 
 
 @pytest.mark.slow
@@ -92,8 +98,7 @@ def test_coverage_of_the_intervals_over_40_seeds(tmp_path):
     for q in quantities:
         # 95 % intervals: inside in >= 90 % of the seeds (36 of 40)
         assert share[f"{q} inside"] >= 0.9, (q, share)
-        # at the default dwell: within 5 % of the truth in >= 90 % of the seeds, or else
-        if f"{q} within 5%" in share and share[f"{q} within 5%"] < 0.9:
-            # where the 5 % bound fails in more than 10 % of the seeds (the slow S- at
-            # this noise), the interval warned: it was wider than 5 % in nearly every seed
-            assert share[f"{q} ci under 5%"] <= 0.1, (q, share)
+        # the default sweep (dwell, precision target, runs): within 5 % of the truth in
+        # >= 90 % of the seeds
+        if f"{q} within 5%" in share:
+            assert share[f"{q} within 5%"] >= 0.9, (q, share)
