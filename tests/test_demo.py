@@ -179,7 +179,7 @@ def test_the_quick_demo_ends_with_the_lab_steps_in_order(tmp_path):
                       "--noise", "gauss", "--amplitude", "0.01", "--latency", "1",
                       "--integrator", "exact", "--name", "lab-robot", "--json"],
         "lab-sweep": ["sweep", "--twin", true, "--frequencies", "15,35,55,80", "--dwell", "10",
-                      "--out", lab / "sweep", "--arm", "--force", "--json"],
+                      "--max-runs", "1", "--out", lab / "sweep", "--arm", "--force", "--json"],
         "lab-identify": ["identify", lab / "sweep", "--out", ident, "--plot",
                          lab / "response.png", "--force", "--json"],
         "lab-tune": ["tune", "--robot", ident, "--out", ctrl, *budget, "--quiet", "--json"],
