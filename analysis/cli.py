@@ -32,7 +32,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         """
         softdubins plan --start 0,0,0.5236 --goal 10,0,0.7854
         softdubins plan --start 0,0,210 --goal 100,0 --rmin 10 --deg --plot path.png
-        softdubins plan --start 0,0,0 --goal 5,5 --rule paper --json
+        softdubins plan --start 0,0,0 --goal 1,0,300 --deg
+        softdubins plan --start 0,0,0 --goal 5,5 --family paper --json
+
+        The default family is complete: RS+R, RS-R and S+RS+, S+RS-, S-RS+, S-RS- for a
+        prescribed heading; RS+, RS-, S+R, S-R and the four S±RS± (at their best goal
+        heading) for a free one. --family paper takes the paper's choice: the shorter of
+        RS+R and RS-R, or its two-segment rule (RS+ for 0 <= alpha < pi, else RS-).
         """,
         _plan,
     )
@@ -42,11 +48,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                       help="goal position, and heading if prescribed (free without PHI)")
     plan.add_argument("--rmin", type=float, default=1.0,
                       help="minimum turning radius, world units (default 1)")
-    plan.add_argument("--word", choices=["RS+R", "RS-R", "RS+", "RS-", "S+R", "S-R"],
-                      help="force this word instead of the shortest")
-    plan.add_argument("--rule", choices=["best", "paper"], default="best",
-                      help="free heading: shortest of the four two-segment words, or the "
-                           "paper's rule (RS+ for 0<=alpha<pi, else RS-)")
+    plan.add_argument("--word", metavar="WORD",
+                      help="force this word instead of the shortest: RS+R, RS-R, S+RS+, "
+                           "S+RS-, S-RS+, S-RS- (prescribed heading), RS+, RS-, S+R, S-R or "
+                           "an S±RS± word (free heading)")
+    plan.add_argument("--family", choices=("complete", "paper"), default="complete",
+                      help="the words searched: the complete family (the shortest path; "
+                           "default) or the paper's choice")
     plan.add_argument("--deg", action="store_true", help="angles in degrees")
     plan.add_argument("--plot", metavar="FILE", help="write a picture of the path")
 
@@ -85,17 +93,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     verify = add_command(
         subparsers,
         "verify",
-        "check RS+R/RS-R and the two-segment words against numerical optimal control",
+        "check the planner (and the paper's RS+R/RS-R) against numerical optimal control",
         """
         softdubins verify --grid small
         softdubins verify --grid default --objective length --out verify/ --json
+        softdubins verify --grid random --cases 10000 --seed 1 --json
         softdubins verify --grid small --objective time
         """,
         _verify,
     )
-    verify.add_argument("--grid", choices=["small", "default", "fine"], default="default",
+    verify.add_argument("--grid", choices=["small", "default", "fine", "random"],
+                        default="default",
                         help="small: 4x4 angles, d in {1,5}; default: 12x12, d in "
-                             "{1,2,5,10,20}; fine: 24x24, d in {0.5,1,2,5,10,20}")
+                             "{1,2,5,10,20}; fine: 24x24, d in {0.5,1,2,5,10,20}; random: "
+                             "--cases draws, alpha and beta uniform, d log-uniform on "
+                             "[0.05, 50], one free-heading case per 12")
+    verify.add_argument("--cases", type=int, default=1000,
+                        help="random grid: number of prescribed-heading cases (default 1000)")
+    verify.add_argument("--seed", type=int, default=0, help="random grid: seed (default 0)")
     verify.add_argument("--objective", choices=["length", "time"], default="length",
                         help="what 'optimal' means: path length or driving time")
     verify.add_argument("--out", metavar="DIR",
@@ -111,9 +126,16 @@ def _plan(args: argparse.Namespace) -> CommandResult:
     goal = parse_floats(args.goal, name="--goal", counts=(2, 3), degrees=args.deg)
     if not (math.isfinite(args.rmin) and args.rmin > 0):
         raise UsageError(f"--rmin must be a finite number > 0, got {args.rmin!r}")
+    if args.word is not None:
+        from hybrid.words import parse_word
+
+        try:
+            parse_word(args.word)
+        except ValueError as exc:
+            raise UsageError(f"--word: {exc}") from None
     path = plan(Pose(*start), goal[0], goal[1], goal[2] if len(goal) == 3 else None,
-                rmin=args.rmin, word=args.word, rule=args.rule)
-    result = path.to_dict()
+                rmin=args.rmin, word=args.word, family=args.family)
+    result = {**path.to_dict(), "family": args.family, "objective": "length"}
     if args.plot:
         from analysis.figures import plot_path, save
 
@@ -177,11 +199,15 @@ def _verify(args: argparse.Namespace) -> CommandResult:
     # One thread per worker: the solvers' linear algebra gains nothing from threads
     # on these small problems, and the workers already use every core.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from analysis.verify import Settings, format_claims, run_verification
+    from analysis.verify import RandomGrid, Settings, format_claims, run_verification
 
     if args.processes < 1:
         raise UsageError(f"--processes must be >= 1, got {args.processes}")
-    report = run_verification(args.grid, Settings(objective=args.objective),
+    if args.cases < 1 or args.seed < 0:
+        raise UsageError(f"--cases must be >= 1 and --seed >= 0, got {args.cases} and "
+                         f"{args.seed}")
+    grid = RandomGrid(args.cases, args.seed) if args.grid == "random" else args.grid
+    report = run_verification(grid, Settings(objective=args.objective),
                               processes=args.processes, progress=_progress_line())
     status("")
     summary = _finite(report.summary())
@@ -196,7 +222,8 @@ def _verify(args: argparse.Namespace) -> CommandResult:
         (out / "report.json").write_text(json.dumps(_finite(report.to_dict()), indent=2))
         (out / "report.md").write_text(report.to_markdown())
         save(plot_verification_gap(report), out / "gap_map.png")
-    text = "\n".join([report.to_markdown().split("\n## ")[0].strip(), *format_claims(report)])
+    text = "\n".join([f"{report.headline()}; {report.grid} grid, objective {args.objective}",
+                      *report.facts(), *format_claims(report)])
     if report.recheck_failures:
         return CommandResult(summary, text, 1, f"{len(report.recheck_failures)} claimed "
                              "sequences do not reach their goal when integrated")

@@ -206,7 +206,7 @@ def two_segment_increase(
     alpha, d = (check_finite(n, v) for n, v in (("alpha", alpha), ("d", d)))
     alpha, d = np.broadcast_arrays(alpha, d)
     check_choice("rule", rule, ("paper", "best"))
-    words = free_word_lengths(alpha, d)
+    words = free_word_lengths(alpha, d, family="paper")
     if rule == "paper":
         forward = mod2pi(alpha) < math.pi
         two = np.where(forward, words["RS+"].length, words["RS-"].length)

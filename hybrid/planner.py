@@ -3,8 +3,12 @@
 :func:`plan` picks the shortest word for a start pose and a goal (prescribed or free
 heading) from the closed forms of :mod:`hybrid.words` (their derivation is there) and
 returns a :class:`Path`: segments, durations with each mode's own speed, sampling with
-the switch points.  Ties between words of equal length (within
-:data:`hybrid.words.TIE_TOLERANCE`) go to the faster word.
+the switch points.  By default it searches the complete family — RS+R, RS-R and S±RS±
+for a prescribed heading; RS±, S±R and S±RS± for a free one — whose shortest word is
+the shortest path (docs/optimality.md; checked by ``softdubins verify``); the paper's
+choice (RS±R; its two-segment rule) stays available as ``family="paper"``.  Ties
+between words of equal length (within :data:`hybrid.words.TIE_TOLERANCE`) go to the
+faster word.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from hybrid.checks import check_choice
 from hybrid.geometry import (
     Pose,
     check_positive,
@@ -25,14 +30,14 @@ from hybrid.geometry import (
 )
 from hybrid.modes import PAPER_MODES, Mode, ModeSet, propagate
 from hybrid.words import (
+    FAMILIES,
+    SRS_WORDS,
     TIE_TOLERANCE,
+    Family,
     WordBatch,
     parse_word,
     word_lengths,
 )
-
-#: How :func:`plan` chooses a free-heading word: the shortest, or the paper's rule.
-Rule = Literal["best", "paper"]
 
 __all__ = ["Path", "Segment", "paper_rule_word", "plan"]
 
@@ -199,7 +204,7 @@ def plan(
     *,
     rmin: float = 1.0,
     word: str | None = None,
-    rule: Rule = "best",
+    family: Family = "complete",
     modes: ModeSet = PAPER_MODES,
 ) -> Path:
     """Plan the shortest modified Dubins path from ``start`` to a goal.
@@ -211,15 +216,16 @@ def plan(
     goal_x, goal_y : float
         Goal position, world units.
     goal_theta : float or None, optional
-        Goal heading φ in rad (world frame); ``None`` leaves it free and plans a
-        two-segment path.
+        Goal heading φ in rad (world frame); ``None`` leaves it free.
     rmin : float, optional
         Minimum turning radius, world units.
     word : str or None, optional
-        Force this word instead of choosing the shortest.
-    rule : {"best", "paper"}, optional
-        Free heading only: ``"best"`` takes the shortest of RS+, RS-, S+R, S-R;
-        ``"paper"`` applies the paper's rule (:func:`paper_rule_word`).
+        Force this word (any word of :data:`hybrid.words.WORDS` that fits the heading
+        case) instead of choosing one.
+    family : {"complete", "paper"}, optional
+        ``"complete"``: the shortest word of the complete family (the shortest path).
+        ``"paper"``: the paper's choice — the shorter of RS+R and RS-R, or for a free
+        heading its two-segment rule (:func:`paper_rule_word`).
     modes : ModeSet, optional
         Mode velocities, used for segment durations and tie-breaks.
 
@@ -235,11 +241,11 @@ def plan(
     """
     if not isinstance(start, Pose):
         raise TypeError(f"start must be a Pose, got {start!r}")
-    if rule not in ("best", "paper"):
-        raise ValueError(f"rule must be 'best' or 'paper', got {rule!r}")
+    check_choice("family", family, FAMILIES)
     free = goal_theta is None
     frame = planning_frame(start, goal_x, goal_y, 0.0 if free else goal_theta, rmin)  # type: ignore[arg-type]
-    batches = word_lengths(frame.alpha, None if free else frame.beta, frame.d)
+    searched = family if word is None else ("complete" if word in SRS_WORDS else "paper")
+    batches = word_lengths(frame.alpha, None if free else frame.beta, frame.d, family=searched)
     if word is not None:
         parse_word(word)
         if word not in batches:
@@ -248,27 +254,39 @@ def plan(
                 f"word {word!r} does not fit a {kind} goal heading; use one of {', '.join(batches)}"
             )
         chosen = word
-    elif free and rule == "paper":
+    elif free and family == "paper":
         chosen = paper_rule_word(frame.alpha)
     else:
         chosen = _shortest_word(batches, modes)
     batch = batches[chosen]
     if not bool(batch.feasible):
-        raise ValueError(
-            f"word {chosen!r} cannot reach goal ({goal_x}, {goal_y}) from {start}: "
-            "the goal lies inside the start turning circle"
-        )
+        why = ("its straights point the other way here (one S±RS± word fits a goal), or "
+               "the heading lines are parallel" if chosen in SRS_WORDS
+               else "the goal lies inside the start turning circle")
+        raise ValueError(f"word {chosen!r} cannot reach goal ({goal_x}, {goal_y}) from "
+                         f"{start}: {why}")
     return _make_path(chosen, batch.segments.tolist(), start, frame.rmin, modes)
 
 
 def _shortest_word(batches: dict[str, WordBatch], modes: ModeSet) -> str:
-    """The shortest feasible word of a single query; near-ties go to the faster word."""
+    """The shortest feasible word of a single query.
+
+    Near-ties in length go to the faster word, and near-ties in time to the word with
+    fewer segments: a three-segment word whose end segment has shrunk to rounding noise
+    is the two-segment word it degenerates to.
+    """
     lengths = {w: float(b.length) for w, b in batches.items()}
-    best = min(lengths.values())
-    tied = [w for w, n in lengths.items() if n <= best + TIE_TOLERANCE * max(1.0, best)]
+    tied = _near_minimum(lengths)
 
     def duration(word: str) -> float:
         segs = batches[word].segments.tolist()
         return sum(modes[m].duration(n) for m, n in zip(parse_word(word), segs, strict=True))
 
-    return min(tied, key=duration)
+    fastest = _near_minimum({w: duration(w) for w in tied})
+    return min(fastest, key=lambda w: len(parse_word(w)))
+
+
+def _near_minimum(values: dict[str, float]) -> list[str]:
+    """The keys whose value lies within :data:`TIE_TOLERANCE` (relative) of the minimum."""
+    best = min(values.values())
+    return [k for k, v in values.items() if v <= best + TIE_TOLERANCE * max(1.0, abs(best))]

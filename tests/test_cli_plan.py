@@ -22,8 +22,10 @@ def test_plan_json_schema_and_goal(capsys):
     assert main(["plan", "--start", "1,2,30", "--goal", "40,-10,90", "--rmin", "5",
                  "--deg", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"word", "segments", "length", "duration", "final_pose"}
-    assert out["word"] in ("RS+R", "RS-R")
+    assert set(out) == {"word", "segments", "length", "duration", "final_pose", "family",
+                        "objective"}
+    assert out["family"] == "complete" and out["objective"] == "length"
+    assert out["word"] in ("RS+R", "RS-R", "S+RS+", "S+RS-", "S-RS+", "S-RS-")
     assert {s["mode"] for s in out["segments"]} <= {"R", "S+", "S-"}
     assert math.fsum(s["length"] for s in out["segments"]) == pytest.approx(out["length"])
     end = out["final_pose"]
@@ -32,11 +34,33 @@ def test_plan_json_schema_and_goal(capsys):
 
 
 def test_plan_free_heading_and_paper_rule(capsys):
-    assert main(["plan", "--start", "0,0,3.0", "--goal", "10,0", "--rule", "paper", "--json"]) == 0
+    assert main(["plan", "--start", "0,0,3.0", "--goal", "10,0", "--family", "paper",
+                 "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["word"] == "RS+"
     assert main(["plan", "--start", "0,0,3.0", "--goal", "10,0", "--json"]) == 0
     best = json.loads(capsys.readouterr().out)
     assert best["word"] in ("RS+", "RS-", "S+R", "S-R")
+
+
+def test_the_complete_family_beats_the_papers_words_where_the_verifier_found(capsys):
+    """The verifier's findings: S+RS- at 300 deg (2.047 R_min against RS±R's 7.848) and,
+    for a free heading at alpha = 330 deg, d = 1, S+RS- below the best two-segment word."""
+    argv = ["plan", "--start", "0,0,0", "--goal", "1,0,300", "--deg", "--json"]
+    assert main(argv) == 0
+    best = json.loads(capsys.readouterr().out)
+    assert best["word"] == "S+RS-" and best["length"] == pytest.approx(2.0472, abs=1e-4)
+    assert main([*argv, "--family", "paper"]) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert paper["word"] in ("RS+R", "RS-R") and paper["length"] == pytest.approx(7.8480,
+                                                                                  abs=1e-4)
+    free = ["plan", "--start", "0,0,330", "--goal", "1,0", "--deg", "--json"]
+    assert main(free) == 0
+    cusp = json.loads(capsys.readouterr().out)
+    assert main([*free, "--family", "paper"]) == 0
+    two = json.loads(capsys.readouterr().out)
+    assert cusp["word"] == "S+RS-" and cusp["length"] < two["length"] - 0.1
+    assert (cusp["final_pose"]["x"], cusp["final_pose"]["y"]) == pytest.approx((1.0, 0.0),
+                                                                                abs=1e-9)
 
 
 def test_plan_writes_a_plot(tmp_path, capsys):
@@ -60,6 +84,10 @@ def test_critical_json(capsys):
         (["plan", "--start", "0,0,0", "--goal", "1,1", "--rmin", "0"], 2, "--rmin"),
         (["plan", "--start", "0,0,0", "--goal", "0.5,-0.5", "--word", "RS+"], 1, "cannot reach"),
         (["plan", "--start", "0,0,0", "--goal", "1,1", "--word", "RS+R"], 1, "free"),
+        (["plan", "--start", "0,0,0", "--goal", "1,0,300", "--deg", "--word", "S-RS+"], 1,
+         "its straights point the other way"),
+        (["plan", "--start", "0,0,0", "--goal", "1,1", "--word", "RSR"], 2, "--word: word"),
+        (["plan", "--start", "0,0,0", "--goal", "1,1", "--family", "best"], 2, "--family"),
         (["critical", "--alpha", "0", "--d", "-1"], 2, "--d"),
     ],
 )

@@ -53,7 +53,8 @@ def test_free_heading_optimum_equals_best_two_segment_word():
     alpha = np.linspace(0.0, 2 * math.pi, 97, endpoint=False)
     for d in (0.7, 2.0, 5.0, 20.0):
         opt = free_heading_optimum(alpha, d)
-        best = np.min(np.stack([w.length for w in free_word_lengths(alpha, d).values()]), axis=0)
+        paper = free_word_lengths(alpha, d, family="paper")
+        best = np.min(np.stack([w.length for w in paper.values()]), axis=0)
         np.testing.assert_allclose(opt.length, best, atol=1e-8)
 
 

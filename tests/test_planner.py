@@ -15,10 +15,12 @@ from hybrid.planner import Path, Segment, paper_rule_word, plan
 from hybrid.words import (
     FREE_WORDS,
     PRESCRIBED_WORDS,
+    SRS_WORDS,
     free_word_lengths,
     parse_word,
     prescribed_word_lengths,
     shortest_prescribed_length,
+    straight_arc_straight,
 )
 
 coord = st.floats(-50.0, 50.0, allow_nan=False)
@@ -42,10 +44,16 @@ def _sampled_arc_length(path: Path, step: float) -> float:
 @settings(max_examples=3000, deadline=None)
 @given(coord, coord, angle, coord, coord, angle, radius, st.sampled_from(PRESCRIBED_WORDS))
 def test_prescribed_words_end_on_goal_pose(x, y, th, gx, gy, phi, rmin, word):
-    path = plan(Pose(x, y, th), gx, gy, phi, rmin=rmin, word=word)
+    try:
+        path = plan(Pose(x, y, th), gx, gy, phi, rmin=rmin, word=word)
+    except ValueError as exc:  # one S±RS± word fits a query; RS±R always do
+        assert word in SRS_WORDS and "cannot reach" in str(exc)
+        return
     position, heading = _pose_error(path, gx, gy, phi)
-    assert position <= 1e-9
-    assert heading <= 1e-9
+    # rounding grows with the path: a nearly parallel S±RS± can be 1e7 R_min long
+    scale = max(1.0, path.length / rmin)
+    assert position <= 1e-9 * scale
+    assert heading <= 1e-9 * scale
 
 
 @settings(max_examples=3000, deadline=None)
@@ -80,9 +88,25 @@ def test_length_bounds_and_consistency(x, y, th, gx, gy, phi, rmin):
 @given(coord, coord, angle, coord, coord, angle, radius)
 def test_shortest_is_minimum_of_words(x, y, th, gx, gy, phi, rmin):
     best = plan(Pose(x, y, th), gx, gy, phi, rmin=rmin)
-    for word in PRESCRIBED_WORDS:
+    paper = plan(Pose(x, y, th), gx, gy, phi, rmin=rmin, family="paper")
+    assert paper.word in ("RS+R", "RS-R") and best.length <= paper.length * (1 + 1e-12)
+    for word in _fitting(PRESCRIBED_WORDS, x, y, th, gx, gy, phi, rmin):
         other = plan(Pose(x, y, th), gx, gy, phi, rmin=rmin, word=word)
         assert best.length <= other.length + 1e-9 * max(1.0, other.length)
+
+
+def _fitting(words, x, y, th, gx, gy, phi, rmin) -> list[str]:
+    """The words that reach the goal: every RS±R, one (or at a zero straight two) S±RS±
+    unless the heading lines are parallel."""
+    frame = planning_frame(Pose(x, y, th), gx, gy, phi, rmin)
+    batch = prescribed_word_lengths(frame.alpha, frame.beta, frame.d)
+    fits = [w for w in words if bool(batch[w].feasible)]
+    srs = [w for w in fits if w in SRS_WORDS]
+    s1, _, s2 = (float(v) for v in straight_arc_straight(frame.alpha, frame.beta, frame.d))
+    # one S±RS± word; two when a straight is zero (it fits either sign), four when both
+    expected = 0 if math.isnan(s1) else 2 ** ((abs(s1) < 1e-12) + (abs(s2) < 1e-12))
+    assert {"RS+R", "RS-R"} <= set(fits) and len(srs) == expected
+    return fits
 
 
 @settings(max_examples=300, deadline=None)
@@ -98,7 +122,9 @@ def test_batch_agrees_with_scalar(queries):
         for word, result in prescribed_word_lengths(a, b, dd).items():
             np.testing.assert_allclose(batch[word].segments[k], result.segments, atol=1e-12)
         for word, result in free_word_lengths(a, dd).items():
-            np.testing.assert_allclose(free[word].length[k], result.length, atol=1e-12)
+            # S±RS± searched in floats for one query, in arrays for many: to 1e-9
+            np.testing.assert_allclose(free[word].length[k], result.length, rtol=1e-9,
+                                       atol=1e-12)
         shortest = min(float(batch[w].length[k]) for w in PRESCRIBED_WORDS)
         assert fast[k] == pytest.approx(shortest, abs=1e-9)
 
@@ -108,7 +134,7 @@ def test_batch_agrees_with_scalar(queries):
 def test_path_segments_match_batch_api(x, y, th, gx, gy, phi, rmin):
     frame = planning_frame(Pose(x, y, th), gx, gy, phi, rmin)
     batch = prescribed_word_lengths(frame.alpha, frame.beta, frame.d)
-    for word in PRESCRIBED_WORDS:
+    for word in _fitting(PRESCRIBED_WORDS, x, y, th, gx, gy, phi, rmin):
         path = plan(Pose(x, y, th), gx, gy, phi, rmin=rmin, word=word)
         lengths = [s.length / rmin for s in path.segments]
         np.testing.assert_allclose(lengths, batch[word].segments, atol=1e-12)
@@ -135,7 +161,7 @@ def test_ties_go_to_the_faster_word():
     # (alpha, beta, d) = (pi/6, pi/4, 10), a case of the paper's Fig. 3(c): both words
     # have the same length; RS-R drives its straight backwards at 0.41 > 0.37.
     start, gx, phi = Pose(0.0, 0.0, math.pi / 6), 10.0, math.pi / 4
-    paths = {w: plan(start, gx, 0.0, phi, word=w) for w in PRESCRIBED_WORDS}
+    paths = {w: plan(start, gx, 0.0, phi, word=w) for w in ("RS+R", "RS-R")}
     assert paths["RS+R"].length == pytest.approx(paths["RS-R"].length, abs=1e-9)
     assert paths["RS-R"].duration < paths["RS+R"].duration
     assert plan(start, gx, 0.0, phi).word == "RS-R"
@@ -165,10 +191,11 @@ def test_d_zero_with_other_heading_turns_in_place_and_returns(phi):
     assert _pose_error(path, 0.0, 0.0, phi) == pytest.approx((0.0, 0.0), abs=1e-9)
 
 
-@pytest.mark.parametrize("word", PRESCRIBED_WORDS)
+@pytest.mark.parametrize("word", ["RS+R", "RS-R", "S+RS+"])
 def test_goal_on_start_circle_with_tangent_heading_is_one_arc(word):
     # alpha = 30 deg, beta = 330 deg, d = 1: the goal circle is the start circle, so
-    # both words degenerate to a single 60 deg arc, without a needless extra loop.
+    # the words degenerate to a single 60 deg arc, without a needless extra loop (the
+    # S±RS± word with both straights zero is S+RS+; the other three do not fit).
     path = plan(Pose(0.0, 0.0, math.pi / 6), 1.0, 0.0, -math.pi / 6, word=word)
     assert path.length == pytest.approx(math.pi / 3, abs=1e-12)
     assert _pose_error(path, 1.0, 0.0, -math.pi / 6) == pytest.approx((0.0, 0.0), abs=1e-12)
@@ -256,7 +283,7 @@ def test_paper_rule():
     assert paper_rule_word(math.pi - 1e-9) == "RS+"
     assert paper_rule_word(math.pi) == "RS-"
     assert paper_rule_word(-0.1) == "RS-"
-    path = plan(Pose(0, 0, math.pi + 0.5), 10.0, 0.0, None, rule="paper")
+    path = plan(Pose(0, 0, math.pi + 0.5), 10.0, 0.0, None, family="paper")
     assert path.word == "RS-"
 
 

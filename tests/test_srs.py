@@ -1,4 +1,5 @@
-"""Tests of analysis.pmp: the SRS path reaches its goal; the family bounds the closed forms."""
+"""Tests of the S±RS± closed form: its path reaches the goal; the complete family is never
+longer than the paper's RS±R and beats it somewhere."""
 
 from __future__ import annotations
 
@@ -8,9 +9,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis.pmp import family_shortest_length, straight_arc_straight
 from hybrid.modes import propagate
-from hybrid.words import prescribed_word_lengths
+from hybrid.words import SRS_WORDS, prescribed_word_lengths, straight_arc_straight
 
 angles = st.floats(0.0, 2.0 * math.pi, allow_nan=False)
 
@@ -32,10 +32,16 @@ def test_srs_path_ends_on_the_goal_pose(alpha: float, beta: float, d: float) -> 
 
 def test_family_is_never_longer_than_the_closed_forms_and_beats_them_somewhere() -> None:
     a, b = np.meshgrid(np.linspace(0, 2 * math.pi, 37), np.linspace(0, 2 * math.pi, 37))
-    length, word = family_shortest_length(a, b, 1.0)
-    closed = prescribed_word_lengths(a, b, 1.0)
-    shortest = np.minimum(closed["RS+R"].length, closed["RS-R"].length)
-    assert np.all(length <= shortest)
-    better = length < shortest - 1e-9
+    words = prescribed_word_lengths(a, b, 1.0)
+    paper = np.minimum(words["RS+R"].length, words["RS-R"].length)
+    srs = np.stack([words[w].length for w in SRS_WORDS])
+    length = np.minimum(paper, srs.min(axis=0))
+    assert np.all(length <= paper)
+    better = length < paper - 1e-9
     assert better.any()
-    assert set(np.unique(word[better])) <= {"S+RS-", "S-RS+", "S+RS+", "S-RS-"}
+    # one S±RS± word fits a query (the signs of its straights name it), two or four where
+    # a straight is zero, none where the heading lines are parallel
+    s1, phi, s2 = straight_arc_straight(a, b, 1.0)
+    zeros = (np.abs(s1) < 1e-12).astype(int) + (np.abs(s2) < 1e-12)
+    fitting = np.isfinite(srs).sum(axis=0)
+    assert np.all(np.where(np.isnan(phi), fitting == 0, fitting == 2 ** zeros))
