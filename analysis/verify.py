@@ -28,7 +28,6 @@ import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -52,7 +51,10 @@ from hybrid.geometry import TWO_PI, check_finite
 from hybrid.modes import PAPER_MODES
 from hybrid.words import (
     FREE_WORDS,
+    PAPER_FREE_WORDS,
+    PAPER_PRESCRIBED_WORDS,
     PRESCRIBED_WORDS,
+    WordBatch,
     free_word_lengths,
     parse_word,
     prescribed_word_lengths,
@@ -63,6 +65,7 @@ __all__ = [
     "RECHECK_TOLERANCE",
     "CaseResult",
     "Grid",
+    "RandomGrid",
     "Settings",
     "VerificationReport",
     "format_claims",
@@ -106,6 +109,50 @@ class Grid:
     def free_cases(self) -> list[tuple[float, float]]:
         """Every (α, d) of the free-heading problem."""
         return [(float(x), d) for d in self.distances for x in self.angles]
+
+
+@dataclass(frozen=True)
+class RandomGrid:
+    """Random planning-frame queries: α, β uniform on [0, 2π), d log-uniform.
+
+    Attributes
+    ----------
+    cases : int
+        Number of prescribed-heading queries; every twelfth one's (α, d) is also a
+        free-heading query (the proportion of the default grid).
+    seed : int
+        Seed of the draws: the same seed gives the same cases on every machine.
+    d_range : (float, float)
+        Range of the normalised distance, > 0.
+    """
+
+    cases: int
+    seed: int = 0
+    d_range: tuple[float, float] = (0.05, 50.0)
+
+    def __post_init__(self) -> None:
+        check_int("cases", self.cases, 1)
+        check_int("seed", self.seed, 0)
+
+    @property
+    def name(self) -> str:
+        """Grid name, with its size and seed."""
+        return f"random-{self.cases}-seed{self.seed}"
+
+    def _draws(self) -> np.ndarray:
+        rng = np.random.default_rng(self.seed)
+        lo, hi = np.log(self.d_range)
+        return np.column_stack([rng.uniform(0.0, TWO_PI, self.cases),
+                                rng.uniform(0.0, TWO_PI, self.cases),
+                                np.exp(rng.uniform(lo, hi, self.cases))])
+
+    def prescribed_cases(self) -> list[tuple[float, float, float]]:
+        """Every (α, β, d)."""
+        return [(float(a), float(b), float(d)) for a, b, d in self._draws()]
+
+    def free_cases(self) -> list[tuple[float, float]]:
+        """(α, d) of every twelfth draw."""
+        return [(float(a), float(d)) for a, _, d in self._draws()[::12]]
 
 
 GRIDS: dict[str, Grid] = {
@@ -161,40 +208,68 @@ def recheck(problem: OcpProblem, solution: Solution) -> float:
     return problem.end_error(integrate_word(problem, solution.word, solution.durations))
 
 
-def _closed_choice(batches: dict[str, Any], problem: OcpProblem) -> tuple[str, float, float]:
+def _segment_durations(problem: OcpProblem, word: str, batch: WordBatch) -> list[float]:
+    """Durations in s of a closed-form word's segments."""
+    return [n / problem.modes[x].speed
+            for x, n in zip(parse_word(word), np.ravel(batch.segments), strict=True)]
+
+
+def _closed_choice(batches: dict[str, WordBatch], problem: OcpProblem) -> tuple[str, float, float]:
     """The closed-form word that is cheapest under the objective: (word, length, cost)."""
     best = ("", math.inf, math.inf)
     for word, batch in batches.items():
         length = float(batch.length)
         if not math.isfinite(length):
             continue
-        segs = np.ravel(batch.segments)
-        cost = math.fsum(
-            n * problem.cost_rate(x) / problem.modes[x].speed
-            for x, n in zip(parse_word(word), segs, strict=True))
+        cost = math.fsum(t * problem.cost_rate(x) for x, t in
+                         zip(parse_word(word), _segment_durations(problem, word, batch),
+                             strict=True))
         if cost < best[2]:
             best = (word, length, cost)
     return best
 
 
-def _restricted_errors(problem: OcpProblem, batches: dict[str, Any],
-                       settings: Settings) -> dict[str, float]:
-    out: dict[str, float] = {}
+def _restricted_check(problem: OcpProblem, batches: dict[str, WordBatch],
+                      settings: Settings) -> tuple[dict[str, float], tuple[str, ...]]:
+    """Restricted solve of every feasible word and of the paper's words.
+
+    Each solve starts from the closed form's own durations as well as from the solver's
+    independent guesses: a closed form that missed the goal could not survive the
+    end-pose check, and a shorter local optimum would be found from the other starts.
+
+    Returns
+    -------
+    (errors, failures)
+        Relative length error per word solved, and the feasible words whose solve
+        found no path.
+    """
+    errors: dict[str, float] = {}
+    failures: list[str] = []
+    paper = PAPER_FREE_WORDS if problem.free_heading else PAPER_PRESCRIBED_WORDS
     for k, (word, batch) in enumerate(batches.items()):
         closed = float(batch.length)
+        feasible = math.isfinite(closed)
+        if not feasible and word not in paper:
+            continue
+        guesses = [_segment_durations(problem, word, batch)] if feasible else []
         sol = solve_word(problem, parse_word(word), starts=settings.restricted_starts,
-                         seed=settings.seed + 100 + k)
+                         seed=settings.seed + 100 + k, guesses=guesses)
         numeric = math.inf if sol is None else math.fsum(sol.lengths)
+        if feasible and sol is None:
+            failures.append(word)
         if not math.isfinite(closed) or not math.isfinite(numeric):
-            out[word] = 0.0 if closed == numeric else math.inf
+            errors[word] = 0.0 if closed == numeric else math.inf
         else:
-            out[word] = abs(numeric - closed) / max(closed, 1e-12)
-    return out
+            errors[word] = abs(numeric - closed) / max(closed, 1e-12)
+    return errors, tuple(failures)
 
 
-def _case(problem: OcpProblem, batches: dict[str, Any], settings: Settings) -> CaseResult:
-    closed_word, closed_length, closed_cost = _closed_choice(batches, problem)
-    errors = _restricted_errors(problem, batches, settings)
+def _case(problem: OcpProblem, batches: dict[str, WordBatch], settings: Settings) -> CaseResult:
+    paper = PAPER_FREE_WORDS if problem.free_heading else PAPER_PRESCRIBED_WORDS
+    closed_word, closed_length, closed_cost = _closed_choice(
+        {w: batches[w] for w in paper}, problem)
+    planner_word, planner_length, planner_cost = _closed_choice(batches, problem)
+    errors, failures = _restricted_check(problem, batches, settings)
     result = solve_unrestricted(
         problem, intervals=settings.intervals, max_segments=settings.max_segments,
         relaxed_starts=settings.relaxed_starts, word_starts=settings.word_starts,
@@ -216,7 +291,11 @@ def _case(problem: OcpProblem, batches: dict[str, Any], settings: Settings) -> C
         closed_word=closed_word,
         closed_length=closed_length,
         closed_cost=closed_cost,
+        planner_word=planner_word,
+        planner_length=planner_length,
+        planner_cost=planner_cost,
         restricted_rel_err=errors,
+        solve_failures=failures,
         best_sequence="" if best is None else best.name,
         best_length=math.inf if best is None else math.fsum(best.lengths),
         best_cost=result.upper_bound,
@@ -270,7 +349,7 @@ def _run_one(job: tuple[str, tuple[float, ...], Settings]) -> CaseResult:
 
 
 def run_verification(
-    grid: Grid | str = "default",
+    grid: Grid | RandomGrid | str = "default",
     settings: Settings = Settings(),
     *,
     processes: int = 2,
@@ -280,8 +359,8 @@ def run_verification(
 
     Parameters
     ----------
-    grid : Grid or str
-        A :class:`Grid` or a name of :data:`GRIDS`.
+    grid : Grid, RandomGrid or str
+        A :class:`Grid`, a :class:`RandomGrid` or a name of :data:`GRIDS`.
     settings : Settings, optional
         Objective and numerical settings.
     processes : int, optional
@@ -296,7 +375,8 @@ def run_verification(
     if isinstance(grid, str):
         grid = GRIDS[check_choice("grid", grid, tuple(GRIDS))]
     check_int("processes", processes, 1)
-    check_finite("distances", grid.distances)
+    if isinstance(grid, Grid):
+        check_finite("distances", grid.distances)
     jobs: list[tuple[str, tuple[float, ...], Settings]] = [
         ("free", c, settings) for c in grid.free_cases()]
     jobs += [("prescribed", c, settings) for c in grid.prescribed_cases()]

@@ -41,13 +41,21 @@ class CaseResult:
     alpha, beta, d : float
         The query (β is None when the goal heading is free).
     closed_word : str
-        The closed-form choice: cheapest of RS+R / RS-R, or of the two-segment
+        The paper's closed-form choice: cheapest of RS+R / RS-R, or of the two-segment
         words, under the objective.
     closed_length, closed_cost : float
         Its normalised length and its objective value.
+    planner_word : str
+        The planner's choice: the cheapest word of the complete family
+        (:data:`hybrid.words.PRESCRIBED_WORDS` or :data:`~hybrid.words.FREE_WORDS`).
+    planner_length, planner_cost : float
+        Its normalised length and its objective value.
     restricted_rel_err : dict of str to float
-        Relative length error numeric vs closed form per closed-form word (0 when
-        both agree that the word cannot reach the goal, inf when they disagree).
+        Relative length error numeric vs closed form per word solved (every word the
+        closed forms call feasible, and the paper's words): 0 when both agree that
+        the word cannot reach the goal, inf when they disagree.
+    solve_failures : tuple of str
+        Words the closed forms call feasible but whose restricted solve found no path.
     best_sequence : str
         The best sequence found by the unrestricted solvers.
     best_length, best_cost : float
@@ -77,7 +85,11 @@ class CaseResult:
     closed_word: str
     closed_length: float
     closed_cost: float
+    planner_word: str
+    planner_length: float
+    planner_cost: float
     restricted_rel_err: dict[str, float]
+    solve_failures: tuple[str, ...]
     best_sequence: str
     best_length: float
     best_cost: float
@@ -98,20 +110,28 @@ class CaseResult:
 
     @property
     def improvement(self) -> float:
-        """closed_cost - best_cost (> 0: the closed form is not optimal)."""
+        """closed_cost - best_cost (> 0: the paper's closed form is not optimal)."""
         return self.closed_cost - self.best_cost
 
     @property
     def not_optimal(self) -> bool:
-        """Whether a better sequence than the closed-form word was found."""
+        """Whether a better sequence than the paper's closed-form word was found."""
         return self.improvement > IMPROVEMENT_TOLERANCE * max(1.0, self.closed_cost)
 
+    @property
+    def planner_not_optimal(self) -> bool:
+        """Whether a better sequence than the planner's word was found."""
+        gap = self.planner_cost - self.best_cost
+        return gap > IMPROVEMENT_TOLERANCE * max(1.0, self.planner_cost)
+
     def to_dict(self) -> dict[str, Any]:
-        """All fields, plus ``improvement`` and ``not_optimal``."""
+        """All fields, plus ``improvement``, ``not_optimal`` and ``planner_not_optimal``."""
         out = asdict(self)
         out["best_lengths"] = list(self.best_lengths)
+        out["solve_failures"] = list(self.solve_failures)
         out["improvement"] = self.improvement
         out["not_optimal"] = self.not_optimal
+        out["planner_not_optimal"] = self.planner_not_optimal
         out["fastest_differs"] = self.fastest_differs
         return out
 
@@ -124,6 +144,18 @@ def _claim(case: CaseResult) -> dict[str, Any]:
         "closed_word": case.closed_word,
         "closed_length": case.closed_length,
         "best_sequence": case.best_sequence,
+        "best_length": case.best_length,
+    }
+
+
+def _planner_claim(case: CaseResult) -> dict[str, Any]:
+    return {
+        "alpha": case.alpha,
+        "beta": case.beta,
+        "d": case.d,
+        "planner_word": case.planner_word,
+        "planner_length": case.planner_length,
+        "best_word": case.best_sequence,
         "best_length": case.best_length,
     }
 
@@ -171,28 +203,35 @@ class VerificationReport:
                 if c.not_optimal and not c.recheck_error <= RECHECK_TOLERANCE]
 
     def not_optimal(self, free: bool = False) -> list[CaseResult]:
-        """Cases whose closed-form choice is beaten (and whose claim re-checks)."""
+        """Cases whose paper closed-form choice is beaten (and whose claim re-checks)."""
         cases = self.free if free else self.prescribed
         return [c for c in cases if c.not_optimal and c.recheck_error <= RECHECK_TOLERANCE]
 
-    def pmp_disagreements(self) -> list[dict[str, Any]]:
-        """Length runs: cases whose numerical optimum differs from :mod:`analysis.pmp`'s family.
+    def planner_not_optimal(self) -> list[CaseResult]:
+        """Cases (both heading kinds) where a sequence cheaper than the planner's re-checks."""
+        return [c for c in self.prescribed + self.free
+                if c.planner_not_optimal and c.recheck_error <= RECHECK_TOLERANCE]
 
-        The maximum-principle argument says the shortest length is
-        min(RS+R, RS-R, SRS); any case listed here contradicts it (or the numerics).
-        """
-        if self.settings.objective != "length" or not self.prescribed:
-            return []
-        from analysis.pmp import family_shortest_length
+    def planner_optimal(self) -> dict[str, int]:
+        """How many prescribed and free-heading cases the planner's word is optimal in."""
+        beaten = {id(c) for c in self.planner_not_optimal()}
+        return {"prescribed": sum(id(c) not in beaten for c in self.prescribed),
+                "free": sum(id(c) not in beaten for c in self.free)}
 
-        cases = self.prescribed
-        family, words = family_shortest_length(
-            np.array([c.alpha for c in cases]), np.array([c.beta for c in cases]),
-            np.array([c.d for c in cases]))
-        return [{"alpha": c.alpha, "beta": c.beta, "d": c.d, "numeric": c.best_length,
-                 "numeric_sequence": c.best_sequence, "family": float(f), "family_word": str(w)}
-                for c, f, w in zip(cases, family, words, strict=True)
-                if abs(c.best_cost - f) > IMPROVEMENT_TOLERANCE * max(1.0, float(f))]
+    def solve_failures(self) -> list[dict[str, Any]]:
+        """Feasible words whose restricted solve found no path."""
+        return [{"alpha": c.alpha, "beta": c.beta, "d": c.d, "word": w}
+                for c in self.prescribed + self.free for w in c.solve_failures]
+
+    def solver_missed(self) -> list[dict[str, Any]]:
+        """Cases where the planner's path is cheaper than every numerical solution: the
+        unrestricted solvers missed the optimum (a weakness of the numerics, listed so
+        that a "planner optimal" count is read with it)."""
+        return [{"alpha": c.alpha, "beta": c.beta, "d": c.d, "planner_word": c.planner_word,
+                 "planner_cost": c.planner_cost, "numeric_sequence": c.best_sequence,
+                 "numeric_cost": c.best_cost}
+                for c in self.prescribed + self.free
+                if c.best_cost - c.planner_cost > IMPROVEMENT_TOLERANCE * max(1.0, c.planner_cost)]
 
     def fastest_differs(self) -> list[CaseResult]:
         """Prescribed cases where the cheapest sequences of the two objectives differ."""
@@ -201,7 +240,11 @@ class VerificationReport:
     def summary(self) -> dict[str, Any]:
         """The command-line JSON: the keys of the command's documentation, exactly."""
         return {
+            "planner_optimal": self.planner_optimal(),
+            "planner_not_optimal": [_planner_claim(c) for c in self.planner_not_optimal()],
+            "solve_failures": self.solve_failures(),
             "cases": self.cases,
+            "free_cases": len(self.free),
             "restricted_max_rel_err": self.restricted_max_rel_err,
             "unrestricted_not_optimal": [_claim(c) for c in self.not_optimal()],
             "free_heading_not_optimal": [_claim(c) for c in self.not_optimal(free=True)],
@@ -218,12 +261,11 @@ class VerificationReport:
                 {"alpha": c.alpha, "beta": c.beta, "d": c.d, "word": w, "rel_err": e}
                 for c in self.prescribed + self.free for w, e in c.restricted_rel_err.items()
                 if not e <= IMPROVEMENT_TOLERANCE],
-            "pmp_family_disagreements": self.pmp_disagreements(),
+            "solver_missed": self.solver_missed(),
             **self.summary(),
             "grid": self.grid,
             "settings": asdict(self.settings),
             "processes": self.processes,
-            "free_cases": len(self.free),
             "recheck_failures": [c.to_dict() for c in self.recheck_failures],
             "better_words": dict(words),
             "free_better_words": dict(free_words),
@@ -238,35 +280,53 @@ class VerificationReport:
             "free_heading_cases": [c.to_dict() for c in self.free],
         }
 
-    def to_markdown(self) -> str:
-        """A markdown summary and the table of cases where the closed form is beaten."""
-        obj = self.settings.objective
-        lines = [
-            f"# Verification ({self.grid} grid, objective {obj})",
-            "",
-            f"- prescribed-heading cases: {self.cases}; free-heading cases: {len(self.free)}",
-            f"- restricted max relative error: {self.restricted_max_rel_err:.3g}",
-            f"- closed form beaten (prescribed): {len(self.not_optimal())}; "
+    def facts(self) -> list[str]:
+        """The summary's lines after :meth:`headline`, as markdown bullets."""
+        return [
+            f"- restricted max relative error: {self.restricted_max_rel_err:.3g}; "
+            f"solve failures: {len(self.solve_failures())}",
+            f"- the paper's closed form beaten (prescribed): {len(self.not_optimal())}; "
             f"(free heading): {len(self.not_optimal(free=True))}",
+            f"- planner cheaper than every numerical solution: {len(self.solver_missed())}",
             f"- re-check failures: {len(self.recheck_failures)}",
             f"- fastest differs from shortest: {len(self.fastest_differs())} cases",
             f"- wall time: {self.seconds:.1f} s on {self.processes} process(es)",
-            "",
         ]
-        for title, cases in (("Prescribed heading", self.not_optimal()),
-                             ("Free heading", self.not_optimal(free=True))):
-            lines += [f"## {title}: closed form beaten", "",
-                      "| α (deg) | β (deg) | d | closed word | closed length | best sequence "
+
+    def to_markdown(self) -> str:
+        """A markdown summary and the tables of cases where the planner or the paper's
+        closed form is beaten."""
+        obj = self.settings.objective
+        lines = [f"# Verification ({self.grid} grid, objective {obj})", "",
+                 f"- {self.headline()}", *self.facts(), ""]
+        tables = (("Planner beaten", self.planner_not_optimal(), True),
+                  ("Prescribed heading: the paper's closed form beaten", self.not_optimal(),
+                   False),
+                  ("Free heading: the paper's closed form beaten",
+                   self.not_optimal(free=True), False))
+        for title, cases, planner in tables:
+            lines += [f"## {title}", "",
+                      "| α (deg) | β (deg) | d | word | length | best sequence "
                       f"| best length | {obj} gain | relaxed |",
                       "|---|---|---|---|---|---|---|---|---|"]
             for c in cases:
                 beta = "free" if c.beta is None else f"{math.degrees(c.beta):.0f}"
+                word, length, cost = ((c.planner_word, c.planner_length, c.planner_cost)
+                                      if planner else
+                                      (c.closed_word, c.closed_length, c.closed_cost))
                 lines.append(
-                    f"| {math.degrees(c.alpha):.0f} | {beta} | {c.d:g} | {c.closed_word} | "
-                    f"{c.closed_length:.4f} | {c.best_sequence} | {c.best_length:.4f} | "
-                    f"{c.improvement:.4f} | {c.relaxed_value:.4f} |")
+                    f"| {math.degrees(c.alpha):.0f} | {beta} | {c.d:g} | {word} | "
+                    f"{length:.4f} | {c.best_sequence} | {c.best_length:.4f} | "
+                    f"{cost - c.best_cost:.4f} | {c.relaxed_value:.4f} |")
             lines.append("")
         return "\n".join(lines)
+
+    def headline(self) -> str:
+        """``planner optimal in N of N cases (...)``: the first line of every output."""
+        ok = self.planner_optimal()
+        return (f"planner optimal in {ok['prescribed'] + ok['free']} of "
+                f"{self.cases + len(self.free)} cases ({ok['prescribed']} of {self.cases} "
+                f"prescribed, {ok['free']} of {len(self.free)} free heading)")
 
     def gap_map(self, d: float) -> np.ndarray:
         """Improvement closed - best over (α, β) for one d: array (n_alpha, n_beta)."""
@@ -281,7 +341,13 @@ class VerificationReport:
 
 
 def format_claims(report: VerificationReport) -> list[str]:
-    """One line per better sequence, for terminal output."""
-    return [f"alpha={c.alpha:.4f} beta={'free' if c.beta is None else f'{c.beta:.4f}'} "
-            f"d={c.d:g}: {c.closed_word} {c.closed_length:.4f} -> {c.best_sequence} "
-            f"{c.best_length:.4f}" for c in report.not_optimal() + report.not_optimal(free=True)]
+    """One line per case where the planner is beaten or a restricted solve failed, for
+    terminal output (the paper's beaten cases are in the report and the JSON)."""
+    def beta(value: float | None) -> str:
+        return "free" if value is None else f"{value:.4f}"
+
+    return ([f"planner beaten: alpha={c.alpha:.4f} beta={beta(c.beta)} d={c.d:g}: "
+             f"{c.planner_word} {c.planner_length:.4f} -> {c.best_sequence} "
+             f"{c.best_length:.4f}" for c in report.planner_not_optimal()]
+            + [f"solve failure: alpha={f['alpha']:.4f} beta={beta(f['beta'])} d={f['d']:g}: "
+               f"{f['word']}" for f in report.solve_failures()])

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from analysis.ocp import (
@@ -23,6 +23,7 @@ from analysis.ocp import (
     solve_unrestricted,
     solve_word,
 )
+from analysis.ocp.problem import END_TOLERANCE
 from hybrid.words import free_word_lengths, parse_word, prescribed_word_lengths
 
 angles = st.floats(0.0, 2.0 * math.pi, allow_nan=False)
@@ -140,8 +141,16 @@ def test_restricted_prescribed_words_match_the_closed_form(alpha: float, beta: f
 
 @settings(max_examples=10, deadline=None)
 @given(alpha=angles, d=distances)
+# Drawn by earlier random runs, where random guesses of the free turn failed: RS- was
+# not found (2.5, 9.0625) or found 2π too long (2.625, 11), RS+ missed (4.5646, 0.6223).
+@example(alpha=2.5, d=9.0625)
+@example(alpha=2.625, d=11.0)
+@example(alpha=4.564568314368394, d=0.6222885281427977)
+@example(alpha=2.4509106934531997, d=41.980580823643834)
 def test_restricted_free_words_match_the_closed_form(alpha: float, d: float) -> None:
-    closed = free_word_lengths(alpha, d)
+    # The solver's own guesses only (no closed-form warm start): an independent check
+    # of the two-segment closed forms.
+    closed = free_word_lengths(alpha, d, family="paper")
     problem = OcpProblem(alpha, d)
     for word, batch in closed.items():
         sol = solve_word(problem, parse_word(word), starts=3)
@@ -152,12 +161,11 @@ def test_restricted_free_words_match_the_closed_form(alpha: float, d: float) -> 
             assert sum(sol.lengths) == pytest.approx(float(batch.length), rel=1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="known solver gap: with 3 starts, solve_word misses RS+ "
-                   "when its first arc is nearly a full turn (alpha near 2 pi): it returns a "
-                   "path 2 pi longer, or none")
 @pytest.mark.parametrize(("alpha", "d"), [(5.75, 4.0), (6.0, 8.0), (5.625, 5.0)])
 def test_restricted_rs_plus_with_a_nearly_full_first_arc(alpha: float, d: float) -> None:
-    # Cases found by random exploration of the property test above, kept as fixed cases.
+    # Cases found by random exploration of the property test above, kept as fixed cases:
+    # with random guesses of the free turn, RS+ with a first arc near 2π was missed or
+    # found 2π too long; the guesses spread evenly over (0, 2π) find it.
     closed = float(free_word_lengths(alpha, d)["RS+"].length)
     sol = solve_word(OcpProblem(alpha, d), parse_word("RS+"), starts=3)
     assert sol is not None and sum(sol.lengths) == pytest.approx(closed, rel=1e-6)
@@ -196,6 +204,7 @@ def test_straight_arc_straight_beats_the_closed_form(alpha: float, beta: float, 
 
 @settings(max_examples=8, deadline=None)
 @given(alpha=angles, beta=angles, d=st.sampled_from([1.0, 2.0, 5.0]))
+@example(alpha=1e-9, beta=0.0, d=1.0)
 def test_enumeration_is_never_worse_than_every_known_word(alpha: float, beta: float,
                                                           d: float) -> None:
     closed = prescribed_word_lengths(alpha, beta, d)
@@ -204,7 +213,9 @@ def test_enumeration_is_never_worse_than_every_known_word(alpha: float, beta: fl
     best, _ = enumerate_words(OcpProblem(alpha, d, beta))
     assert best is not None
     assert best.cost <= known + 1e-6 * known
-    assert best.cost >= elementary_lower_bound(OcpProblem(alpha, d, beta)) - 1e-9
+    # A solution may stop END_TOLERANCE short of the goal, so it may undercut the bound
+    # by that much (seen: 0.99999996 against 1 at alpha = 1e-9, beta = 0, d = 1).
+    assert best.cost >= elementary_lower_bound(OcpProblem(alpha, d, beta)) - 2 * END_TOLERANCE
 
 
 def test_relaxed_value_is_near_the_best_word_on_its_grid() -> None:

@@ -13,6 +13,7 @@ from analysis.verify import (
     GRIDS,
     RECHECK_TOLERANCE,
     Grid,
+    RandomGrid,
     Settings,
     run_verification,
     verify_case,
@@ -22,7 +23,8 @@ from hybrid.cli import main
 from hybrid.modes import PAPER_MODES, propagate
 from hybrid.words import parse_word, prescribed_word_lengths
 
-SUMMARY_KEYS = {"cases", "restricted_max_rel_err", "unrestricted_not_optimal",
+SUMMARY_KEYS = {"planner_optimal", "planner_not_optimal", "solve_failures", "cases",
+                "free_cases", "restricted_max_rel_err", "unrestricted_not_optimal",
                 "free_heading_not_optimal", "seconds"}
 CLAIM_KEYS = {"alpha", "beta", "d", "closed_word", "closed_length", "best_sequence",
               "best_length"}
@@ -44,9 +46,12 @@ def _drive(alpha: float, word: str, lengths: list[float]) -> np.ndarray:
 def test_a_case_where_the_closed_form_is_beaten() -> None:
     alpha, beta, d = 0.0, 5 * math.pi / 3, 1.0
     case = verify_case(alpha, beta, d)
-    assert case.not_optimal
+    assert case.not_optimal  # the paper's RS±R is beaten ...
     assert case.best_sequence == "S+RS-"
     assert case.closed_word in ("RS+R", "RS-R")
+    assert case.planner_word == "S+RS-" and not case.planner_not_optimal  # ... the planner not
+    assert case.planner_length == pytest.approx(case.best_length, rel=1e-9)
+    assert case.solve_failures == ()
     assert max(case.restricted_rel_err.values()) <= 1e-6
     end = _drive(alpha, case.best_sequence, list(case.best_lengths))
     assert math.hypot(end[0] - d, end[1]) < RECHECK_TOLERANCE
@@ -107,8 +112,10 @@ def test_mini_grid_report(mini_report) -> None:  # type: ignore[no-untyped-def]
     best = np.array([c.best_length for c in report.prescribed])
     assert np.all(best <= shortest + 1e-6)
     assert report.to_markdown().startswith("# Verification")
-    # the numerical optimum is the maximum-principle family min(RS+R, RS-R, SRS)
-    assert report.pmp_disagreements() == []
+    # the numerical optimum is the planner's: the complete family min(RS+R, RS-R, SRS)
+    assert report.planner_optimal() == {"prescribed": 4, "free": 2}
+    assert report.solver_missed() == [] and report.solve_failures() == []
+    assert report.to_markdown().split("\n")[2].startswith("- planner optimal in 6 of 6 cases")
     json.dumps(report.summary())
 
 
@@ -147,7 +154,9 @@ def test_small_grid_command(capsys: pytest.CaptureFixture[str], tmp_path) -> Non
     assert code == 0
     summary = json.loads(out.out)
     assert set(summary) == SUMMARY_KEYS
-    assert summary["cases"] == 32
+    assert summary["cases"] == 32 and summary["free_cases"] == 8
+    assert summary["planner_optimal"] == {"prescribed": 32, "free": 8}
+    assert summary["planner_not_optimal"] == [] and summary["solve_failures"] == []
     assert summary["restricted_max_rel_err"] <= 1e-6
     for claim in summary["unrestricted_not_optimal"] + summary["free_heading_not_optimal"]:
         assert set(claim) == CLAIM_KEYS
@@ -155,3 +164,37 @@ def test_small_grid_command(capsys: pytest.CaptureFixture[str], tmp_path) -> Non
     assert (tmp_path / "gap_map.png").stat().st_size > 0
     full = json.loads((tmp_path / "report.json").read_text())
     assert full["recheck_failures"] == []
+
+
+def test_random_grid_is_reproducible_and_log_uniform() -> None:
+    grid = RandomGrid(240, seed=1)
+    cases = grid.prescribed_cases()
+    assert cases == RandomGrid(240, seed=1).prescribed_cases()
+    assert cases != RandomGrid(240, seed=2).prescribed_cases()
+    d = np.array([c[2] for c in cases])
+    assert d.min() >= 0.05 and d.max() <= 50.0
+    # log-uniform: about half of the draws below the geometric mean sqrt(0.05 * 50) = 1.58
+    assert 0.4 < np.mean(d < math.sqrt(0.05 * 50.0)) < 0.6
+    assert len(grid.free_cases()) == 20
+    assert grid.free_cases()[1] == (cases[12][0], cases[12][2])
+    with pytest.raises(ValueError, match="cases"):
+        RandomGrid(0)
+
+
+def test_random_grid_command_checks_the_planner(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["verify", "--grid", "random", "--cases", "12", "--seed", "1", "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert summary["cases"] == 12 and summary["free_cases"] == 1
+    assert summary["planner_optimal"] == {"prescribed": 12, "free": 1}
+    assert summary["solve_failures"] == []
+    assert main(["verify", "--grid", "random", "--cases", "0"]) == 2
+    assert "--cases" in capsys.readouterr().err
+
+
+def test_a_long_feasible_word_is_solved_from_its_closed_form() -> None:
+    # Nearly parallel heading lines: the S+RS+ straights are 228 and 218 R_min long,
+    # beyond the solver's default bound on a segment; found by the random grid.
+    case = verify_case(0.8422, 4.0296, 16.0575)
+    assert case.solve_failures == ()
+    assert max(case.restricted_rel_err.values()) <= 1e-6

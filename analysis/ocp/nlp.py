@@ -165,8 +165,10 @@ def _initial_guess(nlp: _Nlp, problem: OcpProblem, transcription: Transcription,
 def _run(nlp: _Nlp, guess: NDArray[np.float64], problem: OcpProblem,
          target: float) -> NDArray[np.float64] | None:
     ubx = nlp.ubx.copy()
-    ubx[: nlp.n_dur] = _max_cost(problem)
-    guess = np.minimum(guess, ubx)
+    # A guess longer than the default bound (a known path whose straights are long
+    # because the heading lines are nearly parallel) widens it: the bound only keeps
+    # the search away from absurd paths, it must not exclude a feasible guess.
+    ubx[: nlp.n_dur] = max(_max_cost(problem), 2.0 * float(np.max(guess[: nlp.n_dur])))
     try:
         res = nlp.solver(x0=guess, p=(problem.alpha, problem.d, target), lbx=nlp.lbx, ubx=ubx,
                          lbg=nlp.lbg, ubg=nlp.ubg)

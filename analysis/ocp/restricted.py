@@ -37,7 +37,10 @@ def _word_guesses(problem: OcpProblem, word: tuple[str, ...], turn: float | None
     """Starting guesses for the segment cost times of a word.
 
     Guess 0 splits the turn equally among the arcs, 1 and 2 give most of it to the
-    first or the last arc, 3 makes the straights short; the rest are random.
+    first or the last arc, 3 makes the straights short; the rest are random.  With a
+    free goal heading the total turn is unknown: the guesses spread it evenly over
+    (0, 2π) (:func:`_free_turn`), so that every start covers its own part of the
+    circle — random turns left whole windows uncovered and failed on feasible words.
     """
     arcs = [k for k, x in enumerate(word) if x == "R"]
     straights = [k for k, x in enumerate(word) if x != "R"]
@@ -49,7 +52,7 @@ def _word_guesses(problem: OcpProblem, word: tuple[str, ...], turn: float | None
     for g in range(starts):
         tau = np.zeros(len(word))
         if arcs:
-            total = (turn if turn is not None else rng.uniform(0.0, TWO_PI)) / r_rate
+            total = (turn if turn is not None else _free_turn(g, starts)) / r_rate
             tau[arcs] = total * _arc_split(len(arcs), g, rng)
         if straights:
             lengths = (np.full(len(straights), 0.3) if g == 3 else
@@ -58,6 +61,12 @@ def _word_guesses(problem: OcpProblem, word: tuple[str, ...], turn: float | None
             tau[straights] = lengths / speeds
         out.append(tau)
     return out
+
+
+def _free_turn(g: int, starts: int) -> float:
+    """Total turn of guess ``g`` of ``starts`` for a free goal heading, rad: the centres
+    of ``starts`` equal parts of (0, 2π)."""
+    return TWO_PI * (g + 0.5) / starts
 
 
 def _arc_split(n: int, g: int, rng: np.random.Generator) -> NDArray[np.float64]:
