@@ -61,7 +61,7 @@ class Collocation:
             for j in range(1, self.degree + 1):
                 slope = sum(C[r, j] * nodes[r] for r in range(self.degree + 1))
                 eqs.append(slope - dt * _rhs(nodes[j], u1, u2))
-            xk = sum(D[r] * nodes[r] for r in range(self.degree + 1))
+            xk = ca.SX(sum(D[r] * nodes[r] for r in range(self.degree + 1)))
         return xk, extra, ca.vertcat(*eqs)
 
     def extra_guess(self, x0: NDArray[np.float64], u1: float, u2: float, h: float) -> list[float]:
