@@ -66,6 +66,7 @@ __all__ = [
     "GeneratorConfig",
     "GeneratorError",
     "GeneratorTimeout",
+    "device_clear",
     "on_off",
     "sim_backend",
 ]
@@ -90,6 +91,21 @@ _LIMIT_RANGE_V = 10.0
 
 _MAX_ERRORS = 32
 
+
+
+def device_clear(res: Any) -> bool:
+    """Send a VISA device clear, unless ``res`` is a raw socket; return whether it was sent.
+
+    A raw ``::SOCKET`` connection has no device clear: pyvisa-py's emulation drains the
+    receive buffer until it is empty, and spins forever on a connection the instrument
+    has closed (seen with pyvisa-py 0.8.1) — a hang where the output must be switched
+    off.  Callers of a socket discard a stale reply by a short read, or open a fresh
+    connection, instead.
+    """
+    if str(getattr(res, "resource_name", "")).upper().endswith("::SOCKET"):
+        return False
+    res.clear()
+    return True
 
 class GeneratorError(RuntimeError):
     """The instrument refused a setting, reported an error or read back wrongly."""
@@ -527,8 +543,8 @@ class DG822:
         self._dirty = False
         assert res is not None
         try:
-            res.clear()
-            return
+            if device_clear(res):
+                return
         except Exception as exc:
             log.debug("DG822: device clear unavailable (%s); reading a stale reply", exc)
         old = res.timeout

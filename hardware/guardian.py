@@ -12,8 +12,10 @@ handler, so the executor cannot make the output safe itself.  Before arming, the
    guardian that died or hangs (:class:`GuardianLost`) and stops with the output OFF;
 3. **acts when the executor is gone**: if its pipe closes without the release word
    (the parent died), it opens the instrument (the dead parent has released the
-   port), clears the device, sends ``:OUTP1 OFF`` and reads the state back, retrying
-   until OFF is read or its attempts are spent.
+   port), clears the device (not a raw socket: see
+   :func:`hardware.generator.device_clear`), sends ``:OUTP1 OFF`` and reads the state
+   back, retrying on a fresh connection until OFF is read or its attempts are spent;
+   no attempt may take longer than :data:`_ATTEMPT_LIMIT_S`.
 
 It runs in its own session and ignores SIGINT/SIGTERM, so a Ctrl-C or a kill of the
 executor does not take it along, and it appends what it did, with times, to a record
@@ -32,6 +34,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +49,8 @@ _RELEASE = b"ok"
 _BEAT = b"h"
 #: Attempts of the guardian to confirm OFF, and the pause between them, s.
 _OFF_ATTEMPTS, _OFF_PAUSE_S = 20, 0.25
+#: Longest one attempt may take, s (two VISA timeouts and a connection).
+_ATTEMPT_LIMIT_S = 6.0
 
 
 class GuardianError(RuntimeError):
@@ -261,17 +266,21 @@ def _identify(resource_name: str, backend: str) -> str:
 
 
 def _make_safe(resource_name: str, backend: str, record: str | None) -> int:
-    """Clear the device, switch the output OFF and read it back, retrying."""
+    """Clear the device, switch the output OFF and read it back, retrying; each attempt
+    on a fresh connection and within :data:`_ATTEMPT_LIMIT_S`."""
+    from hardware.generator import device_clear
+
     for attempt in range(_OFF_ATTEMPTS):  # the port may take a moment to be released
         try:
-            res = _open(resource_name, backend)
-            try:
-                with contextlib.suppress(Exception):  # not every interface has a clear
-                    res.clear()
-                res.write(":OUTP1 OFF")
-                state = str(res.query(":OUTP1?")).strip()
-            finally:
-                res.close()
+            with _deadline(_ATTEMPT_LIMIT_S):
+                res = _open(resource_name, backend)
+                try:
+                    with contextlib.suppress(Exception):  # not every interface has a clear
+                        device_clear(res)
+                    res.write(":OUTP1 OFF")
+                    state = str(res.query(":OUTP1?")).strip()
+                finally:
+                    res.close()
             _record(record, f"sent :OUTP1 OFF; :OUTP1? -> {state}")
             if state.upper() in ("OFF", "0"):
                 return 0
@@ -280,6 +289,25 @@ def _make_safe(resource_name: str, backend: str, record: str | None) -> int:
         time.sleep(_OFF_PAUSE_S)
     _record(record, "the output could NOT be confirmed OFF")
     return 1
+
+
+@contextlib.contextmanager
+def _deadline(seconds: float) -> Iterator[None]:
+    """Raise TimeoutError in the block after ``seconds`` (SIGALRM; main thread only).
+
+    The guardian's last duty must not hang on a driver that never returns: a VISA call
+    that spins on a dead connection is interrupted, and the next attempt starts afresh.
+    """
+    def expire(signum: int, frame: Any) -> None:
+        raise TimeoutError(f"no answer within {seconds:g} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def _serve(cmd_fd: int, reply_fd: int) -> bytes:

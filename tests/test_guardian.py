@@ -76,3 +76,78 @@ def test_released_guardian_leaves_the_instrument_alone(tmp_path, resource, probe
     assert guardian.process.returncode == 0
     assert record.read_text().splitlines()[-1].endswith("released")
     assert probe.query(":OUTP1?") == "ON"  # untouched (the probe switches it OFF)
+
+
+DROPPED_LINK = """
+import socket, sys, threading, time
+import hardware.guardian as guardian
+
+server = socket.create_server(("127.0.0.1", 0))
+state = ["ON"]
+
+def serve():  # closes its first connection at once, then behaves like the DG822
+    first, _ = server.accept()
+    first.close()
+    while True:
+        conn, _ = server.accept()
+        with conn, conn.makefile("rwb") as io:
+            for line in io:
+                if line.strip().upper() == b":OUTP1 OFF":
+                    state[0] = "OFF"
+                elif line.strip().upper() == b":OUTP1?":
+                    io.write(state[0].encode() + b"\\n")
+                    io.flush()
+
+threading.Thread(target=serve, daemon=True).start()
+opened = guardian._open
+
+def open_late(*args):  # the instrument's close arrives before the first command
+    res = opened(*args)
+    time.sleep(0.3)
+    return res
+
+guardian._open = open_late
+port = server.getsockname()[1]
+code = guardian._make_safe(f"TCPIP::127.0.0.1::{port}::SOCKET", "@py", sys.argv[1])
+print(code, state[0])
+"""
+
+
+def test_a_connection_closed_by_the_instrument_does_not_hang_the_guardian(tmp_path):
+    # pyvisa-py's device clear of a raw socket spins forever once the peer has closed the
+    # connection (a leaked guardian was found at 96 % CPU for 20 min): the guardian must
+    # not clear a socket, bound every attempt, and switch OFF on a fresh connection.  In a
+    # child process, so that a regression fails on the timeout instead of hanging the run.
+    record = tmp_path / "guardian.log"
+    proc = subprocess.run([sys.executable, "-c", DROPPED_LINK, str(record)],
+                          capture_output=True, text=True, timeout=30)
+    assert proc.stdout.split() == ["0", "OFF"], proc.stderr
+    assert "-> OFF" in record.read_text()
+
+
+def test_the_attempt_deadline_interrupts_a_call_that_never_returns():
+    from hardware.guardian import _deadline
+
+    start = time.monotonic()
+    with pytest.raises(TimeoutError), _deadline(0.2):
+        while True:
+            pass
+    assert time.monotonic() - start < 1.0
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)  # disarmed afterwards
+
+
+def test_device_clear_is_not_sent_to_a_raw_socket():
+    from hardware.generator import device_clear
+
+    class Resource:
+        cleared = False
+
+        def __init__(self, name: str) -> None:
+            self.resource_name = name
+
+        def clear(self) -> None:
+            self.cleared = True
+
+    socket, usb = Resource("TCPIP0::10.0.0.5::5555::SOCKET"), Resource("USB0::1::2::3::INSTR")
+    assert not device_clear(socket) and not socket.cleared
+    assert device_clear(usb) and usb.cleared
