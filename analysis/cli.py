@@ -119,13 +119,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _plan(args: argparse.Namespace) -> CommandResult:
-    from hybrid.geometry import Pose
+    from hybrid.geometry import Pose, check_planning_distance
     from hybrid.planner import plan
 
     start = parse_floats(args.start, name="--start", counts=(3,), degrees=args.deg)
     goal = parse_floats(args.goal, name="--goal", counts=(2, 3), degrees=args.deg)
     if not (math.isfinite(args.rmin) and args.rmin > 0):
         raise UsageError(f"--rmin must be a finite number > 0, got {args.rmin!r}")
+    try:
+        check_planning_distance(Pose(*start), goal[0], goal[1], args.rmin)
+    except ValueError as exc:
+        raise UsageError(f"--goal: {exc}") from None
     if args.word is not None:
         from hybrid.words import parse_word
 
@@ -177,20 +181,31 @@ def _critical(args: argparse.Namespace) -> CommandResult:
 
 
 def _increase(args: argparse.Namespace) -> CommandResult:
-    from analysis.landscape import increase_summary
+    from analysis.landscape import MAX_ALPHA_POINTS, increase_summary
+    from hybrid.geometry import MAX_PLANNING_DISTANCE as MAX_DISTANCE
 
     ds = parse_floats(args.d, name="--d", counts=range(1, 100), angle_index=None)
-    if any(d <= 0 for d in ds) or args.n_alpha < 8:
-        raise UsageError(f"--d must be > 0 and --n-alpha >= 8, got {args.d!r}, {args.n_alpha}")
+    if any(not 0 < d <= MAX_DISTANCE for d in ds):
+        raise UsageError(f"--d must be > 0 and <= {MAX_DISTANCE:g} (beyond it the lengths' "
+                         f"arithmetic loses every digit), got {args.d!r}")
+    if not 8 <= args.n_alpha <= MAX_ALPHA_POINTS:
+        raise UsageError(f"--n-alpha must be in [8, {MAX_ALPHA_POINTS:,}] (the supremum is "
+                         f"exact; a finer grid adds nothing), got {args.n_alpha:,}")
     rows = increase_summary(ds, n_alpha=args.n_alpha, rule=args.rule)
-    names = ("d", "max increase", "at alpha", "max rel", "mean", "no path")
-    header = " ".join(f"{n:>{w}}" for n, w in zip(names, (6, 13, 9, 8, 8, 8), strict=True))
-    lines = [f"rule: {args.rule}; lengths in R_min; 'no path': share of alpha where the "
-             "rule's word cannot reach the goal", header]
-    lines += [f"{r['d']:6g} {r['max_increase']:13.4f} {r['argmax_alpha']:9.4f} "
+    names = ("d", "sup increase", "at alpha", "grid max", "at alpha", "max rel", "mean",
+             "no path")
+    widths = (6, 13, 10, 9, 9, 8, 8, 8)
+    header = " ".join(f"{n:>{w}}" for n, w in zip(names, widths, strict=True))
+    lines = [f"rule: {args.rule}; lengths in R_min over the shortest path; sup over all "
+             f"alpha ('->' a limit from below, not reached); grid: {args.n_alpha} alpha; "
+             "'no path': share of alpha where the rule's word cannot reach the goal", header]
+    lines += [f"{r['d']:6g} {r['sup_increase']:13.4f} "
+              f"{('->' if not r['sup_attained'] else '') + format(r['sup_alpha'], '.4f'):>10} "
+              f"{r['max_increase']:9.4f} {r['argmax_alpha']:9.4f} "
               f"{r['relative_max']:8.2%} {r['mean_increase']:8.4f} {r['infeasible_fraction']:8.1%}"
               for r in rows]
-    return CommandResult({"rule": args.rule, "rows": rows}, "\n".join(lines))
+    return CommandResult({"rule": args.rule, "n_alpha": args.n_alpha, "rows": rows},
+                         "\n".join(lines))
 
 
 def _verify(args: argparse.Namespace) -> CommandResult:

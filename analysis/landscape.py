@@ -6,15 +6,16 @@
   of shortest words is {RS+R}, {RS-R} or both (a tie), and β_c are the boundaries.
 * :func:`free_heading_optimum` — L*(α, d) = min over β of min(L_RS+R, L_RS-R), and the
   minimiser β* (paper Fig. 3(k)–(l)).
-* :func:`two_segment_increase` — the extra length of a two-segment path over L*, for
-  the paper's rule or the best of the four two-segment words (paper Fig. 5).
+* :func:`two_segment_increase` — the extra length of a two-segment path over the
+  shortest path, for the paper's rule or the best of the four two-segment words (paper
+  Fig. 5); :func:`sup_increase` its supremum over α, :func:`increase_summary` both.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Final, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,11 +25,15 @@ from hybrid.geometry import TWO_PI, check_finite, check_positive, mod2pi
 from hybrid.words import TIE_TOLERANCE, free_word_lengths, prescribed_word_lengths
 
 __all__ = [
+    "MAX_ALPHA_POINTS",
     "FreeHeadingOptimum",
+    "Supremum",
     "critical_angles",
     "free_heading_optimum",
     "increase_summary",
+    "shortest_free_length",
     "shortest_word_label",
+    "sup_increase",
     "two_segment_increase",
 ]
 
@@ -179,6 +184,23 @@ def free_heading_optimum(
     )
 
 
+def shortest_free_length(alpha: ArrayLike, d: ArrayLike) -> NDArray[np.float64]:
+    """The free-heading shortest length: the shortest word of the complete family
+    (two-segment words and S±RS±, :func:`hybrid.words.free_word_lengths`)."""
+    words = free_word_lengths(alpha, d)
+    return np.min(np.stack([w.length for w in words.values()]), axis=0)
+
+
+def _rule_length(alpha: NDArray[np.float64], d: NDArray[np.float64],
+                 rule: Literal["paper", "best"]) -> NDArray[np.float64]:
+    """Length of the two-segment path a rule picks (inf where it cannot reach the goal)."""
+    words = free_word_lengths(alpha, d, family="paper")
+    if rule == "paper":
+        forward = mod2pi(alpha) < math.pi
+        return np.where(forward, words["RS+"].length, words["RS-"].length)
+    return np.min(np.stack([w.length for w in words.values()]), axis=0)
+
+
 def two_segment_increase(
     alpha: ArrayLike,
     d: ArrayLike,
@@ -186,7 +208,7 @@ def two_segment_increase(
     *,
     optimum: FreeHeadingOptimum | None = None,
 ) -> NDArray[np.float64]:
-    """Extra normalised length of a two-segment path over the optimum L*(α, d) (Fig. 5).
+    """Extra normalised length of a two-segment path over the shortest path (Fig. 5).
 
     Parameters
     ----------
@@ -196,67 +218,181 @@ def two_segment_increase(
         ``"paper"``: RS+ for 0 ≤ α < π, else RS- (paper §III-C); ``"best"``: the
         shortest of RS+, RS-, S+R, S-R.
     optimum : FreeHeadingOptimum, optional
-        A precomputed :func:`free_heading_optimum` for the same queries.
+        The reference length: by default the shortest path of the complete family
+        (:func:`shortest_free_length`); pass :func:`free_heading_optimum` for the
+        paper's L* (min over β of RS±R), as paper Fig. 5 does.
 
     Returns
     -------
     numpy.ndarray
-        L_two-segment - L*; ``inf`` where the rule's word cannot reach the goal.
+        L_two-segment - L_reference; ``inf`` where the rule's word cannot reach the goal.
     """
     alpha, d = (check_finite(n, v) for n, v in (("alpha", alpha), ("d", d)))
     alpha, d = np.broadcast_arrays(alpha, d)
     check_choice("rule", rule, ("paper", "best"))
-    words = free_word_lengths(alpha, d, family="paper")
-    if rule == "paper":
-        forward = mod2pi(alpha) < math.pi
-        two = np.where(forward, words["RS+"].length, words["RS-"].length)
-    else:
-        two = np.min(np.stack([w.length for w in words.values()]), axis=0)
-    opt = optimum if optimum is not None else free_heading_optimum(alpha, d)
-    return np.asarray(two - opt.length)
+    reference = optimum.length if optimum is not None else shortest_free_length(alpha, d)
+    return np.asarray(_rule_length(alpha, d, rule) - reference)
+
+
+#: Largest α grid of :func:`increase_summary`; the supremum makes finer grids pointless.
+MAX_ALPHA_POINTS: Final = 10_000_000
+#: α points evaluated at a time (memory is bounded by this, not by the grid).
+_ALPHA_CHUNK: Final = 1 << 14
+#: Points per piece of the grid that brackets the supremum before it is refined.
+_SUP_GRID: Final = 4097
+#: Distance from a piece's open end at which the word's one-sided limit is evaluated,
+#: rad: well above WRAP_SNAP (an arc within it of 2π is taken as 0); the limit is
+#: extrapolated from there.
+_LIMIT_STEP: Final = 1e-7
+
+
+@dataclass(frozen=True)
+class Supremum:
+    """The supremum over α of a rule's increase, for one d.
+
+    Attributes
+    ----------
+    value : float
+        sup over α of the increase, normalised (R_min units).
+    alpha : float
+        Where it is reached, rad, or — if ``attained`` is False — the limit point it is
+        approached at (from below).
+    attained : bool
+        False where the supremum is a one-sided limit at a jump (the paper's rule
+        switches from RS+ to RS- at α = π, so its loss is largest just below π and never
+        reached; the two-segment words' arcs wrap at α = 2π).
+    """
+
+    value: float
+    alpha: float
+    attained: bool
+
+
+def sup_increase(d: float, rule: Literal["paper", "best"] = "paper") -> Supremum:
+    """The supremum over α ∈ [0, 2π) of the two-segment increase, for one d.
+
+    On each piece of α where the rule keeps its word or words (the paper's rule: RS+ on
+    [0, π), RS- on [π, 2π); the best word: [0, 2π)) the increase is the word's length, a
+    smooth closed form, minus the shortest length L*, which is continuous in α but
+    climbs like a square root towards the piece's open end (the rule's loss just below
+    α = π grows like sqrt(π - α) towards its limit, so grids understate it).  The
+    supremum on a piece is therefore the larger of
+
+    * the limit at its open end: the word's length extrapolated linearly from
+      ``end -`` :data:`_LIMIT_STEP` and twice that (error of order step², below 1e-12)
+      minus L* at the end itself, and
+    * the interior maximum: a grid of :data:`_SUP_GRID` points, the best bracket refined
+      by bounded Brent search to 1e-12 rad.
+
+    Assumes no interior spike narrower than the grid step (2π / 8192 rad);
+    `tests/test_landscape.py` checks the paper rule's supremum against its closed form
+    π + 2 atan(1/d) and every supremum against a fine grid.
+
+    Raises
+    ------
+    ValueError
+        On a d that is not finite and > 0, or an unknown rule.
+    """
+    from scipy.optimize import minimize_scalar
+
+    d = check_positive("d", float(check_finite("d", d)))
+    check_choice("rule", rule, ("paper", "best"))
+    pieces = ((("RS+",), 0.0, math.pi), (("RS-",), math.pi, TWO_PI)) if rule == "paper" else (
+        (("RS+", "RS-", "S+R", "S-R"), 0.0, TWO_PI),)
+    best = Supremum(-math.inf, math.nan, True)
+    for words, lo, hi in pieces:
+        def own(a: NDArray[np.float64], words: tuple[str, ...] = words) -> NDArray[np.float64]:
+            batches = free_word_lengths(a, np.full(a.shape, d), family="paper")
+            return np.min(np.stack([batches[w].length for w in words]), axis=0)
+
+        def increase(a: NDArray[np.float64]) -> NDArray[np.float64]:
+            out = own(a) - shortest_free_length(a, np.full(a.shape, d))
+            return np.where(np.isfinite(out), out, -np.inf)
+
+        grid = np.linspace(lo, hi, _SUP_GRID, endpoint=False)
+        values = increase(grid)
+        k = int(np.argmax(values))
+        candidate = Supremum(float(values[k]), float(grid[k]), True)
+        if 0 < k < grid.size - 1 and np.isfinite(values[k]):
+            res = minimize_scalar(lambda a: -float(increase(np.array([a]))[0]),
+                                  bounds=(grid[k - 1], grid[k + 1]), method="bounded",
+                                  options={"xatol": 1e-12})
+            if -res.fun > candidate.value:
+                candidate = Supremum(float(-res.fun), float(res.x), True)
+        near = own(np.array([hi - _LIMIT_STEP, hi - 2 * _LIMIT_STEP]))
+        limit = float(2 * near[0] - near[1]  # linear extrapolation: error O(step²)
+                      - shortest_free_length(np.array([hi]), np.array([d]))[0])
+        if math.isfinite(limit) and limit > candidate.value:
+            candidate = Supremum(limit, hi, False)
+        if candidate.value > best.value:
+            best = candidate
+    return best
 
 
 def increase_summary(
     d_values: ArrayLike, *, n_alpha: int = 360, rule: Literal["paper", "best"] = "paper"
-) -> list[dict[str, float]]:
-    """Maximum and mean two-segment increase over α for each d (the numbers behind Fig. 5).
+) -> list[dict[str, float | bool]]:
+    """The two-segment increase over α for each d: grid statistics and the supremum (the
+    numbers behind Fig. 5, against the shortest path of the complete family).
 
     Parameters
     ----------
     d_values : array_like
         Normalised distances, each > 0.
     n_alpha : int, optional
-        Number of α grid points on [0, 2π).
+        Number of α grid points on [0, 2π), at most :data:`MAX_ALPHA_POINTS`; worked
+        through in chunks, so memory does not grow with it.
     rule : {"paper", "best"}
         See :func:`two_segment_increase`.
 
     Returns
     -------
     list of dict
-        Per d: ``max_increase`` and ``mean_increase`` (normalised, over the α where
-        the rule's word reaches the goal), ``argmax_alpha`` (rad), ``relative_max``
-        (max of increase / L*) and ``infeasible_fraction`` (share of α for which the
-        rule's word cannot reach the goal: it lies inside the start turning circle).
+        Per d: ``max_increase`` and ``mean_increase`` (normalised, over the α grid points
+        where the rule's word reaches the goal), ``argmax_alpha`` (rad), ``relative_max``
+        (max of increase / shortest), ``infeasible_fraction`` (share of α for which the
+        rule's word cannot reach the goal: it lies inside the start turning circle), and
+        ``sup_increase``, ``sup_alpha``, ``sup_attained`` (:func:`sup_increase`).
+
+    Raises
+    ------
+    ValueError
+        On a d that is not finite and > 0, or an ``n_alpha`` outside [8, MAX_ALPHA_POINTS].
     """
     ds = check_finite("d_values", d_values).ravel()
     for value in ds:
         check_positive("d_values", float(value))
-    alpha = np.linspace(0.0, TWO_PI, n_alpha, endpoint=False)
-    rows = []
+    check_int("n_alpha", n_alpha, 8)
+    if n_alpha > MAX_ALPHA_POINTS:
+        raise ValueError(f"n_alpha must be <= {MAX_ALPHA_POINTS:,} (the supremum is computed "
+                         f"exactly; a finer grid adds nothing), got {n_alpha:,}")
+    check_choice("rule", rule, ("paper", "best"))
+    rows: list[dict[str, float | bool]] = []
     for d in ds:
-        opt = free_heading_optimum(alpha, d)
-        inc = two_segment_increase(alpha, d, rule, optimum=opt)
-        feasible = np.isfinite(inc)
-        finite = np.where(feasible, inc, -np.inf)
-        k = int(np.argmax(finite))
-        rows.append(
-            {
-                "d": float(d),
-                "max_increase": float(inc[k]),
-                "mean_increase": float(np.mean(inc[feasible])),
-                "argmax_alpha": float(alpha[k]),
-                "relative_max": float(np.max(finite / opt.length)),
-                "infeasible_fraction": float(1.0 - np.mean(feasible)),
-            }
-        )
+        row = _grid_statistics(float(d), n_alpha, rule)
+        sup = sup_increase(float(d), rule)
+        row.update(sup_increase=sup.value, sup_alpha=sup.alpha, sup_attained=sup.attained)
+        rows.append(row)
     return rows
+
+
+def _grid_statistics(d: float, n_alpha: int, rule: Literal["paper", "best"]
+                     ) -> dict[str, float | bool]:
+    """Maximum, mean and infeasible share of the increase on an α grid, chunk by chunk."""
+    best, best_alpha, rel, total, feasible = -math.inf, math.nan, -math.inf, 0.0, 0
+    for lo in range(0, n_alpha, _ALPHA_CHUNK):
+        alpha = np.arange(lo, min(lo + _ALPHA_CHUNK, n_alpha), dtype=float) * (TWO_PI / n_alpha)
+        dd = np.full(alpha.shape, d)
+        shortest = shortest_free_length(alpha, dd)
+        inc = _rule_length(alpha, dd, rule) - shortest
+        ok = np.isfinite(inc)
+        if ok.any():
+            k = int(np.argmax(np.where(ok, inc, -np.inf)))
+            if inc[k] > best:
+                best, best_alpha = float(inc[k]), float(alpha[k])
+            rel = max(rel, float(np.max(inc[ok] / shortest[ok])))
+            total += float(np.sum(inc[ok]))
+            feasible += int(ok.sum())
+    return {"d": d, "max_increase": best, "mean_increase": total / max(feasible, 1),
+            "argmax_alpha": best_alpha, "relative_max": rel,
+            "infeasible_fraction": 1.0 - feasible / n_alpha}

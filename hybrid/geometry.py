@@ -16,17 +16,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "MAX_PLANNING_DISTANCE",
     "TWO_PI",
     "WRAP_SNAP",
     "PlanningFrame",
     "Pose",
     "check_finite",
+    "check_planning_distance",
     "check_positive",
     "mod2pi",
     "planning_frame",
@@ -201,6 +203,24 @@ class PlanningFrame:
         }
 
 
+#: Largest start-goal distance of a planning query, in R_min.  A straight of d R_min is
+#: rounded to about d · 2.2e-16: at 1e12 that is 2e-4 R_min, beyond it the geometry of the
+#: arcs (a few R_min) is lost in the rounding, and near 1e154 the squares overflow.
+MAX_PLANNING_DISTANCE: Final = 1e12
+
+
+def check_planning_distance(start: Pose, goal_x: float, goal_y: float, rmin: float) -> float:
+    """The start-goal distance in world units, or ValueError if it exceeds
+    :data:`MAX_PLANNING_DISTANCE` R_min (or overflows)."""
+    distance = math.hypot(goal_x - start.x, goal_y - start.y)
+    if not distance / rmin <= MAX_PLANNING_DISTANCE:
+        raise ValueError(
+            f"the goal ({goal_x:g}, {goal_y:g}) is {distance / rmin:.3g} R_min from the start "
+            f"({start.x:g}, {start.y:g}); the planner works up to {MAX_PLANNING_DISTANCE:g} "
+            "R_min (beyond it the rounding of the straight outgrows the arcs)")
+    return distance
+
+
 def planning_frame(
     start: Pose, goal_x: float, goal_y: float, goal_theta: float = 0.0, rmin: float = 1.0
 ) -> PlanningFrame:
@@ -226,8 +246,8 @@ def planning_frame(
         float(check_finite(n, v))
         for n, v in (("goal_x", goal_x), ("goal_y", goal_y), ("goal_theta", goal_theta))
     )
+    distance = check_planning_distance(start, goal_x, goal_y, rmin)
     dx, dy = goal_x - start.x, goal_y - start.y
-    distance = math.hypot(dx, dy)
     gamma = math.atan2(dy, dx) if distance > 0.0 else 0.0
     return PlanningFrame(
         alpha=float(mod2pi(start.theta - gamma)),

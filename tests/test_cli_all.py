@@ -82,7 +82,11 @@ BAD_VALUES = [
     ["plan", "--start", "0,0,nan", "--goal", "3,4"],
     ["plan", "--start", "0,0,0", "--goal", "3,4", "--rmin", "-1"],
     ["critical", "--alpha", "nan", "--d", "1"],
+    ["plan", "--start", "0,0,0", "--goal", "1e308,1e308,0"],  # overflows: inf length
+    ["plan", "--start", "0,0,0", "--goal", "1e200,0"],  # the arcs drown in rounding
     ["increase", "--d", "-1"],
+    ["increase", "--d", "1e308"],  # printed inf, -inf % and nan
+    ["increase", "--n-alpha", "360000000"],  # would hold every point in memory at once
     ["verify", "--grid", "small", "--processes", "0"],
     ["simulate", "--start", "0,0,0", "--goal", "5,0", "--runs", "0"],
     ["simulate", "--start", "0,0,0", "--goal", "5,0", "--amplitude", "inf"],

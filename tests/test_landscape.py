@@ -13,6 +13,7 @@ from analysis.landscape import (
     free_heading_optimum,
     increase_summary,
     shortest_word_label,
+    sup_increase,
     two_segment_increase,
 )
 from hybrid.geometry import Pose
@@ -77,9 +78,54 @@ def test_paper_rule_loses_most_just_below_pi():
     for row in rows:
         assert row["max_increase"] > 1.0
         assert abs(row["argmax_alpha"] - math.pi) < 0.1
+        assert row["sup_increase"] > row["max_increase"]  # the grid understates it
     # The loss shrinks as d grows (paper §III-C: "increases when d decreases").
-    maxima = [r["max_increase"] for r in rows]
+    maxima = [r["sup_increase"] for r in rows]
     assert maxima == sorted(maxima, reverse=True)
+
+
+@pytest.mark.parametrize("d", [0.3, 1.0, 2.0, 5.0, 20.0])
+def test_the_paper_rules_supremum_is_the_limit_below_pi(d: float) -> None:
+    """Derived: at α = π the shortest path backs up straight (length d), while RS+ turns
+    by π + 2 atan(1/d) first and then drives d; the rule switches to RS- at α = π, so
+    sup = π + 2 atan(1/d), approached from below and never reached."""
+    sup = sup_increase(d, "paper")
+    assert sup.value == pytest.approx(math.pi + 2 * math.atan(1 / d), abs=1e-9)
+    assert sup.alpha == math.pi and not sup.attained
+    # no point of a fine grid exceeds it ...
+    alpha = np.linspace(0.0, 2 * math.pi, 20_000, endpoint=False)
+    inc = two_segment_increase(alpha, d, "paper")
+    assert inc[np.isfinite(inc)].max() <= sup.value + 1e-9
+    # ... and the loss climbs to it like sqrt(pi - alpha): grids understate it
+    gaps = [sup.value - float(two_segment_increase(math.pi - 10.0 ** -k, d, "paper"))
+            for k in (3, 5, 7, 9)]  # above WRAP_SNAP (1e-10), where arcs snap to 0
+    assert all(g > 0 for g in gaps)
+    ratios = [a / b for a, b in itertools.pairwise(gaps)]
+    assert all(7 < r < 14 for r in ratios), ratios  # 100 times closer: 10 times smaller
+
+
+@pytest.mark.parametrize("d", [0.3, 2.0, 10.0])
+def test_the_best_words_supremum_bounds_a_fine_grid(d: float) -> None:
+    sup = sup_increase(d, "best")
+    alpha = np.linspace(0.0, 2 * math.pi, 20_000, endpoint=False)
+    inc = two_segment_increase(alpha, d, "best")
+    top = float(np.max(inc[np.isfinite(inc)]))
+    assert top <= sup.value + 1e-9
+    near = float(two_segment_increase(sup.alpha - 1e-9 if not sup.attained else sup.alpha, d,
+                                      "best"))
+    assert sup.value - near < 1e-3  # reached, or approached at the limit point
+
+
+def test_increase_summary_is_chunked_and_refuses_absurd_grids() -> None:
+    # more points than one chunk: the statistics equal those of one direct evaluation
+    n = 40_000
+    row = increase_summary([2.0], n_alpha=n)[0]
+    alpha = np.arange(n) * (2 * math.pi / n)
+    inc = two_segment_increase(alpha, 2.0, "paper")
+    assert row["max_increase"] == pytest.approx(float(np.max(inc)))
+    assert row["mean_increase"] == pytest.approx(float(np.mean(inc)))
+    with pytest.raises(ValueError, match="n_alpha must be <= 10,000,000"):
+        increase_summary([1.0], n_alpha=360_000_000)
 
 
 def test_bad_arguments():
