@@ -10,7 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybrid.modes import propagate
-from hybrid.words import SRS_WORDS, prescribed_word_lengths, straight_arc_straight
+from hybrid.words import (
+    SRS_WORDS,
+    free_word_lengths,
+    prescribed_word_lengths,
+    straight_arc_straight,
+)
 
 angles = st.floats(0.0, 2.0 * math.pi, allow_nan=False)
 
@@ -45,3 +50,64 @@ def test_family_is_never_longer_than_the_closed_forms_and_beats_them_somewhere()
     zeros = (np.abs(s1) < 1e-12).astype(int) + (np.abs(s2) < 1e-12)
     fitting = np.isfinite(srs).sum(axis=0)
     assert np.all(np.where(np.isnan(phi), fitting == 0, fitting == 2 ** zeros))
+
+
+lengths = st.floats(0.0, 20.0, allow_nan=False)
+
+
+def _drive(pose: np.ndarray, word: tuple[tuple[str, float], ...]) -> np.ndarray:
+    """Integrate unit-radius segments: S+ / S- straights and clockwise R arcs."""
+    moves = {"S+": (1.0, 0.0), "S-": (-1.0, 0.0), "R": (1.0, -1.0)}
+    for mode, n in word:
+        pose = propagate(pose, *moves[mode], n)
+    return pose
+
+
+@settings(max_examples=100, deadline=None)
+@given(theta=angles, p=lengths, q=lengths)
+def test_cusp_lemma(theta: float, p: float, q: float) -> None:
+    """S+(p) R_π S-(q) ends on the pose of R_π S-(p+q), and S-(p) R_π S+(q) on that of
+    R_π S+(p+q), at the same length (docs/optimality.md, step 4)."""
+    start = np.array([0.0, 0.0, theta])
+    for first, last in (("S+", "S-"), ("S-", "S+")):
+        cusp = _drive(start, ((first, p), ("R", math.pi), (last, q)))
+        merged = _drive(start, (("R", math.pi), (last, p + q)))
+        np.testing.assert_allclose(cusp[:2], merged[:2], atol=1e-9 * (1 + p + q))
+        assert abs(math.remainder(cusp[2] - merged[2], 2 * math.pi)) < 1e-12
+
+
+def _random_queries(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(7)
+    return (rng.uniform(0, 2 * math.pi, n), rng.uniform(0, 2 * math.pi, n),
+            np.exp(rng.uniform(math.log(0.05), math.log(50.0), n)))
+
+
+def test_strictly_optimal_srs_paths_are_cusp_words_with_an_arc_below_pi() -> None:
+    """Where an S±RS± path is strictly shorter than RS±R it is S+RS- or S-RS+ with an arc
+    under π, as the maximum principle's heading windows require (step 5)."""
+    a, b, d = _random_queries(20_000)
+    words = prescribed_word_lengths(a, b, d)
+    paper = np.minimum(words["RS+R"].length, words["RS-R"].length)
+    for word in SRS_WORDS:
+        strict = words[word].length < paper - 1e-9
+        if word in ("S+RS+", "S-RS-"):
+            assert not strict.any(), word
+        else:
+            assert strict.sum() > 500  # the cusp words do win, often
+            assert np.all(words[word].segments[strict, 1] < math.pi)
+
+
+def test_free_heading_optimum_ends_as_transversality_requires() -> None:
+    """Free heading: a cusp path beats every two-segment word only as S+RS-, and its
+    final S- is 2 tan(φ/2) long — the length at which λ_θ reaches 0 (step 7)."""
+    a, _, d = _random_queries(2_000)
+    words = free_word_lengths(a, d)
+    two = np.min(np.stack([words[w].length for w in ("RS+", "RS-", "S+R", "S-R")]), axis=0)
+    for word in SRS_WORDS:
+        strict = words[word].length < two - 1e-9
+        if word != "S+RS-":
+            assert not strict.any(), word
+            continue
+        assert strict.sum() > 100
+        _, phi, s2 = words[word].segments[strict].T
+        np.testing.assert_allclose(s2, 2 * np.tan(phi / 2), rtol=1e-6, atol=1e-9)
