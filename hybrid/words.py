@@ -65,7 +65,7 @@ from typing import Any, Final, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hybrid.checks import check_choice
+from hybrid.checks import check_choice, check_int
 from hybrid.geometry import (
     TWO_PI,
     WRAP_SNAP,
@@ -505,7 +505,8 @@ def word_lengths(
 
 
 def shortest_prescribed_length(
-    alpha: ArrayLike, beta: ArrayLike, d: ArrayLike, *, chunk: int = 1 << 14
+    alpha: ArrayLike, beta: ArrayLike, d: ArrayLike, *, chunk: int = 1 << 14,
+    threads: int | None = None,
 ) -> NDArray[np.float64]:
     """Length of the shortest prescribed-heading path (RS+R, RS-R, S±RS±), for large
     batches (fast path).
@@ -513,7 +514,9 @@ def shortest_prescribed_length(
     Uses the identity of the module docstring: the shorter of RS+R and RS-R is
     ``t + p + q - 2π [t ≥ π and q ≥ π]`` with (t, p, q) of RS+R; the S±RS± length
     ``|s1| + φ + |s2|`` shares its sines and cosines.  Works in cache-sized chunks
-    with in-place operations.
+    with in-place operations, on several threads (NumPy releases the GIL in its
+    element-wise loops, so the chunks run in parallel; the result does not depend on
+    the thread count).
 
     Parameters
     ----------
@@ -523,6 +526,8 @@ def shortest_prescribed_length(
         Normalised distances, ≥ 0.
     chunk : int, optional
         Number of queries processed at a time.
+    threads : int or None, optional
+        Worker threads; ``None``: the cores this process may use (at most 8).
 
     Returns
     -------
@@ -531,11 +536,32 @@ def shortest_prescribed_length(
     """
     alpha, beta, d = (np.ravel(a) for a in _checked_queries(alpha=alpha, beta=beta, d=d))
     shape = np.broadcast_shapes(np.shape(alpha))
+    check_int("chunk", chunk, 1)
+    workers = _available_cores() if threads is None else check_int("threads", threads, 1)
     out = np.empty(alpha.size)
-    for lo in range(0, alpha.size, chunk):
+
+    def work(lo: int) -> None:
         sl = slice(lo, lo + chunk)
         out[sl] = _shortest_chunk(alpha[sl], beta[sl], d[sl])
+
+    starts = range(0, alpha.size, chunk)
+    if workers == 1 or len(starts) < 4:
+        for lo in starts:
+            work(lo)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(min(workers, len(starts))) as pool:
+            list(pool.map(work, starts))
     return out.reshape(shape)
+
+
+def _available_cores() -> int:
+    """Cores this process may run on, at most 8."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(cores or 1, 8))
 
 
 def _wrap_in_place(angle: NDArray[np.float64], scratch: NDArray[np.float64]) -> None:
