@@ -28,17 +28,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     plan = add_command(
         subparsers,
         "plan",
-        "plan the shortest modified Dubins path between two poses",
+        "plan the shortest (or fastest) modified Dubins path between two poses",
         """
         softdubins plan --start 0,0,0.5236 --goal 10,0,0.7854
         softdubins plan --start 0,0,210 --goal 100,0 --rmin 10 --deg --plot path.png
         softdubins plan --start 0,0,0 --goal 1,0,300 --deg
         softdubins plan --start 0,0,0 --goal 5,5 --family paper --json
+        softdubins plan --start 0,0,90 --goal 4,2 --deg --objective time
 
         The default family is complete: RS+R, RS-R and S+RS+, S+RS-, S-RS+, S-RS- for a
         prescribed heading; RS+, RS-, S+R, S-R and the four S±RS± (at their best goal
         heading) for a free one. --family paper takes the paper's choice: the shorter of
         RS+R and RS-R, or its two-segment rule (RS+ for 0 <= alpha < pi, else RS-).
+        --objective time takes the fastest path at the paper's speeds (S+ 0.37, S- 0.41,
+        R 0.37 R_min/s), whose family adds S-RS+R, RS+RS- and (free) S-RS+RS-.
         """,
         _plan,
     )
@@ -49,12 +52,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     plan.add_argument("--rmin", type=float, default=1.0,
                       help="minimum turning radius, world units (default 1)")
     plan.add_argument("--word", metavar="WORD",
-                      help="force this word instead of the shortest: RS+R, RS-R, S+RS+, "
-                           "S+RS-, S-RS+, S-RS- (prescribed heading), RS+, RS-, S+R, S-R or "
-                           "an S±RS± word (free heading)")
+                      help="force this word instead of the best: RS+R, RS-R, S+RS+, "
+                           "S+RS-, S-RS+, S-RS-, S-RS+R, RS+RS- (prescribed heading), RS+, "
+                           "RS-, S+R, S-R, an S±RS± word or S-RS+RS- (free heading)")
     plan.add_argument("--family", choices=("complete", "paper"), default="complete",
                       help="the words searched: the complete family (the shortest path; "
                            "default) or the paper's choice")
+    plan.add_argument("--objective", choices=("length", "time"), default="length",
+                      help="shortest (default) or fastest path, each mode at its own speed")
     plan.add_argument("--deg", action="store_true", help="angles in degrees")
     plan.add_argument("--plot", metavar="FILE", help="write a picture of the path")
 
@@ -138,8 +143,8 @@ def _plan(args: argparse.Namespace) -> CommandResult:
         except ValueError as exc:
             raise UsageError(f"--word: {exc}") from None
     path = plan(Pose(*start), goal[0], goal[1], goal[2] if len(goal) == 3 else None,
-                rmin=args.rmin, word=args.word, family=args.family)
-    result = {**path.to_dict(), "family": args.family, "objective": "length"}
+                rmin=args.rmin, word=args.word, family=args.family, objective=args.objective)
+    result = {**path.to_dict(), "family": args.family, "objective": args.objective}
     if args.plot:
         from analysis.figures import plot_path, save
 

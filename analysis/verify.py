@@ -50,14 +50,11 @@ from hybrid.checks import check_choice, check_int
 from hybrid.geometry import TWO_PI, check_finite
 from hybrid.modes import PAPER_MODES
 from hybrid.words import (
-    FREE_WORDS,
     PAPER_FREE_WORDS,
     PAPER_PRESCRIBED_WORDS,
-    PRESCRIBED_WORDS,
     WordBatch,
-    free_word_lengths,
     parse_word,
-    prescribed_word_lengths,
+    word_lengths,
 )
 
 __all__ = [
@@ -329,15 +326,13 @@ def verify_case(alpha: float, beta: float, d: float, settings: Settings = Settin
         Objective and numerical settings.
     """
     problem = OcpProblem(alpha, d, beta, settings.objective, PAPER_MODES)
-    batches = prescribed_word_lengths(alpha, beta, d)
-    return _case(problem, {w: batches[w] for w in PRESCRIBED_WORDS}, settings)
+    return _case(problem, word_lengths(alpha, beta, d, objective=settings.objective), settings)
 
 
 def verify_free_case(alpha: float, d: float, settings: Settings = Settings()) -> CaseResult:
     """Verify one free-heading query against the two-segment words (pure function)."""
     problem = OcpProblem(alpha, d, None, settings.objective, PAPER_MODES)
-    batches = free_word_lengths(alpha, d)
-    return _case(problem, {w: batches[w] for w in FREE_WORDS}, settings)
+    return _case(problem, word_lengths(alpha, None, d, objective=settings.objective), settings)
 
 
 def _run_one(job: tuple[str, tuple[float, ...], Settings]) -> CaseResult:

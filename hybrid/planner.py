@@ -31,9 +31,12 @@ from hybrid.geometry import (
 from hybrid.modes import PAPER_MODES, Mode, ModeSet, propagate
 from hybrid.words import (
     FAMILIES,
+    OBJECTIVES,
     SRS_WORDS,
     TIE_TOLERANCE,
+    TIME_ONLY_WORDS,
     Family,
+    Objective,
     WordBatch,
     parse_word,
     word_lengths,
@@ -205,9 +208,10 @@ def plan(
     rmin: float = 1.0,
     word: str | None = None,
     family: Family = "complete",
+    objective: Objective = "length",
     modes: ModeSet = PAPER_MODES,
 ) -> Path:
-    """Plan the shortest modified Dubins path from ``start`` to a goal.
+    """Plan the shortest (or fastest) modified Dubins path from ``start`` to a goal.
 
     Parameters
     ----------
@@ -223,11 +227,15 @@ def plan(
         Force this word (any word of :data:`hybrid.words.WORDS` that fits the heading
         case) instead of choosing one.
     family : {"complete", "paper"}, optional
-        ``"complete"``: the shortest word of the complete family (the shortest path).
-        ``"paper"``: the paper's choice — the shorter of RS+R and RS-R, or for a free
-        heading its two-segment rule (:func:`paper_rule_word`).
+        ``"complete"``: the best word of the complete family (the shortest path, or the
+        fastest).  ``"paper"``: the paper's choice — the better of RS+R and RS-R, or
+        for a free heading its two-segment rule (:func:`paper_rule_word`).
+    objective : {"length", "time"}, optional
+        ``"length"``: the shortest path; ``"time"``: the fastest, each mode at its own
+        speed from ``modes`` (the complete family then includes the words of
+        :mod:`hybrid.time_words`, and free-heading S±RS± are timed, not measured).
     modes : ModeSet, optional
-        Mode velocities, used for segment durations and tie-breaks.
+        Mode velocities, used for segment durations, the time objective and tie-breaks.
 
     Returns
     -------
@@ -244,8 +252,11 @@ def plan(
     check_choice("family", family, FAMILIES)
     free = goal_theta is None
     frame = planning_frame(start, goal_x, goal_y, 0.0 if free else goal_theta, rmin)  # type: ignore[arg-type]
-    searched = family if word is None else ("complete" if word in SRS_WORDS else "paper")
-    batches = word_lengths(frame.alpha, None if free else frame.beta, frame.d, family=searched)
+    check_choice("objective", objective, OBJECTIVES)
+    searched = family if word is None or word in SRS_WORDS + TIME_ONLY_WORDS else "paper"
+    batches = word_lengths(frame.alpha, None if free else frame.beta, frame.d, family=searched,
+                           objective="time" if word in TIME_ONLY_WORDS else objective,
+                           modes=modes)
     if word is not None:
         parse_word(word)
         if word not in batches:
@@ -257,33 +268,39 @@ def plan(
     elif free and family == "paper":
         chosen = paper_rule_word(frame.alpha)
     else:
-        chosen = _shortest_word(batches, modes)
+        chosen = _best_word(batches, modes, objective)
     batch = batches[chosen]
     if not bool(batch.feasible):
         why = ("its straights point the other way here (one S±RS± word fits a goal), or "
                "the heading lines are parallel" if chosen in SRS_WORDS
+               else "its arcs are fixed by the mode speeds and a straight would run "
+               "backwards here" if chosen in TIME_ONLY_WORDS
                else "the goal lies inside the start turning circle")
         raise ValueError(f"word {chosen!r} cannot reach goal ({goal_x}, {goal_y}) from "
                          f"{start}: {why}")
     return _make_path(chosen, batch.segments.tolist(), start, frame.rmin, modes)
 
 
-def _shortest_word(batches: dict[str, WordBatch], modes: ModeSet) -> str:
-    """The shortest feasible word of a single query.
+def _best_word(batches: dict[str, WordBatch], modes: ModeSet, objective: Objective) -> str:
+    """The best feasible word of a single query under ``objective``.
 
-    Near-ties in length go to the faster word, and near-ties in time to the word with
-    fewer segments: a three-segment word whose end segment has shrunk to rounding noise
-    is the two-segment word it degenerates to.
+    Near-ties in length go to the faster word and near-ties in time to the shorter one,
+    then to the word with fewer segments: a longer word whose end segment has shrunk to
+    rounding noise is the word it degenerates to.
     """
     lengths = {w: float(b.length) for w, b in batches.items()}
-    tied = _near_minimum(lengths)
 
     def duration(word: str) -> float:
         segs = batches[word].segments.tolist()
+        if not all(math.isfinite(n) for n in segs):
+            return math.inf
         return sum(modes[m].duration(n) for m, n in zip(parse_word(word), segs, strict=True))
 
-    fastest = _near_minimum({w: duration(w) for w in tied})
-    return min(fastest, key=lambda w: len(parse_word(w)))
+    durations = {w: duration(w) for w in batches}
+    first, second = (lengths, durations) if objective == "length" else (durations, lengths)
+    tied = _near_minimum(first)
+    best = _near_minimum({w: second[w] for w in tied})
+    return min(best, key=lambda w: len(parse_word(w)))
 
 
 def _near_minimum(values: dict[str, float]) -> list[str]:

@@ -72,24 +72,30 @@ from hybrid.geometry import (
     check_finite,
     mod2pi,
 )
-from hybrid.modes import MODE_LETTERS
+from hybrid.modes import MODE_LETTERS, PAPER_MODES, ModeSet
 
 __all__ = [
     "FAMILIES",
     "FREE_WORDS",
+    "OBJECTIVES",
     "PAPER_FREE_WORDS",
     "PAPER_PRESCRIBED_WORDS",
     "PRESCRIBED_WORDS",
     "SRS_WORDS",
     "TIE_TOLERANCE",
+    "TIME_ONLY_WORDS",
     "WORDS",
     "Family",
+    "Objective",
+    "Rates",
     "WordBatch",
+    "cost_rates",
     "free_word_lengths",
     "parse_word",
     "prescribed_word_lengths",
     "shortest_prescribed_length",
     "straight_arc_straight",
+    "word_cost",
     "word_lengths",
 ]
 
@@ -101,10 +107,17 @@ SRS_WORDS: Final = ("S+RS+", "S+RS-", "S-RS+", "S-RS-")
 #: A word family: every word (a shortest path is one of them) or the paper's.
 Family = Literal["complete", "paper"]
 FAMILIES: Final = ("complete", "paper")
+#: What "best" means: the shortest or the fastest path.
+Objective = Literal["length", "time"]
+OBJECTIVES: Final = ("length", "time")
+#: Cost per unit length of each mode letter.
+Rates = dict[str, float]
 #: The complete families: a shortest path is one of these words.
 PRESCRIBED_WORDS: Final = PAPER_PRESCRIBED_WORDS + SRS_WORDS
 FREE_WORDS: Final = PAPER_FREE_WORDS + SRS_WORDS
-WORDS: Final = PAPER_PRESCRIBED_WORDS + PAPER_FREE_WORDS + SRS_WORDS
+#: The words only the time objective needs (:mod:`hybrid.time_words`).
+TIME_ONLY_WORDS: Final = ("S-RS+R", "RS+RS-", "S-RS+RS-")
+WORDS: Final = PAPER_PRESCRIBED_WORDS + PAPER_FREE_WORDS + SRS_WORDS + TIME_ONLY_WORDS
 
 #: Two words whose normalised lengths differ by less than this (times max(1, L)) tie.
 TIE_TOLERANCE: Final = 1e-9
@@ -286,38 +299,46 @@ def _srs_batches(s1: NDArray[np.float64], phi: NDArray[np.float64],
     return out
 
 
+def _srs_rates(rates: Rates) -> NDArray[np.float64]:
+    """Cost per unit length of each segment of each S±RS± word, shape (4, 3)."""
+    return np.array([[rates[w[:2]], rates["R"], rates[w[3:]]] for w in SRS_WORDS])
+
+
 def _free_srs_batches(alpha: NDArray[np.float64], d: NDArray[np.float64],
-                      two: dict[str, WordBatch]) -> dict[str, WordBatch]:
-    """Free-heading S±RS±: per word, the arc φ that minimises its length (grid, then
-    golden section; see the module docstring), in chunks of queries — or the word's
-    own end points, where a straight is zero and it is a two-segment word of ``two``
-    (RS± for s1 = 0, S±R for s2 = 0): a feasible window of φ narrower than the grid
-    lies next to one of them."""
+                      two: dict[str, WordBatch], rates: Rates) -> dict[str, WordBatch]:
+    """Free-heading S±RS±: per word, the arc φ that minimises its cost (its length, or
+    its time with each mode's speed: ``rates``) by grid and golden section (see the
+    module docstring), in chunks of queries — or the word's own end points, where a
+    straight is zero and it is a two-segment word of ``two`` (RS± for s1 = 0, S±R for
+    s2 = 0): a feasible window of φ narrower than the grid lies next to one of them."""
     a, dd = alpha.reshape(-1), d.reshape(-1)
+    weights = _srs_rates(rates)
     search = _free_srs_chunk if a.size > _FREE_SCALAR else _free_srs_scalars
-    parts = [search(a[lo:lo + _FREE_CHUNK], dd[lo:lo + _FREE_CHUNK])
+    parts = [search(a[lo:lo + _FREE_CHUNK], dd[lo:lo + _FREE_CHUNK], weights)
              for lo in range(0, max(a.size, 1), _FREE_CHUNK)]
     out = {}
-    for w in SRS_WORDS:
+    for i, w in enumerate(SRS_WORDS):
         inner = np.concatenate([p[w] for p in parts]).reshape((*alpha.shape, 3))
         rs, sr = two[f"R{w[3:]}"].segments, two[f"{w[:2]}R"].segments
         ends = (np.concatenate([np.zeros((*alpha.shape, 1)), rs], axis=-1),   # (0, t, p)
                 np.concatenate([sr, np.zeros((*alpha.shape, 1))], axis=-1))   # (p, q, 0)
         best = inner
         for end in ends:
-            shorter = ~(np.nansum(best, axis=-1) <= np.nansum(end, axis=-1)) | np.isnan(
-                best[..., 0])
-            best = np.where((shorter & ~np.isnan(end[..., 0]))[..., None], end, best)
+            cheaper = ~(np.nansum(best * weights[i], axis=-1)
+                        <= np.nansum(end * weights[i], axis=-1)) | np.isnan(best[..., 0])
+            best = np.where((cheaper & ~np.isnan(end[..., 0]))[..., None], end, best)
         out[w] = _batch(w, *(best[..., j] for j in range(3)))
     return out
 
 
-def _free_srs_chunk(alpha: NDArray[np.float64], d: NDArray[np.float64]
-                    ) -> dict[str, NDArray[np.float64]]:
-    """Segments ``(n, 3)`` of each S±RS± word at its best φ, for ``n`` queries: the four
-    sign patterns searched together, as arrays of shape (4, n, ·)."""
+def _free_srs_chunk(alpha: NDArray[np.float64], d: NDArray[np.float64],
+                    weights: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+    """Segments ``(n, 3)`` of each S±RS± word at its cheapest φ (costs per unit length
+    ``weights``, shape (4, 3)), for ``n`` queries: the four sign patterns searched
+    together, as arrays of shape (4, n, ·)."""
     signs = np.array([[1.0 if w[1] == "+" else -1.0, 1.0 if w[4] == "+" else -1.0]
                       for w in SRS_WORDS])[:, None, None, :]
+    w1, wr, w2 = (weights[:, j, None, None] for j in range(3))
     a, dd = alpha[None, :, None], d[None, :, None]
     eps = 1e-6  # the poles φ = 0, π, 2π are left out
     grid = np.concatenate([np.linspace(eps, math.pi - eps, _FREE_GRID),
@@ -326,7 +347,7 @@ def _free_srs_chunk(alpha: NDArray[np.float64], d: NDArray[np.float64]
     def length(phi: NDArray[np.float64]) -> NDArray[np.float64]:
         s1, s2 = _signed_straights(a, phi, dd)
         fits = (signs[..., 0] * s1 >= -_ZERO_STRAIGHT) & (signs[..., 1] * s2 >= -_ZERO_STRAIGHT)
-        return np.where(fits, np.abs(s1) + phi + np.abs(s2), np.inf)
+        return np.where(fits, w1 * np.abs(s1) + wr * phi + w2 * np.abs(s2), np.inf)
 
     values = length(grid[None, None, :])
     k = np.argmin(values, axis=-1)[..., None]
@@ -341,8 +362,8 @@ def _free_srs_chunk(alpha: NDArray[np.float64], d: NDArray[np.float64]
     return {w: segments[i] for i, w in enumerate(SRS_WORDS)}
 
 
-def _free_srs_scalars(alpha: NDArray[np.float64], d: NDArray[np.float64]
-                      ) -> dict[str, NDArray[np.float64]]:
+def _free_srs_scalars(alpha: NDArray[np.float64], d: NDArray[np.float64],
+                      weights: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
     """As :func:`_free_srs_chunk`, the refinement in Python floats, one query at a time
     (a few queries: numpy's per-call overhead would dominate)."""
     eps = 1e-6
@@ -351,19 +372,21 @@ def _free_srs_scalars(alpha: NDArray[np.float64], d: NDArray[np.float64]
     out = {w: np.full((alpha.size, 3), np.nan) for w in SRS_WORDS}
     for i, (a, dd) in enumerate(zip(alpha.tolist(), d.tolist(), strict=True)):
         s1, s2 = _signed_straights(np.full(1, a), grid, np.full(1, dd))
-        for w in SRS_WORDS:
+        for j, w in enumerate(SRS_WORDS):
             sign1, sign2 = (1.0 if w[1] == "+" else -1.0), (1.0 if w[4] == "+" else -1.0)
+            w1, wr, w2 = (float(x) for x in weights[j])
             fits = (sign1 * s1 >= -_ZERO_STRAIGHT) & (sign2 * s2 >= -_ZERO_STRAIGHT)
-            values = np.where(fits, np.abs(s1) + grid + np.abs(s2), np.inf)
+            values = np.where(fits, w1 * np.abs(s1) + wr * grid + w2 * np.abs(s2), np.inf)
             k = int(np.argmin(values))
             if not math.isfinite(values[k]):
                 continue
 
             def length(phi: float, a: float = a, dd: float = dd, sign1: float = sign1,
-                       sign2: float = sign2) -> float:
+                       sign2: float = sign2, w1: float = w1, wr: float = wr,
+                       w2: float = w2) -> float:
                 t1, t2 = _signed_straight_floats(a, phi, dd)
                 ok = sign1 * t1 >= -_ZERO_STRAIGHT and sign2 * t2 >= -_ZERO_STRAIGHT
-                return abs(t1) + phi + abs(t2) if ok else math.inf
+                return w1 * abs(t1) + wr * phi + w2 * abs(t2) if ok else math.inf
 
             phi = _golden_floats(length, float(grid[max(k - 1, 0)]),
                                  float(grid[min(k + 1, grid.size - 1)]))
@@ -432,7 +455,8 @@ def _golden_section(f: Any, lo: NDArray[np.float64], hi: NDArray[np.float64]
     return (lo + hi) / 2.0
 
 
-def free_word_lengths(alpha: ArrayLike, d: ArrayLike, *, family: Family = "complete"
+def free_word_lengths(alpha: ArrayLike, d: ArrayLike, *, family: Family = "complete",
+                      objective: Objective = "length", modes: ModeSet = PAPER_MODES
                       ) -> dict[str, WordBatch]:
     """Segment lengths of the free-heading words: RS+, RS-, S+R, S-R and S±RS±.
 
@@ -445,6 +469,12 @@ def free_word_lengths(alpha: ArrayLike, d: ArrayLike, *, family: Family = "compl
     family : {"complete", "paper"}
         Every word of :data:`FREE_WORDS`, or the paper's two-segment words only
         (:data:`PAPER_FREE_WORDS`, without the search the S±RS± words need).
+    objective : {"length", "time"}, optional
+        What the S±RS± search minimises over the free goal heading: the length, or the
+        time with each mode's speed from ``modes``.  The time objective adds
+        S-RS+RS- to the complete family (:mod:`hybrid.time_words`).
+    modes : ModeSet, optional
+        Mode speeds, for the time objective.
 
     Returns
     -------
@@ -486,21 +516,49 @@ def free_word_lengths(alpha: ArrayLike, d: ArrayLike, *, family: Family = "compl
             best_p = np.where(better, straight, best_p)
             best_q = np.where(better, q, best_q)
         result[word] = _batch(word, best_p, best_q)
+    check_choice("objective", objective, OBJECTIVES)
     if check_choice("family", family, FAMILIES) == "paper":
         return result
-    return {**result, **_free_srs_batches(alpha, d, result)}
+    result.update(_free_srs_batches(alpha, d, result, cost_rates(objective, modes)))
+    if objective == "time":
+        from hybrid.time_words import time_word_lengths
+
+        result.update(time_word_lengths(alpha, None, d, modes))
+    return result
+
+
+def cost_rates(objective: Objective, modes: ModeSet = PAPER_MODES) -> Rates:
+    """Cost per unit length of each mode: 1 for the length, 1 / speed (s per R_min) for
+    the time."""
+    check_choice("objective", objective, OBJECTIVES)
+    return {m: 1.0 if objective == "length" else 1.0 / modes[m].speed for m in MODE_LETTERS}
+
+
+def word_cost(word: str, segments: ArrayLike, rates: Rates) -> NDArray[np.float64]:
+    """Cost of a word's segments (shape (..., n_segments)) at ``rates``; NaN segments
+    give NaN."""
+    weights = np.array([rates[m] for m in parse_word(word)])
+    return np.asarray(np.asarray(segments, dtype=float) @ weights)
 
 
 def word_lengths(
-    alpha: ArrayLike, beta: ArrayLike | None, d: ArrayLike, *, family: Family = "complete"
+    alpha: ArrayLike, beta: ArrayLike | None, d: ArrayLike, *, family: Family = "complete",
+    objective: Objective = "length", modes: ModeSet = PAPER_MODES,
 ) -> dict[str, WordBatch]:
-    """Lengths of every word of ``family`` that applies: prescribed words if ``beta`` is
-    given, else free."""
+    """Every word of ``family`` that applies: prescribed words if ``beta`` is given, else
+    free; under the time objective the complete family also holds the words of
+    :mod:`hybrid.time_words`."""
     if beta is None:
-        return free_word_lengths(alpha, d, family=family)
+        return free_word_lengths(alpha, d, family=family, objective=objective, modes=modes)
     batches = prescribed_word_lengths(alpha, beta, d)
+    check_choice("objective", objective, OBJECTIVES)
     if check_choice("family", family, FAMILIES) == "paper":
         return {w: batches[w] for w in PAPER_PRESCRIBED_WORDS}
+    if objective == "time":
+        from hybrid.time_words import time_word_lengths
+
+        a, b, dd = np.broadcast_arrays(*_checked_queries(alpha=alpha, beta=beta, d=d))
+        batches.update(time_word_lengths(a, b, dd, modes))
     return batches
 
 

@@ -42,6 +42,22 @@ def test_plan_free_heading_and_paper_rule(capsys):
     assert best["word"] in ("RS+", "RS-", "S+R", "S-R")
 
 
+def test_plan_the_fastest_path(capsys):
+    # alpha = 2.2764, d = 3.1457 (free heading): the fastest path is S-RS+ with the arc
+    # pi - delta that the maximum principle in time predicts, 13.886 s; the shortest path
+    # is slower.
+    start = f"0,0,{2.2764479911589937}"
+    assert main(["plan", "--start", start, "--goal", "3.1456799880266346,0", "--objective",
+                 "time", "--json"]) == 0
+    fastest = json.loads(capsys.readouterr().out)
+    assert fastest["objective"] == "time" and fastest["word"] == "S-RS+"
+    assert fastest["duration"] == pytest.approx(13.886453, abs=1e-5)
+    assert fastest["segments"][1]["length"] == pytest.approx(math.pi - math.acos(0.37 / 0.41))
+    assert main(["plan", "--start", start, "--goal", "3.1456799880266346,0", "--json"]) == 0
+    shortest = json.loads(capsys.readouterr().out)
+    assert shortest["duration"] > fastest["duration"] and shortest["objective"] == "length"
+
+
 def test_the_complete_family_beats_the_papers_words_where_the_verifier_found(capsys):
     """The verifier's findings: S+RS- at 300 deg (2.047 R_min against RS±R's 7.848) and,
     for a free heading at alpha = 330 deg, d = 1, S+RS- below the best two-segment word."""

@@ -198,3 +198,13 @@ def test_a_long_feasible_word_is_solved_from_its_closed_form() -> None:
     case = verify_case(0.8422, 4.0296, 16.0575)
     assert case.solve_failures == ()
     assert max(case.restricted_rel_err.values()) <= 1e-6
+
+
+def test_time_objective_checks_the_planners_fastest_family() -> None:
+    # A free-heading start where the fastest path is the cusp word S-RS+ (13.886 s) and
+    # the best two-segment word takes 14.104 s: the verifier's search finds it.
+    case = verify_free_case(2.2764479911589937, 3.1456799880266346, Settings(objective="time"))
+    assert case.planner_word == "S-RS+" and not case.planner_not_optimal
+    assert case.best_cost == pytest.approx(case.planner_cost, rel=1e-7)
+    assert case.closed_cost > case.planner_cost + 0.2  # the paper's two-segment words
+    assert case.solve_failures == () and max(case.restricted_rel_err.values()) <= 1e-6

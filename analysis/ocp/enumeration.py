@@ -17,6 +17,11 @@ from analysis.ocp.shooting import SHOOTING
 
 __all__ = ["canonical_words", "enumerate_words"]
 
+#: Free heading: words of at most this many segments are solved again with IPOPT when
+#: the fast SQP method finds no path (the short words are the candidates of the closed
+#: forms; with a prescribed heading the known turn makes the SQP guesses good enough).
+_RETRY_SEGMENTS = 3
+
 
 def canonical_words(max_segments: int, *, min_segments: int = 1) -> list[tuple[str, ...]]:
     """All words that can be optimal, up to ``max_segments`` letters.
@@ -53,8 +58,11 @@ def enumerate_words(
 
     Words with fewer segments than end constraints are skipped: they are the
     longer words with zero-length segments.  Each word is solved with ``solver``
-    from ``starts`` guesses per winding; the cheapest word is then re-solved with
-    IPOPT from its own solution (a polish; kept if it is not worse).
+    from ``starts`` guesses per winding (with a free heading, a word of up to
+    :data:`_RETRY_SEGMENTS` segments that ``solver`` cannot solve is tried again with
+    IPOPT); the cheapest
+    word is then re-solved with IPOPT from its own solution (a polish; kept if it is
+    not worse).
 
     Returns
     -------
@@ -68,6 +76,13 @@ def enumerate_words(
     for k, word in enumerate(canonical_words(max_segments, min_segments=n_constraints)):
         sol = solve_word(problem, word, starts=starts, seed=seed + k, transcription=transcription,
                          solver=solver)
+        if (sol is None and solver != "ipopt" and problem.free_heading
+                and len(word) <= _RETRY_SEGMENTS):
+            # The SQP method fails from every start on some short words that do reach the
+            # goal (the time-optimal cusp words S-RS+ and S+RS-, free heading: 31 of 32
+            # missed on random starts); IPOPT from the same guesses finds them.
+            sol = solve_word(problem, word, starts=starts, seed=seed + k,
+                             transcription=transcription, solver="ipopt")
         costs[format_word(word)] = math.inf if sol is None else sol.cost
         if sol is not None and (best is None or sol.cost < best.cost):
             best = sol
