@@ -68,20 +68,26 @@ def _plan(r: dict[str, Any], links: _Links) -> list[Block]:
 
 
 def _verify(r: dict[str, Any], out: Path, links: _Links) -> list[Block]:
-    blocks: list[Block] = [("p", f"{r['cases']} cases; restricted problems agree with the "
+    ok, free = r.get("planner_optimal", {}), r.get("free_cases", 0)
+    blocks: list[Block] = [("p", f"Planner optimal in {ok.get('prescribed', 0)} of "
+                                 f"{r['cases']} prescribed and {ok.get('free', 0)} of {free} "
+                                 "free-heading cases; restricted problems agree with the "
                                  f"closed forms to {_num(r['restricted_max_rel_err'], '.2e')} "
-                                 f"(max relative error); {r['seconds']:.0f} s.")]
+                                 f"(max relative error), {len(r.get('solve_failures', []))} "
+                                 f"solve failures; {r['seconds']:.0f} s.")]
     claims = r.get("unrestricted_not_optimal", []) + r.get("free_heading_not_optimal", [])
     if claims:
         rows = [[_num(c["alpha"], ".4f"), _num(c.get("beta"), ".4f"), _num(c["d"], "g"),
                  c["closed_word"], _num(c["closed_length"], ".4f"), c["best_sequence"],
                  _num(c["best_length"], ".4f")] for c in claims]
-        blocks += [("p", "Cases where the closed-form choice is not the global optimum of "
-                         "the three-mode robot (each re-checked by integration):"),
-                   ("table", ["α", "β", "d", "closed word", "length", "better sequence",
+        blocks += [("p", "Cases where the paper's closed-form choice (RS+R / RS-R, or the "
+                         "best two-segment word) is not the global optimum of the three-mode "
+                         "robot (each re-checked by integration; the planner returns the "
+                         "better sequence):"),
+                   ("table", ["α", "β", "d", "paper's word", "length", "better sequence",
                               "length"], rows)]
     else:
-        blocks.append(("p", "No case where the closed-form choice is beaten."))
+        blocks.append(("p", "No case where the paper's closed-form choice is beaten."))
     blocks.append(("p", "Files: " + ", ".join(links.link(out / "verify" / f) for f in
                                              ("report.md", "report.json", "gap_map.png"))))
     return blocks + links.image(out / "verify" / "gap_map.png", "verification gap map")

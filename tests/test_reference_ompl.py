@@ -9,7 +9,8 @@ import pytest
 
 from hybrid.geometry import Pose
 from hybrid.planner import plan
-from hybrid.words import free_word_lengths, prescribed_word_lengths
+from hybrid.time_words import TIME_FREE_WORDS
+from hybrid.words import FREE_WORDS, free_word_lengths, prescribed_word_lengths, word_lengths
 
 ob = pytest.importorskip("ompl.base")
 
@@ -57,19 +58,19 @@ def test_reeds_shepp_is_a_lower_bound_for_every_prescribed_path(reeds_shepp):
     # Reeds–Shepp cars may also turn left and reverse on arcs, at unit speed: every one
     # of our paths is a Reeds–Shepp path, so the RS optimum can never be longer.
     q = _queries(3000, seed=11)
-    words = prescribed_word_lengths(q[:, 0], q[:, 1], q[:, 2])
+    words = word_lengths(q[:, 0], q[:, 1], q[:, 2], objective="time")  # every word there is
     for k, (alpha, beta, d) in enumerate(q):
         bound = reeds_shepp.distance(alpha, beta, d)
         for batch in words.values():
             assert bound <= batch.length[k] + 1e-9
 
 
-def test_reeds_shepp_is_a_lower_bound_for_two_segment_paths(reeds_shepp):
+def test_reeds_shepp_is_a_lower_bound_for_free_heading_paths(reeds_shepp):
     q = _queries(1500, seed=12)
     for alpha, _, d in q:
-        for word in ("RS+", "RS-", "S+R", "S-R"):
+        for word in FREE_WORDS + TIME_FREE_WORDS:
             try:
-                path = plan(Pose(0.0, 0.0, alpha), d, 0.0, None, word=word)
+                path = plan(Pose(0.0, 0.0, alpha), d, 0.0, None, word=word, objective="time")
             except ValueError:
                 continue
             end = path.end_pose()
