@@ -1,20 +1,24 @@
-"""Verification report: closed-form words against numerical optimal control.
+"""Verification report: the planner's closed forms against numerical optimal control.
 
 For every case of a grid of (α, β, d) in the planning frame (R_min = 1):
 
-* the restricted problems RS+R, RS-R (and, per (α, d), RS+, RS-, S+R, S-R) are
-  solved numerically (:func:`analysis.ocp.solve_word`) and compared with
-  :mod:`hybrid.planner`'s closed forms (relative error of the path length);
-* the unrestricted problem is solved (:func:`analysis.ocp.solve_unrestricted`:
-  word enumeration, relaxed grid OCP, CIA MILP, re-solved switching times) and
-  every case where the closed-form choice (the cheaper of RS+R / RS-R, or the
-  cheapest two-segment word when the heading is free) is beaten is listed, with
-  the better sequence;
-* every better sequence is re-checked by integrating its modes from the start
-  with :func:`hybrid.modes.propagate`; a claim whose end misses the goal pose by
-  more than :data:`RECHECK_TOLERANCE` is recorded as a failure (a bug);
-* the cheapest sequence under the other objective is found by enumeration, to
-  list where the fastest and the shortest sequences differ.
+* every word the closed forms call feasible, and the paper's words, is solved
+  numerically as a restricted problem (:func:`analysis.ocp.solve_word`, from the
+  closed form's own durations and from the solver's independent guesses) and compared
+  with :mod:`hybrid.words` (relative error of the path length); a feasible word the
+  solver cannot solve is a *solve failure*;
+* the unrestricted problem is solved (:func:`analysis.ocp.solve_unrestricted`: word
+  enumeration, relaxed grid OCP, CIA MILP, re-solved switching times), and the case
+  counts as **planner optimal** when no sequence it finds is cheaper than the
+  planner's choice (the cheapest word of the complete family, under the objective);
+* the paper's choice (the cheaper of RS+R / RS-R, or the cheapest two-segment word
+  when the heading is free) is checked the same way, and every case where it is beaten
+  is listed with the better sequence;
+* every better sequence is re-checked by integrating its modes from the start with
+  :func:`hybrid.modes.propagate`; a claim whose end misses the goal pose by more than
+  :data:`RECHECK_TOLERANCE` is recorded as a failure (a bug);
+* the cheapest sequence under the other objective is found by enumeration, to list
+  where the fastest and the shortest sequences differ.
 
 Each case is a pure function of its inputs (:func:`verify_case`,
 :func:`verify_free_case`), so the grid can run on several processes.  The records
@@ -330,7 +334,7 @@ def verify_case(alpha: float, beta: float, d: float, settings: Settings = Settin
 
 
 def verify_free_case(alpha: float, d: float, settings: Settings = Settings()) -> CaseResult:
-    """Verify one free-heading query against the two-segment words (pure function)."""
+    """Verify one free-heading query (pure function; see :func:`verify_case`)."""
     problem = OcpProblem(alpha, d, None, settings.objective, PAPER_MODES)
     return _case(problem, word_lengths(alpha, None, d, objective=settings.objective), settings)
 

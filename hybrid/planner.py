@@ -6,9 +6,11 @@ returns a :class:`Path`: segments, durations with each mode's own speed, samplin
 the switch points.  By default it searches the complete family — RS+R, RS-R and S±RS±
 for a prescribed heading; RS±, S±R and S±RS± for a free one — whose shortest word is
 the shortest path (docs/optimality.md; checked by ``softdubins verify``); the paper's
-choice (RS±R; its two-segment rule) stays available as ``family="paper"``.  Ties
-between words of equal length (within :data:`hybrid.words.TIE_TOLERANCE`) go to the
-faster word.
+choice (RS±R; its two-segment rule) stays available as ``family="paper"``.  With
+``objective="time"`` it returns the fastest path instead, each mode at its own speed,
+from the time-optimal family (the same words timed, plus :mod:`hybrid.time_words`).
+Ties between words of equal length (within :data:`hybrid.words.TIE_TOLERANCE`) go to
+the faster word, ties in time to the shorter.
 """
 
 from __future__ import annotations
