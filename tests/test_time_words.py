@@ -118,3 +118,19 @@ def test_the_enumeration_finds_the_fastest_cusp_word(alpha: float, d: float) -> 
     _, best = _fastest_times(np.array([alpha]), np.array([d]))
     found, _ = enumerate_words(OcpProblem(alpha, d, None, "time"))
     assert found is not None and found.cost == pytest.approx(float(best[0]), rel=1e-7)
+
+
+def test_batch_equals_scalar_under_the_time_objective() -> None:
+    # more than 8 free queries take the vectorised search, up to 8 the scalar one
+    rng = np.random.default_rng(5)
+    alpha, beta = rng.uniform(0, 2 * math.pi, 40), rng.uniform(0, 2 * math.pi, 40)
+    d = np.exp(rng.uniform(math.log(0.05), math.log(50.0), 40))
+    for heading in (beta, None):
+        batch = word_lengths(alpha, heading, d, objective="time")
+        for k in range(0, 40, 7):
+            one = word_lengths(float(alpha[k]), None if heading is None else float(beta[k]),
+                               float(d[k]), objective="time")
+            assert set(one) == set(batch)
+            for w, b in one.items():
+                np.testing.assert_allclose(b.segments, batch[w].segments[k], rtol=1e-9,
+                                           atol=1e-9, equal_nan=True, err_msg=w)
