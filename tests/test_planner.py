@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hybrid.fast_path import shortest_prescribed_length
 from hybrid.geometry import TWO_PI, Pose, planning_frame, wrap_pi
 from hybrid.modes import PAPER_MODES
 from hybrid.planner import Path, Segment, paper_rule_word, plan
@@ -19,7 +20,6 @@ from hybrid.words import (
     free_word_lengths,
     parse_word,
     prescribed_word_lengths,
-    shortest_prescribed_length,
     straight_arc_straight,
 )
 

@@ -2,7 +2,7 @@
 
 Prints, for the same N random (alpha, beta, d) queries:
 
-* ours     — ``hybrid.words.shortest_prescribed_length`` on the whole batch: the
+* ours     — ``hybrid.fast_path.shortest_prescribed_length`` on the whole batch: the
   shortest of the complete family (RS+R, RS-R and the four S±RS± words);
 * OMPL     — ``ompl.base.DubinsStateSpace(1).distance`` called in a Python loop
   (a forward-only Dubins car: a different problem of the same size, the usual way a
@@ -24,7 +24,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from hybrid.words import _available_cores, prescribed_word_lengths, shortest_prescribed_length
+from hybrid.fast_path import available_cores, shortest_prescribed_length
+from hybrid.words import prescribed_word_lengths
 
 
 def _best_time(fn: Callable[[], object], repeat: int) -> float:
@@ -87,7 +88,7 @@ def main() -> None:
 
     print(f"queries            {args.n}")
     print(f"ours (batch)       {ours:8.4f} s   {args.n / ours:14,.0f} queries/s   "
-          f"({_available_cores()} threads)")
+          f"({available_cores()} threads)")
     print(f"ours, one thread   {single:8.4f} s   {args.n / single:14,.0f} queries/s")
     print(f"OMPL Dubins loop   {ompl:8.4f} s   {args.n / ompl:14,.0f} queries/s")
     print(f"NumPy trig floor   {floor:8.4f} s   {args.n / floor:14,.0f} queries/s")
