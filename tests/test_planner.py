@@ -313,3 +313,26 @@ def test_rotation_and_translation_invariance():
         moved = plan(Pose(c * x - s * y + tx, s * x + c * y + ty, th + rot),
                      c * gx - s * gy + tx, s * gx + c * gy + ty, phi + rot)
         assert moved.length == pytest.approx(base.length, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("beta", [0.3, 0.3 + 1e-15, 0.3 - 1e-15, 0.3 + math.pi,
+                                  0.3 + math.pi - 1e-12])
+def test_srs_refuses_parallel_heading_lines_and_arcs_that_round_to_zero(beta):
+    # Parallel start and goal heading lines (the arc would be 0, π or round to 2π) have
+    # no S±RS± path of their own: every word says so, and the planner takes RS±R.
+    for word in SRS_WORDS:
+        with pytest.raises(ValueError, match="heading lines are parallel"):
+            plan(Pose(0.0, 0.0, 0.3), 4.0, 1.0, beta, word=word)
+    assert plan(Pose(0.0, 0.0, 0.3), 4.0, 1.0, beta).word in ("RS+R", "RS-R")
+
+
+@pytest.mark.parametrize("beta", [1.0, -1.0, 2.5])
+def test_srs_with_the_goal_on_the_start(beta):
+    # d = 0: the straights undo the arc's displacement; exactly one S±RS± word fits
+    # (or two where a straight is zero), and each ends on the start point with heading β.
+    fitting = [w for w in _fitting(PRESCRIBED_WORDS, 0.0, 0.0, 0.0, 0.0, 0.0, beta, 1.0)
+               if w in SRS_WORDS]
+    assert 1 <= len(fitting) <= 2
+    for word in fitting:
+        path = plan(Pose(0.0, 0.0, 0.0), 0.0, 0.0, beta, word=word)
+        assert _pose_error(path, 0.0, 0.0, beta) == pytest.approx((0.0, 0.0), abs=1e-12)
