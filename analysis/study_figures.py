@@ -112,6 +112,8 @@ def plot_verification_gap(report: VerificationReport) -> Figure:
     """
     plt = pyplot()
     ds = sorted({c.d for c in report.prescribed})
+    if len(ds) > _MAX_GAP_PANELS:  # a random grid: every case its own d
+        return _scattered_gap(report)
     fig, axes = plt.subplots(1, len(ds), figsize=(3.2 * len(ds) + 1.0, 3.4), squeeze=False)
     angles = sorted({c.alpha for c in report.prescribed})
     step = math.degrees(angles[1] - angles[0]) if len(angles) > 1 else 360.0
@@ -130,6 +132,31 @@ def plot_verification_gap(report: VerificationReport) -> Figure:
     fig.colorbar(image, ax=axes[0].tolist(), label=f"closed form − best ({unit})", shrink=0.8)
     fig.suptitle(f"Gain of the best mode sequence over min(RS+R, RS−R), "
                  f"objective {report.settings.objective}")
+    return fig
+
+
+#: More distances than this make a scattered grid: one panel of points, not one map per d.
+_MAX_GAP_PANELS = 12
+
+
+def _scattered_gap(report: VerificationReport) -> Figure:
+    """The gain over RS+R/RS-R at each random (α, β), coloured, sized by log d."""
+    plt = pyplot()
+    cases = report.prescribed
+    alpha, beta = (np.degrees([getattr(c, k) for c in cases]) for k in ("alpha", "beta"))
+    gain = np.array([max(c.improvement, 0.0) for c in cases])
+    d = np.array([c.d for c in cases])
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    order = np.argsort(gain)  # the beaten cases on top
+    size = 4 + 6 * np.log10(d[order] / d.min())
+    image = ax.scatter(beta[order], alpha[order], c=gain[order], s=size, cmap="magma_r",
+                       vmin=0.0)
+    ax.set_xlabel("β (deg)")
+    ax.set_ylabel("α (deg)")
+    unit = "R_min" if report.settings.objective == "length" else "s"
+    fig.colorbar(image, ax=ax, label=f"closed form − best ({unit})")
+    ax.set_title(f"Gain over min(RS+R, RS−R), {len(cases)} random cases "
+                 f"(marker size: log d), objective {report.settings.objective}", fontsize=9)
     return fig
 
 

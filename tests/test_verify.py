@@ -208,3 +208,13 @@ def test_time_objective_checks_the_planners_fastest_family() -> None:
     assert case.best_cost == pytest.approx(case.planner_cost, rel=1e-7)
     assert case.closed_cost > case.planner_cost + 0.2  # the paper's two-segment words
     assert case.solve_failures == () and max(case.restricted_rel_err.values()) <= 1e-6
+
+
+def test_gap_figure_of_a_random_grid_is_one_scatter_panel() -> None:
+    from analysis.study_figures import plot_verification_gap
+
+    # every random case has its own d: one panel of points, not one map per d (ten
+    # thousand 10⁴ × 10⁴ maps exhausted the memory of a --grid random --out run)
+    report = run_verification(RandomGrid(16, seed=2), processes=1)
+    fig = plot_verification_gap(report)
+    assert len(fig.axes) == 2 and len(fig.axes[0].collections[0].get_offsets()) == 16
