@@ -56,6 +56,7 @@ from hybrid.modes import PAPER_MODES
 from hybrid.words import (
     PAPER_FREE_WORDS,
     PAPER_PRESCRIBED_WORDS,
+    TIME_ONLY_WORDS,
     WordBatch,
     parse_word,
     word_lengths,
@@ -238,11 +239,18 @@ def _restricted_check(problem: OcpProblem, batches: dict[str, WordBatch],
     independent guesses: a closed form that missed the goal could not survive the
     end-pose check, and a shorter local optimum would be found from the other starts.
 
+    The closed form of a word with a unique geometry (or minimised over its free
+    parameter) is the word's optimum, so the numerical length must equal it.  The
+    time-only words (:data:`hybrid.words.TIME_ONLY_WORDS`) are different: their closed
+    form is the maximum principle's candidate, one member of a family the restricted
+    problem optimises over, and a cheaper member (often a degenerate one, another word
+    of the family) is no contradiction; for them the error is how much *costlier* the
+    numerical solution is than the candidate (0 when it is cheaper or equal).
+
     Returns
     -------
     (errors, failures)
-        Relative length error per word solved, and the feasible words whose solve
-        found no path.
+        Relative error per word solved, and the feasible words whose solve found no path.
     """
     errors: dict[str, float] = {}
     failures: list[str] = []
@@ -260,6 +268,11 @@ def _restricted_check(problem: OcpProblem, batches: dict[str, WordBatch],
             failures.append(word)
         if not math.isfinite(closed) or not math.isfinite(numeric):
             errors[word] = 0.0 if closed == numeric else math.inf
+        elif word in TIME_ONLY_WORDS:
+            candidate = math.fsum(t * problem.cost_rate(x) for x, t in zip(
+                parse_word(word), guesses[0], strict=True))
+            assert sol is not None
+            errors[word] = max(sol.cost - candidate, 0.0) / max(candidate, 1e-12)
         else:
             errors[word] = abs(numeric - closed) / max(closed, 1e-12)
     return errors, tuple(failures)

@@ -53,7 +53,9 @@ class CaseResult:
     restricted_rel_err : dict of str to float
         Relative length error numeric vs closed form per word solved (every word the
         closed forms call feasible, and the paper's words): 0 when both agree that
-        the word cannot reach the goal, inf when they disagree.
+        the word cannot reach the goal, inf when they disagree; for the time-only
+        words the relative cost excess of the numerical solution over the candidate
+        (:func:`analysis.verify._restricted_check`).
     solve_failures : tuple of str
         Words the closed forms call feasible but whose restricted solve found no path.
     best_sequence : str

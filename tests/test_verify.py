@@ -218,3 +218,14 @@ def test_gap_figure_of_a_random_grid_is_one_scatter_panel() -> None:
     report = run_verification(RandomGrid(16, seed=2), processes=1)
     fig = plot_verification_gap(report)
     assert len(fig.axes) == 2 and len(fig.axes[0].collections[0].get_offsets()) == 16
+
+
+def test_a_time_only_candidate_beaten_inside_its_own_word_is_no_disagreement() -> None:
+    # Free S-RS+RS- at alpha = 2.884, d = 17.66 (the random time grid, seed 0): the
+    # maximum principle's candidate takes 59.14 s, while the restricted problem finds the
+    # word's degenerate member S-RS+ (53.02 s, the planner's answer) — a cheaper member
+    # of the same word, not an error of the closed form (it was reported as 0.115).
+    case = verify_free_case(2.8842126356565574, 17.661552964107777, Settings(objective="time"))
+    assert case.restricted_rel_err["S-RS+RS-"] == 0.0
+    assert max(case.restricted_rel_err.values()) <= 1e-6
+    assert case.planner_word == "S-RS+" and not case.planner_not_optimal
