@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hybrid.fast_path import shortest_prescribed_length
@@ -17,6 +17,7 @@ from hybrid.words import (
     FREE_WORDS,
     PRESCRIBED_WORDS,
     SRS_WORDS,
+    TIE_TOLERANCE,
     free_word_lengths,
     parse_word,
     prescribed_word_lengths,
@@ -113,6 +114,10 @@ def _fitting(words, x, y, th, gx, gy, phi, rmin) -> list[str]:
 @given(
     st.lists(st.tuples(angle, angle, st.floats(0.0, 60.0)), min_size=1, max_size=40),
 )
+# Found by the explore profile: d = 1e-9, where an S±RS± optimum sits at the pole φ → 0
+# that the search leaves out; its two searches differ by 3e-11 there (1e-12 rad on φ
+# times the steep slope next to the pole).
+@example([(0.0, 0.0, 0.0)] * 8 + [(9.75, 0.0, 1e-9)])
 def test_batch_agrees_with_scalar(queries):
     alpha, beta, d = (np.array(c) for c in zip(*queries, strict=True))
     batch = prescribed_word_lengths(alpha, beta, d)
@@ -122,9 +127,10 @@ def test_batch_agrees_with_scalar(queries):
         for word, result in prescribed_word_lengths(a, b, dd).items():
             np.testing.assert_allclose(batch[word].segments[k], result.segments, atol=1e-12)
         for word, result in free_word_lengths(a, dd).items():
-            # S±RS± searched in floats for one query, in arrays for many: to 1e-9
+            # S±RS± searched in floats for one query, in arrays for many: they agree to the
+            # planner's tie tolerance (1e-9 R_min: below it two lengths count as equal)
             np.testing.assert_allclose(free[word].length[k], result.length, rtol=1e-9,
-                                       atol=1e-12)
+                                       atol=TIE_TOLERANCE)
         shortest = min(float(batch[w].length[k]) for w in PRESCRIBED_WORDS)
         assert fast[k] == pytest.approx(shortest, abs=1e-9)
 
