@@ -15,13 +15,13 @@ compare it with a 4096-point grid and with the distance bound d − ρ.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hybrid.free_srs import golden_section
 from hybrid.geometry import TWO_PI, check_finite
 from hybrid.modes import PAPER_MODES, ModeSet
 from hybrid.words import (
@@ -124,18 +124,7 @@ def _search(alpha: NDArray[np.float64], d: NDArray[np.float64], radius: NDArray[
     def f(theta: NDArray[np.float64]) -> NDArray[np.float64]:
         return _to_point(alpha, d, radius, theta, objective, modes)[0]
 
-    ratio = (math.sqrt(5.0) - 1.0) / 2.0
-    x1, x2 = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
-    f1, f2 = f(x1), f(x2)
-    while np.max(hi - lo) > _TOL:
-        left = f1 <= f2
-        hi, lo = np.where(left, x2, hi), np.where(left, lo, x1)
-        x2n = np.where(left, x1, lo + ratio * (hi - lo))
-        x1n = np.where(left, hi - ratio * (hi - lo), x2)
-        fnew = f(np.where(left, x1n, x2n))
-        f2, f1 = np.where(left, f1, fnew), np.where(left, fnew, f2)
-        x1, x2 = x1n, x2n
-    refined = (lo + hi) / 2.0
+    refined = golden_section(f, lo, hi, _TOL)
     # keep the grid's best point where the refinement did not improve on it
     theta = np.where(f(refined) <= values[np.arange(n), k], refined, grid[k])
     cost, word = _to_point(alpha, d, radius, theta, objective, modes)

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from hybrid.geometry import TWO_PI
 from hybrid.words import _PARALLEL, _ZERO_STRAIGHT, SRS_WORDS, Rates, WordBatch, _batch
 
-__all__ = ["free_srs_batches"]
+__all__ = ["free_srs_batches", "golden_section"]
 
 #: Free-heading S±RS±: grid points per open interval of φ, and the golden-section
 #: tolerance on φ, rad.
@@ -88,7 +88,7 @@ def _free_srs_chunk(alpha: NDArray[np.float64], d: NDArray[np.float64],
     values = length(grid[None, None, :])
     k = np.argmin(values, axis=-1)[..., None]
     on_grid = grid[k]
-    phi = _golden_section(length, grid[np.maximum(k - 1, 0)],
+    phi = golden_section(length, grid[np.maximum(k - 1, 0)],
                           grid[np.minimum(k + 1, grid.size - 1)])
     # the refinement never loses the grid's best point (a bracket may be part infeasible)
     phi = np.where(length(phi) <= np.take_along_axis(values, k, axis=-1), phi, on_grid)
@@ -133,7 +133,7 @@ def _free_srs_scalars(alpha: NDArray[np.float64], d: NDArray[np.float64],
 
 
 def _golden_floats(f: Callable[[float], float], lo: float, hi: float) -> float:
-    """:func:`_golden_section` of one bracket, in Python floats."""
+    """:func:`golden_section` of one bracket, in Python floats."""
     ratio = (math.sqrt(5.0) - 1.0) / 2.0
     x1, x2 = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
     f1, f2 = f(x1), f(x2)
@@ -172,14 +172,14 @@ def _signed_straights(alpha: NDArray[np.float64], phi: NDArray[np.float64],
     return (rx * sb - ry * cb) / det, (ca * ry - sa * rx) / det
 
 
-def _golden_section(f: Any, lo: NDArray[np.float64], hi: NDArray[np.float64]
-                    ) -> NDArray[np.float64]:
-    """The minimiser of ``f`` on each bracket ``[lo, hi]`` (vectorised golden section,
-    to :data:`_FREE_TOL`)."""
+def golden_section(f: Any, lo: NDArray[np.float64], hi: NDArray[np.float64],
+                   tol: float = _FREE_TOL) -> NDArray[np.float64]:
+    """The minimiser of ``f`` on each bracket ``[lo, hi]`` (vectorised golden section:
+    ``f`` maps an array of points, one per bracket, to their values), to ``tol``."""
     ratio = (math.sqrt(5.0) - 1.0) / 2.0
     x1, x2 = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
     f1, f2 = f(x1), f(x2)
-    while np.max(hi - lo) > _FREE_TOL:
+    while np.max(hi - lo) > tol:
         left = f1 <= f2  # the minimum lies in [lo, x2]
         hi = np.where(left, x2, hi)
         lo = np.where(left, lo, x1)
