@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
@@ -22,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hybrid.checks import check_choice, check_int
 from hybrid.geometry import TWO_PI, check_finite, check_positive, mod2pi
-from hybrid.words import TIE_TOLERANCE, free_word_lengths, prescribed_word_lengths
+from hybrid.words import TIE_TOLERANCE, WordBatch, free_word_lengths, prescribed_word_lengths
 
 __all__ = [
     "MAX_ALPHA_POINTS",
@@ -184,11 +185,16 @@ def free_heading_optimum(
     )
 
 
+def _shortest(batches: dict[str, WordBatch], words: Sequence[str] | None = None
+              ) -> NDArray[np.float64]:
+    """Per query, the shortest length among ``words`` (all of ``batches`` by default)."""
+    return np.min(np.stack([batches[w].length for w in (words or batches)]), axis=0)
+
+
 def shortest_free_length(alpha: ArrayLike, d: ArrayLike) -> NDArray[np.float64]:
     """The free-heading shortest length: the shortest word of the complete family
     (two-segment words and S±RS±, :func:`hybrid.words.free_word_lengths`)."""
-    words = free_word_lengths(alpha, d)
-    return np.min(np.stack([w.length for w in words.values()]), axis=0)
+    return _shortest(free_word_lengths(alpha, d))
 
 
 def _rule_length(alpha: NDArray[np.float64], d: NDArray[np.float64],
@@ -198,7 +204,7 @@ def _rule_length(alpha: NDArray[np.float64], d: NDArray[np.float64],
     if rule == "paper":
         forward = mod2pi(alpha) < math.pi
         return np.where(forward, words["RS+"].length, words["RS-"].length)
-    return np.min(np.stack([w.length for w in words.values()]), axis=0)
+    return _shortest(words)
 
 
 def two_segment_increase(
@@ -302,8 +308,7 @@ def sup_increase(d: float, rule: Literal["paper", "best"] = "paper") -> Supremum
     best = Supremum(-math.inf, math.nan, True)
     for words, lo, hi in pieces:
         def own(a: NDArray[np.float64], words: tuple[str, ...] = words) -> NDArray[np.float64]:
-            batches = free_word_lengths(a, np.full(a.shape, d), family="paper")
-            return np.min(np.stack([batches[w].length for w in words]), axis=0)
+            return _shortest(free_word_lengths(a, np.full(a.shape, d), family="paper"), words)
 
         def increase(a: NDArray[np.float64]) -> NDArray[np.float64]:
             out = own(a) - shortest_free_length(a, np.full(a.shape, d))

@@ -216,6 +216,12 @@ def _segment_durations(problem: OcpProblem, word: str, batch: WordBatch) -> list
             for x, n in zip(parse_word(word), np.ravel(batch.segments), strict=True)]
 
 
+def _cost(problem: OcpProblem, word: str, durations: list[float]) -> float:
+    """Objective value of a word driven for ``durations`` (s)."""
+    return math.fsum(t * problem.cost_rate(x) for x, t in
+                     zip(parse_word(word), durations, strict=True))
+
+
 def _closed_choice(batches: dict[str, WordBatch], problem: OcpProblem) -> tuple[str, float, float]:
     """The closed-form word that is cheapest under the objective: (word, length, cost)."""
     best = ("", math.inf, math.inf)
@@ -223,9 +229,7 @@ def _closed_choice(batches: dict[str, WordBatch], problem: OcpProblem) -> tuple[
         length = float(batch.length)
         if not math.isfinite(length):
             continue
-        cost = math.fsum(t * problem.cost_rate(x) for x, t in
-                         zip(parse_word(word), _segment_durations(problem, word, batch),
-                             strict=True))
+        cost = _cost(problem, word, _segment_durations(problem, word, batch))
         if cost < best[2]:
             best = (word, length, cost)
     return best
@@ -269,8 +273,7 @@ def _restricted_check(problem: OcpProblem, batches: dict[str, WordBatch],
         if not math.isfinite(closed) or not math.isfinite(numeric):
             errors[word] = 0.0 if closed == numeric else math.inf
         elif word in TIME_ONLY_WORDS:
-            candidate = math.fsum(t * problem.cost_rate(x) for x, t in zip(
-                parse_word(word), guesses[0], strict=True))
+            candidate = _cost(problem, word, guesses[0])
             assert sol is not None
             errors[word] = max(sol.cost - candidate, 0.0) / max(candidate, 1e-12)
         else:

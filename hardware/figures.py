@@ -63,7 +63,7 @@ def plot_response(result: Any, truth: Any = None) -> Any:
 
     Parameters
     ----------
-    result : hardware.identify.Identification
+    result : hardware.identify_data.Identification
     truth : hybrid.robot.Robot, optional
         A robot whose response is drawn for comparison (the twin's hidden robot).
 

@@ -6,7 +6,7 @@ and yaw rate with 95 % intervals; classifies each frequency; chooses one frequen
 mode (S+, S-, R); and estimates R_min, the per-frame process noise and the latency.
 :meth:`Identification.robot` turns the result into a robot file
 (:mod:`hybrid.robot`) with the evidence it rests on.  The logs it reads, its settings and
-its result classes are in :mod:`hardware.identify_data` (imported here as well).
+its result classes are in :mod:`hardware.identify_data`.
 
 The model of a log (what the estimates assume)
 -----------------------------------------------
@@ -69,33 +69,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hardware.identify_data import (
-    SWEEP_INDEX,
-    Z95,
     Estimate,
     FrequencyResponse,
     Identification,
     IdentifyConfig,
     LogSource,
     NoiseEstimate,
-    load_logs,
 )
 from hybrid.geometry import wrap_pi
 
-# The data classes and load_logs live in hardware.identify_data; they are part of this
-# module's interface too, so that a caller needs one import.
-__all__ = [
-    "SWEEP_INDEX",
-    "Z95",
-    "Estimate",
-    "FrequencyResponse",
-    "Identification",
-    "IdentifyConfig",
-    "LogSource",
-    "NoiseEstimate",
-    "identify",
-    "load_logs",
-    "measure_response",
-]
+__all__ = ["identify", "measure_response"]
 
 log = logging.getLogger(__name__)
 

@@ -36,7 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _identify(args: argparse.Namespace) -> CommandResult:
-    from hardware.identify import identify, load_logs
+    from hardware.identify import identify
+    from hardware.identify_data import load_logs
     from hybrid.robot import save_robot
 
     out = Path(args.out)

@@ -75,7 +75,8 @@ from hardware.camera import Frame, FrameSource, SyntheticSource
 from hardware.executor import ExecutorConfig, ExecutorCore, RunResult
 from hardware.generator import DG822, SIM_RESOURCE, sim_backend
 from hardware.guardian import Guardian, start_guardian
-from hardware.identify import load_logs, measure_response
+from hardware.identify import measure_response
+from hardware.identify_data import load_logs
 from hardware.plausibility import MotionCheck
 from hardware.render import RenderNoise, RobotRenderer
 from hardware.runlog import pose_cells, read_log
@@ -445,7 +446,7 @@ class SweepRun:
         Which run of its frequency, from 1.
     half_width : float, optional
         The frequency's relative 95 % half-width from its runs so far
-        (:meth:`hardware.identify.FrequencyResponse.relative_half_width`); None when
+        (:meth:`hardware.identify_data.FrequencyResponse.relative_half_width`); None when
         not measured (a dry run, no motion, or too few frames).
     """
 

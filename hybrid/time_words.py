@@ -32,7 +32,6 @@ v(S+) ≥ v(S-) and the words are left out).
 from __future__ import annotations
 
 import math
-from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,12 +40,7 @@ from hybrid.geometry import mod2pi
 from hybrid.modes import ModeSet
 from hybrid.words import _ZERO_STRAIGHT, WordBatch, _batch
 
-__all__ = ["TIME_FREE_WORDS", "TIME_PRESCRIBED_WORDS", "cusp_angle", "time_word_lengths"]
-
-#: Words the time objective adds for a prescribed and for a free goal heading
-#: (together :data:`hybrid.words.TIME_ONLY_WORDS`).
-TIME_PRESCRIBED_WORDS: Final = ("S-RS+R", "RS+RS-")
-TIME_FREE_WORDS: Final = ("S-RS+RS-",)
+__all__ = ["cusp_angle", "time_word_lengths"]
 
 
 def cusp_angle(modes: ModeSet) -> float | None:

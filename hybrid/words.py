@@ -77,7 +77,9 @@ __all__ = [
     "PRESCRIBED_WORDS",
     "SRS_WORDS",
     "TIE_TOLERANCE",
+    "TIME_FREE_WORDS",
     "TIME_ONLY_WORDS",
+    "TIME_PRESCRIBED_WORDS",
     "WORDS",
     "Family",
     "Objective",
@@ -108,8 +110,11 @@ Rates = dict[str, float]
 #: The complete families: a shortest path is one of these words.
 PRESCRIBED_WORDS: Final = PAPER_PRESCRIBED_WORDS + SRS_WORDS
 FREE_WORDS: Final = PAPER_FREE_WORDS + SRS_WORDS
-#: The words only the time objective needs (:mod:`hybrid.time_words`).
-TIME_ONLY_WORDS: Final = ("S-RS+R", "RS+RS-", "S-RS+RS-")
+#: The words only the time objective needs (:mod:`hybrid.time_words`): for a prescribed
+#: and for a free goal heading.
+TIME_PRESCRIBED_WORDS: Final = ("S-RS+R", "RS+RS-")
+TIME_FREE_WORDS: Final = ("S-RS+RS-",)
+TIME_ONLY_WORDS: Final = TIME_PRESCRIBED_WORDS + TIME_FREE_WORDS
 WORDS: Final = PAPER_PRESCRIBED_WORDS + PAPER_FREE_WORDS + SRS_WORDS + TIME_ONLY_WORDS
 
 #: Two words whose normalised lengths differ by less than this (times max(1, L)) tie.

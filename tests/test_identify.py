@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hardware.identify import Z95, IdentifyConfig, identify, load_logs, measure_response
+from hardware.identify import identify, measure_response
+from hardware.identify_data import Z95, IdentifyConfig, load_logs
 from hardware.runlog import CsvLog
 from hybrid.plant import Plant
 from hybrid.robot import ResponseRow, Robot, load_robot

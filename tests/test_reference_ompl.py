@@ -9,8 +9,13 @@ import pytest
 
 from hybrid.geometry import Pose
 from hybrid.planner import plan
-from hybrid.time_words import TIME_FREE_WORDS
-from hybrid.words import FREE_WORDS, free_word_lengths, prescribed_word_lengths, word_lengths
+from hybrid.words import (
+    FREE_WORDS,
+    TIME_FREE_WORDS,
+    free_word_lengths,
+    prescribed_word_lengths,
+    word_lengths,
+)
 
 ob = pytest.importorskip("ompl.base")
 

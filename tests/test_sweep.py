@@ -24,7 +24,8 @@ from hardware.bench import Bench
 from hardware.camera import SyntheticSource
 from hardware.executor import ExecutorConfig
 from hardware.generator import DG822, GeneratorConfig
-from hardware.identify import load_logs, measure_response
+from hardware.identify import measure_response
+from hardware.identify_data import load_logs
 from hardware.render import RobotRenderer
 from hardware.runlog import read_log
 from hardware.sweep import (

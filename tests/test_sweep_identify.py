@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from hardware.bench import Bench
-from hardware.identify import identify, load_logs
+from hardware.identify import identify
+from hardware.identify_data import load_logs
 from hardware.sweep import (
     SweepIndex,
     SweepSettings,

@@ -14,9 +14,11 @@ from analysis.ocp import OcpProblem, enumerate_words
 from hybrid.geometry import Pose, wrap_pi
 from hybrid.modes import PAPER_MODES, propagate
 from hybrid.planner import plan
-from hybrid.time_words import TIME_FREE_WORDS, TIME_PRESCRIBED_WORDS, cusp_angle
+from hybrid.time_words import cusp_angle
 from hybrid.words import (
     PAPER_FREE_WORDS,
+    TIME_FREE_WORDS,
+    TIME_PRESCRIBED_WORDS,
     cost_rates,
     free_word_lengths,
     parse_word,
