@@ -5,7 +5,8 @@ and θ at every step, 5000 runs per noise type, and reports the rate of reaching
 the target for Gaussian noise of amplitude 0.01–0.05 and uniform noise of
 amplitude 0.01.  The paper does not state the start, the goal, the goal radius or
 the time limit; this module fixes them in :class:`Scenario` and writes every
-assumption into each result (:meth:`StabilityResult.assumptions`).
+assumption into each result (:meth:`StabilityResult.assumptions`).  The trajectory
+domains (the grey regions of Figs. 8–9) are built by :mod:`analysis.trajectory_domain`.
 
 **The paper-like scenario** (:data:`PAPER_SCENARIO`).  Fig. 8 draws one start and
 one goal; we take start (0, 0, π/6) and goal (10, 0) in R_min units (world frame,
@@ -23,12 +24,6 @@ independent per component (x, y in R_min units, θ in rad), run and step.
 **Seeds.**  Condition i of a study with seed S uses the integer seed
 :func:`condition_seed` (S, role, i); every controller studied with the same S sees
 the same noise (common random numbers, see :func:`hybrid.simulate.simulate`).
-
-**Trajectory domains** (the grey regions of Figs. 8–9): the union of the cells of a
-square grid visited by the recorded runs that reach the goal (the first
-``record_runs`` runs, poses every ``record_every`` steps), with the noise-free
-trajectory and a typical noisy one (the recorded reaching run whose time to reach
-is closest to the median).
 """
 
 from __future__ import annotations
@@ -40,9 +35,9 @@ from dataclasses import dataclass, field
 from typing import Any, Final
 
 import numpy as np
-from numpy.typing import NDArray
 
 from analysis.parallel import check_workers, mapper
+from analysis.trajectory_domain import TrajectoryDomain, trajectory_domain
 from hybrid.checks import check_int, check_number, check_vector, none_if_nan
 from hybrid.controller import Controller, paper_controller
 from hybrid.loop import Mission
@@ -62,12 +57,10 @@ __all__ = [
     "RateRow",
     "Scenario",
     "StabilityResult",
-    "TrajectoryDomain",
     "condition_seed",
     "rate_row",
     "run_condition",
     "run_stability",
-    "trajectory_domain",
 ]
 
 _LOG = logging.getLogger(__name__)
@@ -156,8 +149,7 @@ class NoiseCondition:
     amplitude: float
 
     def __post_init__(self) -> None:
-        a = check_noise(self.noise, self.amplitude)
-        object.__setattr__(self, "amplitude", a)
+        object.__setattr__(self, "amplitude", check_noise(self.noise, self.amplitude))
 
     @property
     def label(self) -> str:
@@ -218,9 +210,8 @@ class RateRow:
 
     def summary(self) -> dict[str, Any]:
         """Rate, CI, runs, mean time and mean switches (NaN → None), for tables."""
-        return {"reach_rate": self.reach_rate, "ci": list(self.ci), "runs": self.runs,
-                "mean_time": none_if_nan(self.mean_time),
-                "mean_switches": none_if_nan(self.mean_switches)}
+        row = self.to_dict()
+        return {k: row[k] for k in ("reach_rate", "ci", "runs", "mean_time", "mean_switches")}
 
 
 def rate_row(result: SimulationResult, condition: NoiseCondition, seed: int,
@@ -235,99 +226,6 @@ def rate_row(result: SimulationResult, condition: NoiseCondition, seed: int,
                    result.mean_time, result.mean_switches, seed, case or condition.label)
 
 
-@dataclass(frozen=True)
-class TrajectoryDomain:
-    """Region swept by the reaching runs, the nominal and a typical trajectory (Fig. 8).
-
-    Attributes
-    ----------
-    condition : NoiseCondition
-        Noise of the runs.
-    origin : tuple of float
-        World (x, y) of the lower-left corner of cell (0, 0), R_min units.
-    cell : float
-        Cell side, R_min units.
-    occupied : numpy.ndarray of bool, (nx, ny)
-        Cells visited by at least one recorded reaching run.
-    nominal : numpy.ndarray, (T, 3)
-        Noise-free trajectory, world frame.
-    typical : numpy.ndarray, (T', 3)
-        A typical noisy reaching trajectory (empty if no recorded run reached).
-    recorded, recorded_reached : int
-        Recorded runs and how many of them reached.
-    """
-
-    condition: NoiseCondition
-    origin: tuple[float, float]
-    cell: float
-    occupied: NDArray[np.bool_]
-    nominal: NDArray[np.float64]
-    typical: NDArray[np.float64]
-    recorded: int
-    recorded_reached: int
-
-    @property
-    def area(self) -> float:
-        """Area of the domain, R_min² units."""
-        return float(self.occupied.sum()) * self.cell**2
-
-    def to_dict(self) -> dict[str, Any]:
-        """Every number of the figure panel: grid, occupied cells (i, j), both trajectories."""
-        cells = np.argwhere(self.occupied)
-        return {**self.condition.to_dict(), "origin": list(self.origin), "cell": self.cell,
-                "shape": list(self.occupied.shape), "area": self.area,
-                "occupied_cells": cells.tolist(), "recorded": self.recorded,
-                "recorded_reached": self.recorded_reached,
-                "nominal": np.round(self.nominal, 5).tolist(),
-                "typical": np.round(self.typical, 5).tolist()}
-
-
-def _finite_rows(traj: NDArray[np.float64]) -> NDArray[np.float64]:
-    return traj[np.isfinite(traj).all(axis=-1)]
-
-
-def trajectory_domain(result: SimulationResult, nominal: SimulationResult,
-                      condition: NoiseCondition, *, cell: float = 0.1) -> TrajectoryDomain:
-    """Build the trajectory domain of a recorded campaign (see the module docstring).
-
-    Parameters
-    ----------
-    result : SimulationResult
-        Noisy campaign with recorded trajectories.
-    nominal : SimulationResult
-        Noise-free run with a recorded trajectory.
-    condition : NoiseCondition
-        The noise of ``result``.
-    cell : float, optional
-        Cell side of the grid, R_min units, > 0.
-    """
-    check_number("cell", cell, (0.0, math.inf), low_open=True)
-    if result.trajectory is None or nominal.trajectory is None:
-        raise ValueError("result and nominal must carry recorded trajectories (record_runs > 0)")
-    traj = result.trajectory
-    recorded = traj.shape[0]
-    hit = result.reached[:recorded]
-    points = traj[hit].reshape(-1, 3)
-    points = _finite_rows(points)
-    nom = _finite_rows(nominal.trajectory[0])
-    every = np.vstack([points[:, :2], nom[:, :2]])
-    lo = np.floor(every.min(axis=0) / cell) * cell - cell
-    hi = np.ceil(every.max(axis=0) / cell) * cell + cell
-    shape = tuple(int(n) for n in np.round((hi - lo) / cell).astype(int))
-    occupied = np.zeros(shape, dtype=bool)
-    if points.size:
-        idx = np.floor((points[:, :2] - lo) / cell).astype(int)
-        occupied[idx[:, 0], idx[:, 1]] = True
-    typical = np.zeros((0, 3))
-    times = result.time_to_reach[:recorded]
-    if hit.any():
-        median = float(np.median(times[hit]))
-        pick = int(np.flatnonzero(hit)[np.argmin(np.abs(times[hit] - median))])
-        typical = _finite_rows(traj[pick])
-    return TrajectoryDomain(condition, (float(lo[0]), float(lo[1])), float(cell), occupied,
-                            nom, typical, int(recorded), int(hit.sum()))
-
-
 def study_robot(controller: Controller, robot: Robot | None) -> Robot:
     """The robot of a study: ``robot``, or the controller's nominal robot."""
     return nominal_robot(controller) if robot is None else robot
@@ -336,11 +234,6 @@ def study_robot(controller: Controller, robot: Robot | None) -> Robot:
 def with_noise(robot: Robot, condition: NoiseCondition) -> Robot:
     """``robot`` with the process noise of ``condition`` instead of its own."""
     return robot.replace(noise=condition.noise, amplitude=condition.amplitude)
-
-
-def _robot_summary(robot: Robot) -> dict[str, Any]:
-    return {**robot.record(), "integrator": robot.integrator,
-            "latency_frames": robot.latency_frames}
 
 
 def run_condition(controller: Controller, scenario: Scenario, condition: NoiseCondition,
@@ -366,9 +259,8 @@ def run_condition(controller: Controller, scenario: Scenario, condition: NoiseCo
         Record the first ``record_runs`` trajectories every ``record_every`` steps.
     """
     campaign = Campaign(scenario.start, scenario.goal, runs=runs, seed=seed,
-                        time_limit=scenario.limit,
-                        record_every=record_every if record_runs else None,
-                        record_runs=record_runs)
+                        time_limit=scenario.limit, record_runs=record_runs,
+                        record_every=record_every if record_runs else None)
     return simulate(controller, with_noise(study_robot(controller, robot), condition), campaign)
 
 
@@ -416,13 +308,6 @@ class StabilityResult:
     schedule: Mapping[str, Any] = field(default_factory=dict)
     robot: Mapping[str, Any] = field(default_factory=dict)
 
-    def rate(self, noise: str, amplitude: float) -> RateRow:
-        """The row of one condition; KeyError if absent."""
-        for row in self.rows:
-            if row.noise == noise and math.isclose(row.amplitude, amplitude):
-                return row
-        raise KeyError(f"no row for {noise} {amplitude}")
-
     def assumptions(self) -> dict[str, Any]:
         """Every assumption of the study, in words and numbers."""
         return {
@@ -453,10 +338,8 @@ class StabilityResult:
 
 def _condition_job(job: tuple[Controller, Robot | None, Scenario, NoiseCondition, int, int,
                               int, float]) -> tuple[RateRow, TrajectoryDomain | None]:
-    """Pure worker: (controller, robot, scenario, condition, runs, seed, record, cell)."""
-    ctrl, robot, scenario, condition, runs, seed, record, cell = job
-    result = run_condition(ctrl, scenario, condition, runs, seed, robot=robot,
-                           record_runs=record)
+    ctrl, robot, scenario, condition, runs, seed, record, cell = job  # a pure worker
+    result = run_condition(ctrl, scenario, condition, runs, seed, robot=robot, record_runs=record)
     row = rate_row(result, condition, seed)
     domain = None
     if record:
@@ -511,8 +394,9 @@ def run_stability(controller: Controller, *, robot: Robot | None = None,
              min(record_runs, runs), cell) for i, c in enumerate(conditions)]
     with mapper(min(workers, len(jobs))) as pmap:
         out = pmap(_condition_job, jobs)
+    plant = study_robot(controller, robot)
     return StabilityResult(
         controller.name, controller.content_hash, controller.layout.name, controller.goal_radius,
         controller.sample_time, scenario, seed, role, tuple(r for r, _ in out),
         tuple(d for _, d in out if d is not None), controller.schedule.to_dict(),
-        _robot_summary(study_robot(controller, robot)))
+        {**plant.record(), "integrator": plant.integrator, "latency_frames": plant.latency_frames})

@@ -18,7 +18,8 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from analysis.comparison import Comparison
-    from analysis.stability import StabilityResult, TrajectoryDomain
+    from analysis.stability import StabilityResult
+    from analysis.trajectory_domain import TrajectoryDomain
     from analysis.verify import VerificationReport
     from hybrid.simulate import SimulationResult
 
@@ -167,7 +168,7 @@ def plot_trajectory_domains(domains: Sequence[TrajectoryDomain], *, goal: Sequen
 
     Parameters
     ----------
-    domains : sequence of analysis.stability.TrajectoryDomain
+    domains : sequence of analysis.trajectory_domain.TrajectoryDomain
         One panel each.
     goal : sequence of float
         Goal (x, y), world frame, R_min units.

@@ -20,8 +20,8 @@ from analysis.stability import (
     condition_seed,
     run_condition,
     run_stability,
-    trajectory_domain,
 )
+from analysis.trajectory_domain import trajectory_domain
 from hybrid.cli import main
 from hybrid.controller import paper_controller
 from hybrid.robot import nominal_robot
