@@ -5,7 +5,7 @@ found, carrying as evidence its training and held-out objectives, its held-out r
 rates (:class:`analysis.comparison.Comparison`) with confidence intervals, runs and
 seeds, the tuning settings, the :func:`package_versions` and the planner
 :func:`verification_evidence`.  :func:`export_controller` writes it to a controller
-file (:func:`hybrid.controller.save_controller`).
+file (:func:`hybrid.controller_file.save_controller`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from analysis.stability import RateRow, Scenario, study_robot
-from hybrid.controller import Controller, save_controller
+from hybrid.controller import Controller
+from hybrid.controller_file import save_controller
 
 if TYPE_CHECKING:
     from analysis.comparison import Comparison
@@ -158,5 +159,5 @@ def _rate_evidence(row: RateRow, source: str, extra: dict[str, Any]) -> dict[str
 
 
 def export_controller(ctrl: Controller, path: str | Path) -> tuple[Path, str]:
-    """Save via :func:`hybrid.controller.save_controller`; returns (path, content hash)."""
+    """Save via :func:`hybrid.controller_file.save_controller`; returns (path, content hash)."""
     return save_controller(ctrl, path), ctrl.content_hash

@@ -42,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _figures(args: argparse.Namespace) -> CommandResult:
     from analysis.paper_figures import make_figures
-    from hybrid.controller import load_controller
+    from hybrid.controller_file import load_controller
 
     check_at_least(("--runs", args.runs, 1), ("--workers", args.workers, 1),
                    ("--seed", args.seed, 0))

@@ -44,8 +44,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _compare(args: argparse.Namespace) -> CommandResult:
     from analysis.on_robot import compare_on_robot
-    from hybrid.controller import load_controller, paper_controller
-    from hybrid.robot import load_robot
+    from hybrid.controller import paper_controller
+    from hybrid.controller_file import load_controller
+    from hybrid.robot_file import load_robot
 
     check_at_least(("--starts", args.starts, 1), ("--runs", args.runs, 1),
                    ("--seed", args.seed, 0))

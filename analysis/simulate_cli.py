@@ -78,7 +78,8 @@ def _waypoints(text: str | None) -> list[list[float]] | None:
 
 
 def _controller(args: argparse.Namespace) -> Any:
-    from hybrid.controller import load_controller, paper_controller
+    from hybrid.controller import paper_controller
+    from hybrid.controller_file import load_controller
 
     changes: dict[str, Any] = {}
     if args.layout:

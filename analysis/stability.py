@@ -41,14 +41,9 @@ from analysis.trajectory_domain import TrajectoryDomain, trajectory_domain
 from hybrid.checks import check_int, check_number, check_vector, none_if_nan
 from hybrid.controller import Controller, paper_controller
 from hybrid.loop import Mission
+from hybrid.results import SimulationResult, wilson_interval
 from hybrid.robot import Robot, check_noise, nominal_robot
-from hybrid.simulate import (
-    Campaign,
-    SimulationResult,
-    default_time_limit,
-    simulate,
-    wilson_interval,
-)
+from hybrid.simulate import Campaign, default_time_limit, simulate
 
 __all__ = [
     "PAPER_CONDITIONS",

@@ -82,7 +82,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _stability(args: argparse.Namespace) -> CommandResult:
     from analysis.stability import PAPER_SCENARIO, run_stability
-    from hybrid.controller import load_controller, paper_controller
+    from hybrid.controller import paper_controller
+    from hybrid.controller_file import load_controller
     from hybrid.guards import LAYOUTS
 
     check_at_least(("--runs", args.runs, 1), ("--workers", args.workers, 1),
@@ -172,7 +173,7 @@ def _tune(args: argparse.Namespace) -> CommandResult:
     from analysis.robustness import ROBUSTNESS_CASES
     from analysis.tuning import DEFAULT_BUDGET, tune
     from analysis.tuning_space import QUADRANT_SCENARIOS, paper_base
-    from hybrid.controller import load_controller
+    from hybrid.controller_file import load_controller
 
     budget = DEFAULT_BUDGET if args.budget is None else args.budget
     check_at_least(("--budget", budget, args.population), ("--runs", args.runs, 1),
@@ -223,7 +224,7 @@ def _tune(args: argparse.Namespace) -> CommandResult:
 
 def _tune_robot(args: argparse.Namespace) -> Any:
     """The robot of ``--robot``, refused (usage error) without usable modes S+, S-, R."""
-    from hybrid.controller import modes_from_robot
+    from hybrid.robot_modes import modes_from_robot
 
     robot = robot_from_args(args)
     if robot is not None:

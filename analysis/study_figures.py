@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from analysis.stability import StabilityResult
     from analysis.trajectory_domain import TrajectoryDomain
     from analysis.verify import VerificationReport
-    from hybrid.simulate import SimulationResult
+    from hybrid.results import SimulationResult
 
 __all__ = [
     "plot_before_after",

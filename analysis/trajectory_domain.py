@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hybrid.checks import check_number
-from hybrid.simulate import SimulationResult
+from hybrid.results import SimulationResult
 
 if TYPE_CHECKING:
     from analysis.stability import NoiseCondition

@@ -44,8 +44,9 @@ from analysis.tuning_space import (
     paper_base,
 )
 from hybrid.checks import check_int
-from hybrid.controller import modes_from_robot, paper_controller
+from hybrid.controller import paper_controller
 from hybrid.robot import Robot
+from hybrid.robot_modes import modes_from_robot
 
 __all__ = [
     "DEFAULT_BUDGET",

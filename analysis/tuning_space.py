@@ -8,23 +8,18 @@ controller is the point (0.1, 0.2, 0.9, ln2/ln10, 0, "paper").
 :meth:`SearchSpace.decode` turns the optimiser's vector into a
 :class:`hybrid.controller.Controller` in one construction, on the paper's modes or,
 given a robot (a robot file, e.g. identified on the bench), on that robot's modes
-``S+``, ``S-``, ``R`` and R_min, recording the robot (:func:`hybrid.controller.on_robot`);
+``S+``, ``S-``, ``R`` and R_min, recording the robot (:func:`hybrid.robot_modes.on_robot`);
 :func:`paper_base` is the paper's schedule under a layout on the same modes.
 :class:`Candidate` is the reporting view of such a controller (its parameters).
 
-**Training scenarios** (:data:`TRAINING_SCENARIOS`).  The paper's start (0, 0, π/6)
-has the goal (10, 0) on the robot's right, where the literal ``paper`` layout works;
-from a start with the goal on its left that layout backs up to v = -v_t and then
-chatters S+/S- on a line (:mod:`hybrid.guards`).  So candidates are scored from
-five starts towards the same goal: the paper's, and headings 45°, 135°, 225° and
-315° at the origin, one in each quadrant relative to the goal bearing (the goal is
-on the right for 45° and 135°, on the left for 225° and 315°; the twin's
-``quadrants`` scenario).  All share the goal and the time limit, so the 5 × C
-campaigns run in one time loop (:func:`hybrid.simulate.simulate_batch`), on one robot
-(the controller's nominal robot unless the spec names one, and then the candidates
-are on that robot's modes).  The training runs per noise condition
-are split across the starts (``ceil(runs / 5)`` each), so a candidate costs about
-what one start with ``runs`` runs did.
+**Training scenarios** (:data:`TRAINING_SCENARIOS`): the paper's start (0, 0, π/6) and
+the origin at headings 45°, 135°, 225° and 315°, one per quadrant relative to the goal
+bearing (the goal on the left for the last two, where the literal ``paper`` layout
+chatters S+/S-: :mod:`hybrid.guards`; the twin's ``quadrants`` scenario).  All share the
+goal and the time limit, so the 5 × C campaigns run in one time loop
+(:func:`hybrid.simulate.simulate_batch`) on one robot (the controller's nominal robot
+unless the spec names one).  The training runs per noise condition are split across the
+starts (``ceil(runs / 5)`` each), so a candidate costs about what one start did.
 
 **Objective** (lexicographic, as a scalar that respects the order).  A candidate is
 scored on G = (starts × noise conditions) campaigns (default noise: the paper's
@@ -70,9 +65,10 @@ from analysis.stability import (
     with_noise,
 )
 from hybrid.checks import check_choice, check_int, check_vector, none_if_nan
-from hybrid.controller import Controller, on_robot, paper_controller
+from hybrid.controller import Controller, paper_controller
 from hybrid.guards import LAYOUTS
 from hybrid.robot import Robot
+from hybrid.robot_modes import on_robot
 from hybrid.schedules import PowerSchedule
 from hybrid.simulate import Campaign, noise_table, simulate_batch
 
@@ -117,7 +113,7 @@ def paper_base(layout: str = "paper", robot: Robot | None = None) -> Controller:
         A built-in layout name (:data:`hybrid.guards.LAYOUTS`).
     robot : Robot, optional
         Tune on this robot: the modes, R_min and robot record are the robot's
-        (:func:`hybrid.controller.on_robot`; the name stays the paper's).  Default:
+        (:func:`hybrid.robot_modes.on_robot`; the name stays the paper's).  Default:
         the paper's modes (placeholder frequencies 10/30/50 Hz and R_min 30 mm).
 
     Raises
@@ -226,7 +222,7 @@ class SearchSpace:
             Name of the controller.
         robot : Robot, optional
             Put the controller on this robot's modes ``S+``, ``S-``, ``R`` (frequency,
-            u1, u2) and R_min, recording it (:func:`hybrid.controller.on_robot`);
+            u1, u2) and R_min, recording it (:func:`hybrid.robot_modes.on_robot`);
             default: the paper's modes.
 
         Raises

@@ -5,64 +5,24 @@ A :class:`Bench` holds the function generator's connection and drive signal, the
 tracker's marker colours and plausibility limits, and the executor's run settings
 (timeouts, pose filter, log ``fsync``).  ``softdubins deploy --bench FILE`` reads it;
 ``softdubins bench --out FILE`` writes a default one.  Like the controller and robot
-files it is TOML with a schema version, validated field by field, and carries a
-content hash: a file edited by hand without re-hashing is refused.
-
-File format (schema version 1)::
-
-    schema_version = 1
-    name = "bench"
-    description = "..."
-    content_hash = "sha256:..."     # of every other field, canonical JSON
-
-    [generator]
-    resource = "sim"                # VISA resource of the DG822, or "sim" (simulated)
-    backend = ""                    # pyvisa backend; "" = the system VISA
-    amplitude_vpp = 2.0             # V peak-to-peak at the generator (high-Z load)
-    offset_v = 0.0                  # V
-    limit_v = 5.0                   # V, |offset| + amplitude/2 must lie inside it
-    timeout_s = 2.0                 # s, instrument I/O timeout
-
-    [tracker]
-    foot_distance_mm = [16.0, 32.0] # plausible (min, max) distance of the feet, mm
-    min_area_px = 12                # px, smallest blob accepted as a foot
-    kernel_px = 3                   # px, opening kernel side (1: none)
-    roi_margin_mm = 40.0            # mm, half-size of the search window (<= 0: none)
-    coarse_factor = 4               # downscaled search factor (1: none)
-    ...                             # and every other TrackerConfig setting
-
-    [tracker.front]                 # OpenCV HSV window, inclusive: h in [0, 180),
-    h_lo = 160                      # s and v in [0, 255]; h_lo > h_hi wraps the hue
-    h_hi = 15                       # through 0 (red)
-    s_lo = 120
-    s_hi = 255
-    v_lo = 70
-    v_hi = 255
-
-    [tracker.back]
-    h_lo = 95
-    ...
-
-    [executor]                      # any ExecutorConfig field but goals_mm, arm and
-    max_run_time_s = 300.0          # expected_hash (those belong to one run)
-    lost_timeout_s = 1.0
-    frame_timeout_s = 2.0
-    frozen_timeout_s = 0.5
-    filter_alpha = 1.0
-    fsync = false
-    ...
+files it is TOML with a schema version (1), validated field by field, and carries a
+content hash: a file edited by hand without re-hashing is refused.  Its sections are
+``[generator]`` (``resource``, ``backend``, ``amplitude_vpp``, ``offset_v``, ``limit_v``,
+``timeout_s``), ``[tracker]`` with the HSV windows ``[tracker.front]`` and
+``[tracker.back]`` (``h_lo`` ... ``v_hi``, OpenCV HSV, inclusive; ``h_lo > h_hi`` wraps the
+hue through 0), and ``[executor]``; the README shows a complete file.
 
 Every ``[generator]`` key is required (the drive signal of a kilovolt amplifier is
 never left to a default), and so are ``front``, ``back`` and ``foot_distance_mm`` of
 ``[tracker]``.  The other ``[tracker]`` and ``[executor]`` keys are the fields of
-:class:`~hardware.tracker.TrackerConfig` and :class:`~hardware.executor.ExecutorConfig`
+:class:`~hardware.tracker.TrackerConfig` and :class:`~hardware.executor_config.ExecutorConfig`
 (derived from the dataclasses, so a setting added to them becomes a bench setting
 without a change here); one left out takes the config's default.  ``softdubins bench``
 writes them all.
 
 Loading validates every key with the checks of
 :class:`~hardware.generator.GeneratorConfig`, :class:`~hardware.tracker.TrackerConfig`,
-:class:`~hardware.tracker.HSVRange` and :class:`~hardware.executor.ExecutorConfig`
+:class:`~hardware.tracker.HSVRange` and :class:`~hardware.executor_config.ExecutorConfig`
 (they are built at load time) and raises :class:`ValueError` naming the file, the
 TOML key and the value.
 """
@@ -74,25 +34,25 @@ import functools
 import math
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
-from hardware.executor import ExecutorConfig
+from hardware.executor_config import ExecutorConfig
 from hardware.generator import GeneratorConfig
 from hardware.tracker import HSVRange, TrackerConfig
 from hybrid.checks import (
+    HashedRecord,
     check_int,
     check_number,
     check_table,
     check_text,
-    content_hash,
-    read_record,
+    load_record,
+    record_from_dict,
     write_record,
 )
-from hybrid.checks import verify_hash as check_hash
 
 __all__ = [
     "BENCH_SCHEMA_VERSION",
@@ -156,7 +116,7 @@ def _config_keys(cls: type, exclude: Sequence[str]) -> dict[str, Any]:
 
 def executor_keys() -> dict[str, Any]:
     """The ``[executor]`` keys and their defaults (``dataclasses.MISSING`` for none):
-    every init field of :class:`~hardware.executor.ExecutorConfig` except
+    every init field of :class:`~hardware.executor_config.ExecutorConfig` except
     :data:`EXECUTOR_PER_RUN`, in field order."""
     return _config_keys(ExecutorConfig, EXECUTOR_PER_RUN)
 
@@ -258,7 +218,7 @@ def _defaults(keys: Mapping[str, Any]) -> dict[str, Any]:
 # ------------------------------------------------------------------ the bench
 
 @dataclass(frozen=True)
-class Bench:
+class Bench(HashedRecord):
     """One bench: generator connection and drive signal, tracker, executor settings.
 
     Parameters
@@ -332,12 +292,9 @@ class Bench:
         ValueError
             Naming the ``[generator]`` key, if the settings are refused.
         """
-        try:
-            return GeneratorConfig(tuple(frequencies_hz), amplitude_vpp=self.amplitude_vpp,
-                                   offset_v=self.offset_v, limit_v=self.limit_v,
-                                   timeout_s=self.timeout_s)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"generator: {exc}") from None
+        return _built("generator", GeneratorConfig, tuple(frequencies_hz),
+                      amplitude_vpp=self.amplitude_vpp, offset_v=self.offset_v,
+                      limit_v=self.limit_v, timeout_s=self.timeout_s)
 
     def tracker_config(self) -> TrackerConfig:
         """The tracker settings (marker colours, foot distance, search windows)."""
@@ -367,21 +324,10 @@ class Bench:
         return {
             "schema_version": BENCH_SCHEMA_VERSION, "name": self.name,
             "description": self.description,
-            "generator": {"resource": self.resource, "backend": self.backend,
-                          "amplitude_vpp": self.amplitude_vpp, "offset_v": self.offset_v,
-                          "limit_v": self.limit_v, "timeout_s": self.timeout_s},
+            "generator": {k: getattr(self, k) for k in _GENERATOR_FIELDS},
             "tracker": {k: _plain(v) for k, v in self.tracker.items()},
             "executor": {k: _plain(v) for k, v in self.executor.items()},
         }
-
-    @property
-    def content_hash(self) -> str:
-        """``"sha256:<hex>"`` of the canonical JSON of :meth:`content`."""
-        return content_hash(self.content())
-
-    def to_dict(self) -> dict[str, Any]:
-        """:meth:`content` plus ``content_hash``."""
-        return {**self.content(), "content_hash": self.content_hash}
 
 
 def _executor(data: Any) -> dict[str, Any]:
@@ -389,10 +335,7 @@ def _executor(data: Any) -> dict[str, Any]:
     built from them so that its own checks apply."""
     keys = executor_keys()
     out = _settings("executor", ExecutorConfig, keys, _table("executor", data, keys))
-    try:
-        ExecutorConfig(goals_mm=((0.0, 0.0),), **out)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"executor: {exc}") from None
+    _built("executor", ExecutorConfig, goals_mm=((0.0, 0.0),), **out)
     return out
 
 
@@ -406,10 +349,7 @@ def _tracker_from_dict(data: Any) -> dict[str, Any]:
     out: dict[str, Any] = {k: _hsv_from_dict(f"tracker.{k}", table[k]) for k in _MARKERS}
     out.update(settings)
     out = {k: out[k] for k in keys if k in out}
-    try:
-        TrackerConfig(**out)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"tracker: {exc}") from None
+    _built("tracker", TrackerConfig, **out)
     return out
 
 
@@ -420,8 +360,17 @@ def _hsv_from_dict(where: str, data: Any) -> HSVRange:
         if v[f"{c}_lo"] > v[f"{c}_hi"]:
             raise ValueError(f"{where}.{c}_lo must be <= {c}_hi, got {v[f'{c}_lo']} > "
                              f"{v[f'{c}_hi']}")
+    return _built(where, HSVRange, (v["h_lo"], v["s_lo"], v["v_lo"]),
+                  (v["h_hi"], v["s_hi"], v["v_hi"]))
+
+
+_T = TypeVar("_T")
+
+
+def _built(where: str, make: Callable[..., _T], *args: Any, **kwargs: Any) -> _T:
+    """``make(*args, **kwargs)``; a config's refusal is a ValueError naming ``where``."""
     try:
-        return HSVRange((v["h_lo"], v["s_lo"], v["v_lo"]), (v["h_hi"], v["s_hi"], v["v_hi"]))
+        return make(*args, **kwargs)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{where}: {exc}") from None
 
@@ -456,26 +405,21 @@ def load_bench(path: str | Path) -> Bench:
     OSError
         If the file cannot be read.
     """
-    try:
-        return bench_from_dict(read_record(path))
-    except ValueError as exc:
-        raise ValueError(f"bench file {str(path)!r}: {exc}") from None
+    return load_record(path, bench_from_dict, "bench")
 
 
 def bench_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -> Bench:
     """Build a bench from file data, validating every key (see :func:`load_bench`)."""
     _table("", data, _TOP_FIELDS, ("schema_version", "generator", "tracker", "content_hash"))
-    version = data["schema_version"]
-    if isinstance(version, bool) or version != BENCH_SCHEMA_VERSION:
-        raise ValueError(f"schema_version must be {BENCH_SCHEMA_VERSION}, got {version!r}")
+    return record_from_dict(data, BENCH_SCHEMA_VERSION, lambda: _bench(data), verify_hash)
+
+
+def _bench(data: Mapping[str, Any]) -> Bench:
     gen = _table("generator", data["generator"], _GENERATOR_FIELDS, _GENERATOR_FIELDS)
-    bench = Bench(resource=check_text("generator.resource", gen["resource"]),
-                  backend=check_text("generator.backend", gen["backend"], empty=True),
-                  amplitude_vpp=gen["amplitude_vpp"], offset_v=gen["offset_v"],
-                  limit_v=gen["limit_v"], timeout_s=gen["timeout_s"],
-                  tracker=check_table("tracker", data["tracker"]),
-                  executor=data.get("executor", {}), name=data.get("name", "bench"),
-                  description=data.get("description", ""))
-    if verify_hash:
-        check_hash(data["content_hash"], bench.content_hash)
-    return bench
+    return Bench(resource=check_text("generator.resource", gen["resource"]),
+                 backend=check_text("generator.backend", gen["backend"], empty=True),
+                 amplitude_vpp=gen["amplitude_vpp"], offset_v=gen["offset_v"],
+                 limit_v=gen["limit_v"], timeout_s=gen["timeout_s"],
+                 tracker=check_table("tracker", data["tracker"]),
+                 executor=data.get("executor", {}), name=data.get("name", "bench"),
+                 description=data.get("description", ""))

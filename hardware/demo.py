@@ -1,27 +1,20 @@
-"""The end-to-end demo: plan, verify, study, tune, export, the digital twin, then the lab.
+"""Running the end-to-end demo: plan, verify, study, tune, export, the twin, then the lab.
 
-Every step is a ``softdubins`` command run in this process through the dispatcher
-(:func:`hybrid.cli.run_command`) with the argument list a user would type, so the
-report can quote the exact commands and this layer never imports ``analysis``.
-The dispatcher hands back each step's result; its stdout, stderr and log records
-go to ``logs/NN_<step>.txt``.  A failing step is recorded and the demo carries on
-where it can (the twin falls back to the default controller when tuning failed; a
-step whose input file an earlier step did not write is not run and gets an error).
-Ctrl-C (and a twin run ended by SIGINT) stops the demo after the running step's
-log is written; the steps not run are marked so, and the report is still written.
+Every step (:mod:`hardware.demo_commands`) is a ``softdubins`` command run in this
+process through the dispatcher (:func:`hybrid.cli.run_command`) with the argument
+list a user would type, so the report can quote the exact commands and this layer
+never imports ``analysis``.  The dispatcher hands back each step's result; its
+stdout, stderr and log records go to ``logs/NN_<step>.txt``.  A failing step is
+recorded and the demo carries on where it can (the twin falls back to the default
+controller when tuning failed; a step whose input file an earlier step did not
+write is not run and gets an error).  Ctrl-C (and a twin run ended by SIGINT) stops
+the demo after the running step's log is written; the steps not run are marked so,
+and the report is still written.
 
-Output folder::
-
-    report.md, report.html   one page linking everything below
-    summary.json             every step: command, exit code, seconds, parsed result
-    controller.toml          the tuned controller (written by ``tune``)
-    plan/ verify/ stability/ tune/ export/ twin/   each command's own output
-    lab/                     the lab's first day: a twin whose robot is not the paper's
-                             (true-robot.toml) swept, identified (identified.toml,
-                             response.png), a controller tuned on it (controller.toml),
-                             compared and run on the true robot (twin/)
-    figures/                 the paper's figures (full demo only: ``softdubins figures``)
-    logs/                    captured stdout, stderr and log records of every step
+It writes ``report.md`` and ``report.html`` (one page linking everything),
+``summary.json`` (each step's command, exit code, seconds and parsed result),
+``controller.toml`` (the tuned controller), each command's own folder (:data:`GENERATED`;
+``lab/`` holds the lab's first day) and ``logs/``.
 """
 
 from __future__ import annotations
@@ -32,7 +25,6 @@ import json
 import logging
 import os
 import platform
-import shlex
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -40,58 +32,15 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from hardware.demo_commands import Step, demo_steps
 from hardware.report import build_report, render_html, render_markdown
 
-__all__ = ["DemoResult", "Step", "StepResult", "check_out_dir", "demo_steps", "lab_steps",
-           "run_demo", "run_step"]
+__all__ = ["DemoResult", "StepResult", "check_out_dir", "run_demo", "run_step"]
 
 _LOG = logging.getLogger(__name__)
 
 #: ``dispatch(argv) -> (exit code, result)``, as :func:`hybrid.cli.run_command`.
 Dispatcher = Callable[[Sequence[str]], tuple[int, dict[str, Any] | None]]
-
-#: Start and goal of the demo's planning and export checks (R_min units, deg).
-PLAN_START, PLAN_GOAL = "0,0,30", "10,0"
-
-#: The lab twin's hidden robot (``robot --response``: rows of Hz, mm/s, rad/s, linear
-#: between rows): S- at 10-20 Hz (-6.5 mm/s), S+ at 30-45 Hz (13 mm/s), R at 50-65 Hz
-#: (9 mm/s, -0.36 rad/s: a clockwise arc of radius 25 mm), still at 5, 25 and 70-95 Hz.
-LAB_RESPONSE = ("5,0,0;10,-6.5,0;20,-6.5,0;25,0,0;30,13,0;45,13,0;50,9,-0.36;65,9,-0.36;"
-                "70,0,0;95,0,0")
-
-#: The rest of the lab robot: R_min 25 mm, twice the twin's default process noise
-#: (gauss 0.01 R_min units per frame), one frame of latency, exact arcs.
-LAB_ROBOT = ("--rmin-mm", "25", "--response", LAB_RESPONSE, "--noise", "gauss",
-             "--amplitude", "0.01", "--latency", "1", "--integrator", "exact",
-             "--name", "lab-robot")
-
-
-@dataclass(frozen=True)
-class Step:
-    """One command of the demo.
-
-    Parameters
-    ----------
-    name : str
-        Short name (also names the log file).
-    argv : tuple of str
-        Arguments after ``softdubins``, exactly as a user would type them.
-    purpose : str
-        One line for the report.
-    needs : tuple of (str, str), optional
-        Input files and the step that writes each: the step runs only if that step
-        succeeded and the file exists.
-    """
-
-    name: str
-    argv: tuple[str, ...]
-    purpose: str
-    needs: tuple[tuple[str, str], ...] = ()
-
-    @property
-    def command(self) -> str:
-        """The shell command a user would type."""
-        return shlex.join(("softdubins", *self.argv))
 
 
 @dataclass(frozen=True)
@@ -169,124 +118,6 @@ class DemoResult:
                 "steps": [s.to_dict() for s in self.steps]}
 
 
-def _budget(quick: bool) -> dict[str, list[str]]:
-    """Arguments that set the size of each study, sweep and comparison."""
-    if quick:
-        return {"stability": ["--runs", "200"],
-                "tune": ["--budget", "16", "--population", "8", "--runs", "4",
-                         "--held-out-runs", "40", "--robustness-runs", "0"],
-                "simulate": ["--runs", "100"],
-                "sweep": ["--frequencies", "15,35,55,80", "--dwell", "10",
-                          "--max-runs", "1"],
-                "compare": ["--starts", "20", "--runs", "5"]}
-    return {"stability": ["--layout", "all", "--runs", "1000"],
-            "tune": ["--budget", "40", "--population", "8", "--runs", "32",
-                     "--held-out-runs", "500", "--robustness-runs", "200"],
-            "simulate": ["--runs", "1000"],
-            "sweep": ["--frequencies", "5:95:5"],
-            "compare": ["--starts", "100", "--runs", "20"]}
-
-
-def demo_steps(out: str | Path, *, quick: bool = False,
-               controller: str | Path | None = None) -> list[Step]:
-    """The demo's commands, in order.
-
-    Parameters
-    ----------
-    out : str or Path
-        The demo folder (as the user gave it; commands quote it unchanged).
-    quick : bool, optional
-        Smaller studies.
-    controller : str or Path, optional
-        Controller file for the export check and the twin (default ``out/controller.toml``,
-        written by the tune step).
-    """
-    from hardware.twin import SCENARIOS
-
-    o = Path(out)
-    ctrl = str(controller or o / "controller.toml")
-    b = _budget(quick)
-    steps = [
-        Step("plan", ("plan", "--start", PLAN_START, "--goal", PLAN_GOAL, "--deg", "--plot",
-                      str(o / "plan" / "path.png"), "--json"),
-             "shortest path for a free final heading (paper §III)"),
-        Step("verify", ("verify", "--grid", "small", "--out", str(o / "verify"), "--json"),
-             "closed-form words against numerical optimal control (small grid)"),
-        Step("stability", ("stability", *b["stability"], "--out", str(o / "stability"),
-                           "--json"),
-             "reach rate of the paper's controller against noise (paper §IV-C, Figs. 8-9)"),
-        Step("tune", ("tune", *b["tune"], "--out", ctrl, "--report", str(o / "tune"),
-                      "--quiet", "--json"),
-             "tune the v_t schedule and layout; export the winner as a controller file"),
-        Step("export", ("simulate", "--start", PLAN_START, "--deg", "--goal", PLAN_GOAL,
-                        "--controller", ctrl, *b["simulate"], "--plot",
-                        str(o / "export" / "closed_loop.png"), "--json"),
-             "the exported file loads (hash checked) and drives the simulator"),
-    ]
-    steps += [Step(f"twin-{s}", ("twin", "--scenario", s, "--controller", ctrl, "--out",
-                                 str(o / "twin"), "--json"),
-                   f"executor on the digital twin, scenario {s!r} (paper §V)")
-              for s in SCENARIOS]
-    steps += lab_steps(o, quick=quick, controller=ctrl,
-                       controller_step=None if controller else "tune")
-    if not quick:
-        steps.append(Step("figures", ("figures", "--runs", "300", "--twin-logs",
-                                      str(o / "twin"), "--out", str(o / "figures"), "--json"),
-                          "the paper's figures (paper's controller; Fig. 10 from the twin "
-                          "logs above)"))
-    return steps
-
-
-def lab_steps(out: str | Path, *, quick: bool = False, controller: str | Path,
-              controller_step: str | None = "tune") -> list[Step]:
-    """The lab's first day: a new robot swept, identified, tuned for, compared and twinned.
-
-    Parameters
-    ----------
-    out : str or Path
-        The demo folder; everything is written under ``out/lab``.
-    quick : bool, optional
-        Fewer frequencies, shorter dwell, fewer comparison runs.
-    controller : str or Path
-        The controller tuned for the paper's robot (compared with the lab's).
-    controller_step : str or None, optional
-        The step that writes ``controller`` (None: an existing file, not checked).
-    """
-    lab = Path(out) / "lab"
-    b = _budget(quick)
-    true, sweep = str(lab / "true-robot.toml"), str(lab / "sweep")
-    ident, ctrl = str(lab / "identified.toml"), str(lab / "controller.toml")
-    theirs = ((str(controller), controller_step),) if controller_step else ()
-    return [
-        Step("lab-robot", ("robot", "--out", true, *LAB_ROBOT, "--json"),
-             "the lab twin's hidden robot: other speeds, R_min 25 mm (the paper's 30), "
-             "more noise, one frame of latency"),
-        Step("lab-sweep", ("sweep", "--twin", true, *b["sweep"], "--out", sweep, "--arm",
-                           "--force", "--json"),
-             "sweep the drive frequency on the lab twin, one logged run each",
-             needs=((true, "lab-robot"),)),
-        Step("lab-identify", ("identify", sweep, "--out", ident, "--plot",
-                              str(lab / "response.png"), "--force", "--json"),
-             "identify the robot from the sweep logs: modes, R_min, noise, latency",
-             needs=((str(lab / "sweep" / "sweep.json"), "lab-sweep"),)),
-        Step("lab-tune", ("tune", "--robot", ident, "--out", ctrl, *b["tune"], "--quiet",
-                          "--json"),
-             "tune a controller on the identified robot file",
-             needs=((ident, "lab-identify"),)),
-        # --goal-radius-mm: one stopping distance (the paper's 0.25 R_min) for both
-        Step("lab-compare", ("compare", str(controller), ctrl, "--robot", true, *b["compare"],
-                             "--seed", "1", "--goal-radius-mm", "7.5", "--json"),
-             "the controllers tuned for the paper's and for the identified robot, both on "
-             "the true robot (held-out seed, the same goal radius in mm)",
-             needs=(*theirs, (ctrl, "lab-tune"), (true, "lab-robot"))),
-        Step("lab-twin", ("twin", "--scenario", "quadrants", "--controller", ctrl, "--robot",
-                          true, "--any-robot", "--out", str(lab / "twin"), "--json"),
-             "executor on the lab twin with the lab's controller (--any-robot: it was tuned "
-             "for the identified file, not the hidden true robot)",
-             needs=((ctrl, "lab-tune"), (true, "lab-robot"))),
-    ]
-
-
 def _missing_input(step: Step, done: dict[str, StepResult]) -> str:
     """Why ``step`` cannot run: an input its step did not write ("" if none is missing)."""
     for path, producer in step.needs:
@@ -297,12 +128,6 @@ def _missing_input(step: Step, done: dict[str, StepResult]) -> str:
         if not Path(path).is_file():
             return f"{path} was not written by {producer}"
     return ""
-
-
-def _dispatcher() -> Dispatcher:
-    from hybrid.cli import run_command
-
-    return run_command
 
 
 def _last_line(text: str) -> str:
@@ -329,7 +154,9 @@ def run_step(step: Step, out: str | Path, index: int, *,
     KeyboardInterrupt
         Re-raised after the log is written when the command was interrupted.
     """
-    dispatch = dispatcher or _dispatcher()
+    from hybrid.cli import run_command
+
+    dispatch = dispatcher or run_command
     rel = Path("logs") / f"{index:02d}_{step.name}.txt"
     log_path = Path(out) / rel
     log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -400,10 +227,9 @@ def _export_check(result: StepResult, ctrl: Path, tune: StepResult | None) -> St
 
 def _fallback_twin(step: Step) -> Step:
     """The twin step without ``--controller`` (the default paper controller)."""
-    argv = list(step.argv)
-    i = argv.index("--controller")
-    del argv[i:i + 2]
-    return Step(step.name, tuple(argv), step.purpose + " (default controller: tuning failed)")
+    i = step.argv.index("--controller")
+    return Step(step.name, step.argv[:i] + step.argv[i + 2:],
+                step.purpose + " (default controller: tuning failed)")
 
 
 def run_demo(out_dir: str | Path, *, quick: bool = False,
@@ -467,9 +293,8 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
         if progress is not None:
             progress(i, len(steps), res, time.perf_counter() - t0)
     machine["load_average_end"] = _machine()["load_average_1_5_15"]
-    seconds = time.perf_counter() - t0
-    draft = DemoResult(out, quick, tuple(results), seconds, machine)
-    return _write_outputs(draft)
+    return _write_outputs(DemoResult(out, quick, tuple(results), time.perf_counter() - t0,
+                                     machine))
 
 
 #: What the demo writes into its folder (removed before a new demo in the same folder).

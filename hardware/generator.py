@@ -4,13 +4,11 @@ The generator's channel 1 feeds a kilovolt amplifier whose input is high impedan
 The driver makes the instrument safe before anything else and keeps it so:
 
 1. ``*IDN?`` must name a DG822 (or a listed compatible model), else nothing is sent;
-2. ``*RST``, then ``*OPC?`` (wait until the reset is complete), then ``*CLS``; the
-   output is switched OFF and read back;
-3. the output load is set to high impedance (``:OUTP1:LOAD INF``) and **read back**
-   (at the 50 Ω default the real output voltage is double the programmed one);
-4. the drive signal is set with the voltage limit OFF, then the limit is set and
-   switched ON (see the order below);
-5. frequencies are accepted only from the configured set of mode frequencies.
+2. ``*RST``, then ``*OPC?`` (wait until the reset is complete), then ``*CLS``;
+3. the set-up below: output OFF, load high Z (``:OUTP1:LOAD INF``, **read back**: at
+   the 50 Ω default the real output voltage is double the programmed one), the drive
+   signal with the voltage limit OFF, then the limit set and switched ON;
+4. frequencies are accepted only from the configured set of mode frequencies.
 
 Set-up order
 ------------
@@ -34,10 +32,10 @@ e. limits widened to ±10 V (HIGH first: any old LOW lies below +10 V), then
    the high level; then LOW), then the limit ON.
 
 Every setting is followed by a read-back and a check of the SCPI error queue
-(``:SYST:ERR?``).  Any failure raises :class:`GeneratorError` (or its subclass
-:class:`GeneratorTimeout`).  :meth:`DG822.shutdown` switches the output off, is
-idempotent and never raises.  The port is opened in :meth:`DG822.connect` (or
-``__enter__``), never in the constructor.
+(``:SYST:ERR?``).  Any failure raises :class:`~hardware.generator_session.GeneratorError`
+(or its subclass ``GeneratorTimeout``).  :meth:`DG822.shutdown` switches the output off,
+is idempotent and never raises.  The port is opened in :meth:`DG822.connect` (or
+``__enter__``), never in the constructor; the I/O is :mod:`hardware.generator_session`'s.
 
 Commands are those of the RIGOL DG800 programming guide (``:SOURce1:FREQuency``,
 ``:SOURce1:VOLTage``, ``:SOURce1:VOLTage:OFFSet``, ``:OUTPut1:LOAD``,
@@ -52,24 +50,15 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any, Protocol
+from typing import Any
 
+from hardware.generator_session import GeneratorError, GeneratorSession, ResourceManagerLike
 from hybrid.checks import check_number, check_text
 from hybrid.geometry import check_finite, check_positive
 
-__all__ = [
-    "DG822",
-    "SIM_RESOURCE",
-    "GeneratorConfig",
-    "GeneratorError",
-    "GeneratorTimeout",
-    "device_clear",
-    "on_off",
-    "sim_backend",
-]
+__all__ = ["DG822", "SIM_RESOURCE", "GeneratorConfig", "on_off", "sim_backend"]
 
 log = logging.getLogger(__name__)
 
@@ -90,53 +79,6 @@ HIGH_Z_OHMS = 9.0e37
 _LIMIT_RANGE_V = 10.0
 
 _MAX_ERRORS = 32
-
-
-
-def device_clear(res: Any) -> bool:
-    """Send a VISA device clear, unless ``res`` is a raw socket; return whether it was sent.
-
-    A raw ``::SOCKET`` connection has no device clear: pyvisa-py's emulation drains the
-    receive buffer until it is empty, and spins forever on a connection the instrument
-    has closed (seen with pyvisa-py 0.8.1) — a hang where the output must be switched
-    off.  Callers of a socket discard a stale reply by a short read, or open a fresh
-    connection, instead.
-    """
-    if str(getattr(res, "resource_name", "")).upper().endswith("::SOCKET"):
-        return False
-    res.clear()
-    return True
-
-class GeneratorError(RuntimeError):
-    """The instrument refused a setting, reported an error or read back wrongly."""
-
-
-class GeneratorTimeout(GeneratorError):  # noqa: N818 - reads better than TimeoutError
-    """The instrument did not answer in time."""
-
-
-class Resource(Protocol):
-    """The part of a pyvisa message-based resource the driver uses."""
-
-    timeout: Any
-    read_termination: Any
-    write_termination: Any
-
-    def write(self, message: str) -> Any: ...
-
-    def query(self, message: str) -> str: ...
-
-    def read(self) -> str: ...
-
-    def clear(self) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class ResourceManagerLike(Protocol):
-    """The part of ``pyvisa.ResourceManager`` the driver uses."""
-
-    def open_resource(self, resource_name: str, **kwargs: Any) -> Any: ...
 
 
 def sim_backend() -> str:
@@ -193,13 +135,7 @@ class GeneratorConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Return the settings as a dictionary."""
-        return {
-            "frequencies_hz": list(self.frequencies_hz),
-            "amplitude_vpp": self.amplitude_vpp,
-            "offset_v": self.offset_v,
-            "limit_v": self.limit_v,
-            "timeout_s": self.timeout_s,
-        }
+        return dict(vars(self), frequencies_hz=list(self.frequencies_hz))
 
 
 def on_off(reply: str) -> bool | None:
@@ -220,7 +156,7 @@ def _number(text: str, what: str) -> float:
         raise GeneratorError(f"{what}: cannot parse instrument reply {text!r}") from None
 
 
-class DG822:
+class DG822(GeneratorSession):
     """A RIGOL DG822 channel 1 as the robot's drive.
 
     Parameters
@@ -245,15 +181,11 @@ class DG822:
         if not isinstance(config, GeneratorConfig):
             raise TypeError(f"config must be a GeneratorConfig, got {type(config).__name__}")
         self.config = config
-        self.resource_name = check_text("resource_name", resource_name)
+        super().__init__(check_text("resource_name", resource_name), config.timeout_s)
         self._rm = resource_manager
-        self._manager: Any = None
         self._backend = backend
-        self._res: Resource | None = None
         self._safe_to_drive = False
         self._frequency: float | None = None
-        self._lock = threading.RLock()
-        self._dirty = False
         self.idn: str | None = None
         #: Whether the last :meth:`shutdown` read the output back as OFF (or the
         #: instrument was never set up and so never driven).
@@ -300,10 +232,7 @@ class DG822:
             res: Any = rm.open_resource(self.resource_name)
         except Exception as exc:
             raise GeneratorError(f"cannot open {self.resource_name!r}: {exc}") from exc
-        res.read_termination = "\n"
-        res.write_termination = "\n"
-        res.timeout = int(self.config.timeout_s * 1000)
-        self._res = res
+        self._res = self._configured(res)
         self.confirmed_off = False
         try:
             self._identify()
@@ -378,20 +307,6 @@ class DG822:
                           attempts)
             self._close()
 
-    def _reopen(self) -> bool:
-        """Close and reopen the port (for another OFF); False if it cannot be reopened."""
-        self._close()
-        try:
-            res: Any = self._manager.open_resource(self.resource_name)
-            res.read_termination = "\n"
-            res.write_termination = "\n"
-            res.timeout = int(self.config.timeout_s * 1000)
-        except BaseException as exc:  # shutdown must never raise
-            log.error("DG822: reconnect for OFF failed: %s", exc)
-            return False
-        self._res, self._dirty = res, False
-        return True
-
     def _off_confirmed(self) -> bool:
         try:
             self._write(":OUTP1 OFF")
@@ -420,14 +335,6 @@ class DG822:
             return self._off_confirmed()
         finally:
             self._lock.release()
-
-    def _close(self) -> None:
-        res, self._res = self._res, None
-        if res is not None:
-            try:
-                res.close()
-            except Exception as exc:
-                log.warning("DG822: closing the port failed: %s", exc)
 
     # ------------------------------------------------------------------ commands
 
@@ -515,64 +422,3 @@ class DG822:
         wanted = on_off(value) if value in ("ON", "OFF") else value
         if (on_off(back) if value in ("ON", "OFF") else back) != wanted:
             raise GeneratorError(f"{header} read back {back!r}, expected {value!r}")
-
-    def _io(self, action: str, message: str) -> Any:
-        with self._lock:
-            if self._res is None:
-                raise GeneratorError("not connected")
-            if self._dirty:
-                self._resync()
-            try:
-                return getattr(self._res, action)(message)
-            except Exception as exc:
-                if _is_timeout(exc):
-                    self._dirty = True  # a late reply may still arrive
-                    raise GeneratorTimeout(f"timeout on {message!r}") from exc
-                raise GeneratorError(f"I/O error on {message!r}: {exc}") from exc
-            except BaseException:
-                # Interrupted (Ctrl-C, a signal) between the write and the read of a
-                # query: the reply is left in the instrument's output queue and would be
-                # read as the answer to the next query.  Resynchronise before the next
-                # exchange.
-                self._dirty = True
-                raise
-
-    def _resync(self) -> None:
-        """Discard a stale reply: device clear, or else one short read."""
-        res = self._res
-        self._dirty = False
-        assert res is not None
-        try:
-            if device_clear(res):
-                return
-        except Exception as exc:
-            log.debug("DG822: device clear unavailable (%s); reading a stale reply", exc)
-        old = res.timeout
-        try:
-            res.timeout = 200
-            stale = res.read()
-            log.warning("DG822: discarded stale reply %r", stale)
-        except Exception as exc:
-            log.debug("DG822: no stale reply (%s)", exc)
-        finally:
-            res.timeout = old
-
-    def _write(self, message: str) -> None:
-        log.debug("DG822 <- %s", message)
-        self._io("write", message)
-
-    def _query(self, message: str) -> str:
-        reply = str(self._io("query", message))
-        log.debug("DG822 %s -> %s", message, reply)
-        return reply
-
-
-def _is_timeout(exc: BaseException) -> bool:
-    try:
-        from pyvisa import constants, errors
-    except ImportError:  # pragma: no cover
-        return isinstance(exc, TimeoutError)
-    if isinstance(exc, errors.VisaIOError):
-        return bool(exc.error_code == constants.StatusCode.error_timeout)
-    return isinstance(exc, TimeoutError)
-

@@ -13,7 +13,7 @@ handler, so the executor cannot make the output safe itself.  Before arming, the
 3. **acts when the executor is gone**: if its pipe closes without the release word
    (the parent died), it opens the instrument (the dead parent has released the
    port), clears the device (not a raw socket: see
-   :func:`hardware.generator.device_clear`), sends ``:OUTP1 OFF`` and reads the state
+   :func:`hardware.generator_session.device_clear`), sends ``:OUTP1 OFF`` and reads the state
    back, retrying on a fresh connection until OFF is read or its attempts are spent;
    no attempt may take longer than :data:`_ATTEMPT_LIMIT_S`.
 
@@ -22,6 +22,8 @@ executor does not take it along, and it appends what it did, with times, to a re
 file.
 
 Run as ``python -m hardware.guardian RESOURCE BACKEND CMD_FD REPLY_FD [RECORD_FILE]``.
+It exits 0 when released or when it confirmed the output OFF, and 1 when it could not
+reach the instrument at start or could not confirm the output OFF.
 """
 
 from __future__ import annotations
@@ -268,7 +270,7 @@ def _identify(resource_name: str, backend: str) -> str:
 def _make_safe(resource_name: str, backend: str, record: str | None) -> int:
     """Clear the device, switch the output OFF and read it back, retrying; each attempt
     on a fresh connection and within :data:`_ATTEMPT_LIMIT_S`."""
-    from hardware.generator import device_clear
+    from hardware.generator_session import device_clear
 
     for attempt in range(_OFF_ATTEMPTS):  # the port may take a moment to be released
         try:

@@ -43,18 +43,13 @@ does not turn, forward/backward; ``R``: turns clockwise moving forward; ``left``
 counter-clockwise (the robot has no left mode: reported, never used); ``other``: turns
 clockwise backward; ``none``: does not move.
 
-The chosen frequency of a mode is the middle of the widest band of its class (a run of
-consecutive swept frequencies of that class; ties: the faster band): the frequency
-farthest from a change of class, so that a drift of the robot's response does not change
-the mode the controller drives, chosen without looking at the noisy speeds, so that its
-estimate is not biased upward as "the fastest of several equally fast" would be.
-
-Precision: the relative standard error of a speed is about ``σ_w·sqrt(f/T)/v`` (``σ_w``
-process noise per frame, mm; ``f`` frame rate; ``T`` time driven; ``v`` speed): a slow
-mode needs a longer dwell, or more runs, for the same relative interval.  A sweep
-drives a frequency again until :meth:`FrequencyResponse.relative_half_width` of
-:func:`measure_response` meets its precision target (:class:`hardware.sweep.SweepSettings`),
-and :func:`identify` pools every run of a frequency.
+The chosen frequency of a mode is the middle of the widest band of its class
+(:func:`_choose_modes` says why).  A slow mode needs a longer dwell, or more runs, for
+the same relative interval (the relative standard error of a speed is about
+``σ_w·sqrt(f/T)/v``: process noise per frame, frame rate, time driven, speed), so a sweep
+drives a frequency again until :meth:`FrequencyResponse.relative_half_width` meets its
+precision target (:class:`hardware.sweep_plan.SweepSettings`); :func:`identify` pools
+every run of a frequency.
 """
 
 from __future__ import annotations

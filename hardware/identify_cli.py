@@ -38,7 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _identify(args: argparse.Namespace) -> CommandResult:
     from hardware.identify import identify
     from hardware.identify_data import load_logs
-    from hybrid.robot import save_robot
+    from hybrid.robot_file import save_robot
 
     out = Path(args.out)
     if out.exists() and not args.force:

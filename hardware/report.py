@@ -216,7 +216,7 @@ def _lab_robot_rows(r: dict[str, Any], robot: Any) -> Block:
 
 
 def _lab_identified(r: dict[str, Any], out: Path, links: _Links) -> list[Block]:
-    from hybrid.robot import load_robot
+    from hybrid.robot_file import load_robot
 
     true_file = out / "lab" / "true-robot.toml"
     try:

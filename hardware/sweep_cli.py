@@ -107,7 +107,7 @@ def _number(flag: str, value: float, low: float, high: float, *, low_open: bool 
 
 
 def _settings(args: argparse.Namespace) -> Any:
-    from hardware.sweep import SweepSettings, parse_frequencies
+    from hardware.sweep_plan import SweepSettings, parse_frequencies
 
     try:
         freqs = parse_frequencies(args.frequencies)
@@ -161,7 +161,7 @@ def _check_place(args: argparse.Namespace) -> None:
 
 
 def _out_dir(args: argparse.Namespace) -> Path:
-    from hardware.sweep import prepare_out_dir
+    from hardware.sweep_index import prepare_out_dir
 
     try:
         return prepare_out_dir(args.out, force=args.force)
@@ -196,7 +196,8 @@ def _ask_operator(hz: float, run: int) -> bool:
 
 def _sweep(args: argparse.Namespace) -> CommandResult:
     from hardware.calibration import load_calibration
-    from hardware.sweep import SweepIndex, calibration_record, run_sweep
+    from hardware.sweep import run_sweep
+    from hardware.sweep_index import SweepIndex, calibration_record
 
     settings = _settings(args)
     _check_place(args)
@@ -206,7 +207,7 @@ def _sweep(args: argparse.Namespace) -> CommandResult:
     robot = calibration = camera = None
     cal_path = None if args.twin is not None else Path(args.calibration or "calibration.toml")
     if cal_path is None:
-        from hybrid.robot import load_robot
+        from hybrid.robot_file import load_robot
 
         robot = load_robot(args.twin)
     else:
@@ -283,7 +284,7 @@ def _run_text(run: Any) -> str:
 
 
 def _result(index: Any, signal_name: str | None, by_operator: bool) -> CommandResult:
-    from hardware.cli import run_exit
+    from hardware.deploy_cli import run_exit
 
     data = index.to_dict()
     data["interrupted"] = signal_name

@@ -29,7 +29,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid.geometry import check_finite
-from hybrid.guards import Layout, check_partition, deviation_angle
+from hybrid.guards import Layout, deviation_angle
+from hybrid.partition import check_partition
 from hybrid.schedules import Schedule
 
 __all__ = ["DONE", "SAFE", "Automaton", "Observation", "observe"]
@@ -130,7 +131,7 @@ class Automaton:
     hysteresis : float, optional
         Margin h ≥ 0, rad, by which the previous mode's guard is widened.
     check : bool, optional
-        Run :func:`hybrid.guards.check_partition` on construction (at every cell
+        Run :func:`hybrid.partition.check_partition` on construction (at every cell
         boundary and on a 101 × 721 grid; cached per layout and schedule).
     """
 

@@ -8,28 +8,35 @@ bad input everywhere.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "HashedRecord",
     "check_choice",
+    "check_distinct_hz",
     "check_int",
+    "check_list",
     "check_number",
     "check_table",
     "check_text",
     "check_vector",
     "content_hash",
     "file_hash",
+    "load_record",
     "none_if_nan",
     "read_record",
+    "record_from_dict",
     "verify_hash",
     "write_record",
 ]
@@ -88,6 +95,13 @@ def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
     return value
 
 
+def check_list(name: str, value: Any, what: str = "an array of tables") -> list[Any]:
+    """A TOML array (``what`` says what it must be, for the error)."""
+    if not isinstance(value, list):
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return value
+
+
 def check_table(name: str, value: Any, fields: Sequence[str] | None = None,
                 required: Sequence[str] = ()) -> Mapping[str, Any]:
     """A mapping (a TOML table) whose keys are among ``fields`` and hold ``required``."""
@@ -102,6 +116,16 @@ def check_table(name: str, value: Any, fields: Sequence[str] | None = None,
         if key not in value:
             raise ValueError(f"{name}.{key} is missing" if name else f"{key} is missing")
     return value
+
+
+def check_distinct_hz(table: str, hz: Mapping[str, float], rel_tol: float = 1e-6) -> None:
+    """Refuse two entries of ``table`` (name → drive frequency, Hz) at the same frequency."""
+    names = list(hz)
+    for i, a in enumerate(names):
+        for b in names[:i]:
+            if math.isclose(hz[a], hz[b], rel_tol=rel_tol):
+                raise ValueError(f"{table}.{a}.frequency_hz equals that of {b} ({hz[a]!r} Hz): "
+                                 "frequencies must be distinct")
 
 
 def content_hash(content: Mapping[str, Any]) -> str:
@@ -158,3 +182,63 @@ def verify_hash(stored: Any, actual: str) -> None:
     if stored != actual:
         raise ValueError(f"content_hash {stored!r} does not match the file's contents "
                          f"({actual}): the file was edited or damaged")
+
+
+class HashedRecord:
+    """A frozen dataclass record (a controller, robot or bench file): its file data is
+    :meth:`content` plus its hash, and it pickles as its constructor fields."""
+
+    def content(self) -> dict[str, Any]:
+        """Every field except the hash, as plain TOML-compatible data."""
+        raise NotImplementedError
+
+    @property
+    def content_hash(self) -> str:
+        """``"sha256:<hex>"`` of the canonical JSON of :meth:`content`."""
+        return content_hash(self.content())
+
+    def to_dict(self) -> dict[str, Any]:
+        """:meth:`content` plus ``content_hash``."""
+        return {**self.content(), "content_hash": self.content_hash}
+
+    def _fields(self) -> dict[str, Any]:
+        """The constructor fields (read-only mappings as plain dicts)."""
+        return {f.name: dict(v) if isinstance(v := getattr(self, f.name), MappingProxyType)
+                else v for f in dataclasses.fields(self) if f.init}  # type: ignore[arg-type]
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the constructor fields (a read-only mapping does not pickle); the copy
+        is rebuilt by the constructor: validated, with the same content hash."""
+        return _rebuilt, (type(self), self._fields())
+
+
+_R = TypeVar("_R", bound=HashedRecord)
+
+
+def _rebuilt(cls: Callable[..., _R], fields: dict[str, Any]) -> _R:
+    return cls(**fields)
+
+
+def record_from_dict(data: Mapping[str, Any], version: int, build: Callable[[], _R],
+                     verify: bool = True) -> _R:
+    """``build()``, once ``data["schema_version"]`` is ``version`` (checked first) and, if
+    ``verify``, the built record's content hash is the one ``data`` stores."""
+    found = data["schema_version"]
+    if isinstance(found, bool) or found != version:
+        raise ValueError(f"schema_version must be {version}, got {found!r}")
+    record = build()
+    if verify:
+        verify_hash(data["content_hash"], record.content_hash)
+    return record
+
+
+def load_record(path: str | Path, from_dict: Callable[[dict[str, Any]], _R],
+                kind: str | None = None) -> _R:
+    """Read the TOML record at ``path`` and build it with ``from_dict``; ``kind`` (e.g.
+    ``"robot"``) names the file in every ValueError (``robot file 'PATH': ...``)."""
+    try:
+        return from_dict(read_record(path))
+    except ValueError as exc:
+        if kind is None:
+            raise
+        raise ValueError(f"{kind} file {str(path)!r}: {exc}") from None

@@ -1,59 +1,13 @@
-"""The controller: the one place the control law lives, and its TOML file.
+"""The controller: the one place the control law lives.
 
 A :class:`Controller` bundles the modes (name, u1, u2, drive frequency), the guard
 layout, the threshold schedule, the goal radius, the sample time, R_min in mm, an
 evidence table and a content hash.  The simulator and the bench executor call the
 same object: :meth:`Controller.observe` then :meth:`Controller.select`.
 
-File format (schema version 1)::
+The TOML file (its format, loading and validation) is :mod:`hybrid.controller_file`.
 
-    schema_version = 1
-    name = "paper"
-    description = "..."
-    sample_time = 0.0666666        # s
-    goal_radius = 0.25             # R_min units
-    rmin_mm = 30.0                 # mm, converts normalised lengths at the bench
-    hysteresis = 0.0               # rad
-    content_hash = "sha256:..."    # of every other field, canonical JSON
-
-    [modes."S+"]                   # in code order
-    u1 = 0.37                      # 1/s (R_min per second), signed
-    u2 = 0.0                       # rad/s, world frame (negative = clockwise)
-    frequency_hz = 30.0            # drive frequency that selects this motion
-
-    [schedule]                     # see hybrid.schedules.PowerSchedule / KnotSchedule
-    kind = "power"
-    far = 0.1
-    ...
-
-    [layout]                       # see hybrid.guards.layout_from_dict
-    name = "paper"
-    [[layout.guards]]
-    mode = "R"
-    [[layout.guards.cells]]
-    lo = { pi = 0.0, vt = 1.0, closed = false }
-    hi = { pi = 1.0, vt = 0.0, closed = true }
-
-    [robot]                        # optional: the robot file it was tuned for
-    content_hash = "sha256:..."    # that file's content hash
-    name = "bench-1"               # that file's robot name
-
-    [[evidence]]                   # optional, any number
-    metric = "reach_rate"
-    value = 0.98
-    ci = [0.97, 0.99]
-    runs = 5000
-    source = "softdubins simulate ..."
-    conditions = { noise = "gauss", amplitude = 0.01 }
-
-Loading validates every field and raises :class:`ValueError` naming the field for a
-malformed, out-of-range or tampered (hash mismatch) file.
-
-**Tuned for a robot.**  :func:`on_robot` puts a controller on a robot file's modes
-(its motions ``S+``, ``S-`` and ``R`` become the modes, its R_min the controller's)
-and records that file in the ``[robot]`` table (:class:`RobotRecord`), which the
-content hash covers.  A controller without the table (every file written before it
-existed) is for no robot in particular, and keeps the hash it always had.
+**Tuned for a robot**: see :mod:`hybrid.robot_modes` and :class:`RobotRecord`.
 
 **Placeholders.**  The paper gives neither the drive frequencies nor R_min in mm.
 :func:`paper_controller` uses S- 10 Hz, S+ 30 Hz, R 50 Hz — ordered as §II
@@ -65,9 +19,8 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Final
 
@@ -76,18 +29,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from hybrid.automaton import DONE, SAFE, Automaton, Observation, observe
 from hybrid.checks import (
+    HashedRecord,
+    check_distinct_hz,
     check_int,
     check_number,
     check_table,
     check_text,
-    content_hash,
-    read_record,
-    write_record,
 )
-from hybrid.checks import verify_hash as check_hash
-from hybrid.guards import LAYOUTS, Layout, PartitionError, layout_from_dict
+from hybrid.guards import LAYOUTS, Layout
 from hybrid.modes import PAPER_MODES, Mode
-from hybrid.schedules import PAPER_SCHEDULE, Schedule, schedule_from_dict
+from hybrid.partition import PartitionError
+from hybrid.schedules import PAPER_SCHEDULE, Schedule
 
 if TYPE_CHECKING:
     from hybrid.robot import Robot
@@ -100,14 +52,8 @@ __all__ = [
     "SCHEMA_VERSION",
     "Controller",
     "ModeSpec",
-    "Observation",
     "RobotRecord",
-    "controller_from_dict",
-    "load_controller",
-    "modes_from_robot",
-    "on_robot",
     "paper_controller",
-    "save_controller",
 ]
 
 SCHEMA_VERSION: Final = 1
@@ -132,10 +78,7 @@ LIMITS: Final[Mapping[str, tuple[float, float]]] = MappingProxyType({
     "rmin_mm": (1e-3, 1e5),         # mm
 })
 
-_TOP_FIELDS: Final = ("schema_version", "name", "description", "sample_time", "goal_radius",
-                      "rmin_mm", "hysteresis", "modes", "schedule", "layout", "robot",
-                      "evidence", "content_hash")
-_EVIDENCE_FIELDS: Final = {"metric", "value", "ci", "runs", "source", "note", "conditions"}
+_EVIDENCE_FIELDS: Final = ("metric", "value", "ci", "runs", "source", "note", "conditions")
 _HASH_PATTERN: Final = re.compile(r"sha256:[0-9a-f]{64}")
 
 
@@ -213,14 +156,7 @@ class RobotRecord:
 
 def _evidence_entry(i: int, entry: Any) -> dict[str, Any]:
     where = f"evidence[{i}]"
-    if not isinstance(entry, Mapping):
-        raise ValueError(f"{where} must be a table, got {entry!r}")
-    for key in entry:
-        if key not in _EVIDENCE_FIELDS:
-            raise ValueError(f"{where}.{key} is not a known field")
-    for key in ("metric", "value"):
-        if key not in entry:
-            raise ValueError(f"{where}.{key} is missing")
+    entry = check_table(where, entry, _EVIDENCE_FIELDS, ("metric", "value"))
     out: dict[str, Any] = {"metric": check_text(f"{where}.metric", entry["metric"]),
                            "value": check_number(f"{where}.value", entry["value"])}
     if "ci" in entry:
@@ -232,8 +168,7 @@ def _evidence_entry(i: int, entry: Any) -> dict[str, Any]:
             raise ValueError(f"{where}.ci must satisfy low <= value <= high, got {ci!r}")
         out["ci"] = [lo, hi]
     if "runs" in entry:
-        runs = entry["runs"]
-        out["runs"] = check_int(f"{where}.runs", runs, 1)
+        out["runs"] = check_int(f"{where}.runs", entry["runs"], 1)
     for key in ("source", "note"):
         if key in entry:
             out[key] = check_text(f"{where}.{key}", entry[key], empty=True)
@@ -243,10 +178,8 @@ def _evidence_entry(i: int, entry: Any) -> dict[str, Any]:
 
 
 def _conditions(where: str, data: Any) -> dict[str, Any]:
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{where} must be a table, got {data!r}")
     out: dict[str, Any] = {}
-    for key, value in data.items():
+    for key, value in check_table(where, data).items():
         if isinstance(value, bool | str):
             out[key] = value
         elif isinstance(value, int | float):
@@ -260,7 +193,7 @@ def _conditions(where: str, data: Any) -> dict[str, Any]:
 
 
 @dataclass(frozen=True, eq=False)
-class Controller:
+class Controller(HashedRecord):
     """A complete feedback controller (the only place the control law lives).
 
     Parameters
@@ -282,7 +215,7 @@ class Controller:
     name, description : str, optional
         Identification.
     evidence : sequence of dict, optional
-        Evidence records (see the module docstring).
+        Evidence records (see :mod:`hybrid.controller_file`).
     robot : RobotRecord, optional
         The robot file it was tuned for (None: no robot in particular).
     """
@@ -307,13 +240,7 @@ class Controller:
         for key, spec in modes.items():
             if not isinstance(spec, ModeSpec) or spec.name != key:
                 raise ValueError(f"modes.{key} must be a ModeSpec named {key!r}, got {spec!r}")
-        freqs = [m.frequency_hz for m in modes.values()]
-        for i, f in enumerate(freqs):
-            for j in range(i):
-                if math.isclose(f, freqs[j], rel_tol=1e-6):
-                    names = list(modes)
-                    raise ValueError(f"modes.{names[i]}.frequency_hz equals that of "
-                                     f"{names[j]} ({f!r} Hz): frequencies must be distinct")
+        check_distinct_hz("modes", {n: m.frequency_hz for n, m in modes.items()})
         object.__setattr__(self, "modes", MappingProxyType(modes))
         for key in ("goal_radius", "sample_time", "rmin_mm"):
             object.__setattr__(self, key, check_number(key, getattr(self, key), LIMITS[key],
@@ -425,41 +352,12 @@ class Controller:
             content["robot"] = self.robot.to_dict()
         return content
 
-    @property
-    def content_hash(self) -> str:
-        """``"sha256:<hex>"`` of the canonical JSON of :meth:`content`."""
-        return content_hash(self.content())
-
-    def to_dict(self) -> dict[str, Any]:
-        """:meth:`content` plus ``content_hash``."""
-        return {**self.content(), "content_hash": self.content_hash}
-
     def replace(self, **changes: Any) -> Controller:
         """A copy with some constructor fields changed (``layout`` may be a name)."""
-        fields = self._fields()
-        fields.update(changes)
+        fields = {**self._fields(), **changes}
         if isinstance(fields["layout"], str):
             fields["layout"] = _named_layout(fields["layout"])
         return Controller(**fields)
-
-    def _fields(self) -> dict[str, Any]:
-        """The constructor fields (``modes`` as a plain dict)."""
-        fields = {k: getattr(self, k) for k in ("layout", "schedule", "goal_radius",
-                                                 "sample_time", "rmin_mm", "hysteresis", "name",
-                                                 "description", "evidence", "robot")}
-        return {"modes": dict(self.modes), **fields}
-
-    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
-        """Pickle as the constructor fields (a read-only ``modes`` proxy does not pickle).
-
-        The copy is rebuilt by the constructor: validated, with the same content hash.
-        """
-        return _controller_of, (self._fields(),)
-
-
-def _controller_of(fields: dict[str, Any]) -> Controller:
-    """Rebuild a pickled :class:`Controller` from its constructor fields."""
-    return Controller(**fields)
 
 
 def _named_layout(name: str) -> Layout:
@@ -495,159 +393,3 @@ def paper_controller(**overrides: Any) -> Controller:
                               "description": layout.description}
     fields.update(overrides)
     return Controller(**fields)
-
-
-#: What each mode of a robot must do to be usable: (test on (u1, u2), what it must be).
-_USABLE: Final[Mapping[str, tuple[Any, str]]] = MappingProxyType({
-    "S+": (lambda u1, u2: u1 > 0.0, "move forward (u1 > 0)"),
-    "S-": (lambda u1, u2: u1 < 0.0, "move backward (u1 < 0)"),
-    "R": (lambda u1, u2: u1 > 0.0 and u2 < 0.0,
-          "turn clockwise moving forward (u1 > 0, u2 < 0)"),
-})
-
-
-def _robot_label(robot: Robot) -> str:
-    """``robot file 'PATH'``, or ``robot 'NAME'`` for a robot built in code."""
-    return f"robot file {robot.source!r}" if robot.source else f"robot {robot.name!r}"
-
-
-def modes_from_robot(robot: Robot) -> dict[str, ModeSpec]:
-    """The modes ``S+``, ``S-`` and ``R`` of a robot: its motions of those names.
-
-    Each becomes a :class:`ModeSpec` with the motion's drive frequency (Hz), ``u1``
-    (the robot's R_min per second) and ``u2`` (rad/s, counter-clockwise positive).
-
-    Parameters
-    ----------
-    robot : hybrid.robot.Robot
-        A robot (e.g. identified on the bench, :func:`hybrid.robot.load_robot`).
-
-    Raises
-    ------
-    ValueError
-        Naming the robot file and the mode, if a motion is missing or does not do
-        what its mode must (S+ forward, S- backward, R a forward clockwise arc).
-    """
-    modes = {}
-    for name, (usable, must) in _USABLE.items():
-        motion = robot.motions.get(name)
-        if motion is None:
-            raise ValueError(f"{_robot_label(robot)} has no usable mode {name}: it has no "
-                             f"motion named {name!r} (its motions: "
-                             f"{', '.join(robot.motions) or 'none'})")
-        if not usable(motion.u1, motion.u2):
-            raise ValueError(f"{_robot_label(robot)} has no usable mode {name}: it must {must}, "
-                             f"got u1 = {motion.u1:g} R_min/s, u2 = {motion.u2:g} rad/s")
-        modes[name] = ModeSpec(name, motion.u1, motion.u2, motion.frequency_hz)
-    return modes
-
-
-def on_robot(ctrl: Controller, robot: Robot, **changes: Any) -> Controller:
-    """``ctrl`` on ``robot``'s modes, recording the robot, in one construction.
-
-    Every mode of ``ctrl`` becomes the robot's mode of that name
-    (:func:`modes_from_robot`), ``rmin_mm`` becomes the robot's and ``robot`` its
-    :class:`RobotRecord`; the layout, schedule and the rest are kept.
-
-    Parameters
-    ----------
-    ctrl : Controller
-        A controller whose modes are among ``S+``, ``S-``, ``R``.
-    robot : hybrid.robot.Robot
-        The robot it is for.
-    **changes
-        Other :class:`Controller` fields to set at the same time.
-
-    Raises
-    ------
-    ValueError
-        As :func:`modes_from_robot`, or for a mode of ``ctrl`` that is not one of these.
-    """
-    modes = modes_from_robot(robot)
-    unknown = [n for n in ctrl.modes if n not in modes]
-    if unknown:
-        raise ValueError(f"controller {ctrl.name!r} has modes {unknown} that a robot file "
-                         f"does not give (only {', '.join(modes)})")
-    return ctrl.replace(modes={n: modes[n] for n in ctrl.modes}, rmin_mm=robot.rmin_mm,
-                        robot=RobotRecord.of(robot), **changes)
-
-
-# -------------------------------------------------------------------- file I/O
-
-
-def save_controller(ctrl: Controller, path: str | Path) -> Path:
-    """Write ``ctrl`` as TOML (with its content hash); returns the path."""
-    return write_record(ctrl.to_dict(), path)
-
-
-def load_controller(path: str | Path) -> Controller:
-    """Read and validate a controller file.
-
-    Raises
-    ------
-    ValueError
-        Naming the field, for a malformed, out-of-range or tampered file (a content
-        hash that does not match the other fields).
-    OSError
-        If the file cannot be read.
-    """
-    return controller_from_dict(read_record(path))
-
-
-def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -> Controller:
-    """Build a controller from file data, validating every field (see :func:`load_controller`)."""
-    for key in data:
-        if key not in _TOP_FIELDS:
-            raise ValueError(f"{key} is not a known field of a controller file")
-    for key in ("schema_version", "modes", "schedule", "layout", "sample_time", "goal_radius",
-                "rmin_mm", "content_hash"):
-        if key not in data:
-            raise ValueError(f"{key} is missing")
-    version = data["schema_version"]
-    if isinstance(version, bool) or version != SCHEMA_VERSION:
-        raise ValueError(f"schema_version must be {SCHEMA_VERSION}, got {version!r}")
-    ctrl = Controller(
-        modes=_modes_from_dict(data["modes"]),
-        layout=layout_from_dict(data["layout"]),
-        schedule=schedule_from_dict(check_table("schedule", data["schedule"])),
-        goal_radius=data["goal_radius"],
-        sample_time=data["sample_time"],
-        rmin_mm=data["rmin_mm"],
-        hysteresis=data.get("hysteresis", 0.0),
-        name=data.get("name", "controller"),
-        description=data.get("description", ""),
-        evidence=tuple(_list("evidence", data.get("evidence", []))),
-        robot=_robot_record(data["robot"]) if "robot" in data else None,
-    )
-    if verify_hash:
-        check_hash(data["content_hash"], ctrl.content_hash)
-    return ctrl
-
-
-def _robot_record(data: Any) -> RobotRecord:
-    table = check_table("robot", data, ("content_hash", "name"), ("content_hash", "name"))
-    return RobotRecord(table["content_hash"], table["name"])
-
-
-def _list(name: str, value: Any) -> Sequence[Any]:
-    if not isinstance(value, list):
-        raise ValueError(f"{name} must be an array of tables, got {value!r}")
-    return value
-
-
-def _modes_from_dict(data: Any) -> dict[str, ModeSpec]:
-    table = check_table("modes", data)
-    if not table:
-        raise ValueError("modes must not be empty")
-    modes = {}
-    for name, spec in table.items():
-        where = f"modes.{name}"
-        spec = check_table(where, spec)
-        for key in spec:
-            if key not in ("u1", "u2", "frequency_hz"):
-                raise ValueError(f"{where}.{key} is not a known field")
-        for key in ("u1", "u2", "frequency_hz"):
-            if key not in spec:
-                raise ValueError(f"{where}.{key} is missing")
-        modes[name] = ModeSpec(name, spec["u1"], spec["u2"], spec["frequency_hz"])
-    return modes

@@ -158,10 +158,6 @@ class Pose:
         """Return the same pose with its heading wrapped to (-π, π]."""
         return Pose(self.x, self.y, float(wrap_pi(self.theta)))
 
-    def distance_to(self, other: Pose) -> float:
-        """Euclidean distance between the positions, in world units."""
-        return math.hypot(other.x - self.x, other.y - self.y)
-
     def to_dict(self) -> dict[str, float]:
         """Return ``{"x", "y", "theta"}``."""
         return {"x": self.x, "y": self.y, "theta": self.theta}

@@ -41,24 +41,23 @@ whose y axis points down.  Three things are left open:
 box in (r, v).  A cell's v-bounds are affine in the threshold,
 ``bound = a·π + b·v_t(r)`` with an open/closed flag, and its r-range is [r_lo, r_hi).
 The layouts must partition the observation domain ``r ∈ [0, ∞), v ∈ (-π, π]``;
-:func:`check_partition` verifies that on a dense grid and at every boundary.  The
-threshold schedules v_t(r) themselves are in :mod:`hybrid.schedules`.
+:func:`hybrid.partition.check_partition` verifies that on a dense grid and at every
+boundary.  The threshold schedules v_t(r) themselves are in :mod:`hybrid.schedules`.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hybrid.checks import check_number
+from hybrid.checks import check_number, check_table, check_text
 from hybrid.geometry import wrap_pi
-from hybrid.schedules import Schedule
 
 __all__ = [
     "LAYOUTS",
@@ -66,11 +65,8 @@ __all__ = [
     "Cell",
     "Guard",
     "Layout",
-    "PartitionError",
-    "check_partition",
     "deviation_angle",
     "layout_from_dict",
-    "layout_names",
 ]
 
 
@@ -199,8 +195,7 @@ class Guard:
     cells: tuple[Cell, ...]
 
     def __post_init__(self) -> None:
-        if not isinstance(self.mode, str) or not self.mode:
-            raise ValueError(f"guard.mode must be a non-empty string, got {self.mode!r}")
+        check_text("guard.mode", self.mode)
         object.__setattr__(self, "cells", tuple(self.cells))
         if not self.cells:
             raise ValueError(f"guard of mode {self.mode!r} has no cells")
@@ -228,7 +223,8 @@ class Layout:
         Identifier, e.g. ``"paper"``.
     guards : tuple of Guard
         The guards, highest priority first.  A valid layout partitions the domain, so
-        the order only matters for a layout that fails :func:`check_partition`.
+        the order only matters for a layout that fails
+        :func:`~hybrid.partition.check_partition`.
     description : str, optional
         What the layout means physically.
     """
@@ -238,8 +234,7 @@ class Layout:
     description: str = ""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"layout.name must be a non-empty string, got {self.name!r}")
+        check_text("layout.name", self.name)
         object.__setattr__(self, "guards", tuple(self.guards))
         names = [g.mode for g in self.guards]
         if not names:
@@ -267,9 +262,7 @@ class Layout:
         margin : float, optional
             Widening of every guard in v, rad.
         """
-        r = np.asarray(s_ratio, dtype=float)
-        vv = np.asarray(v, dtype=float)
-        t = np.asarray(vt, dtype=float)
+        r, vv, t = (np.asarray(x, dtype=float) for x in (s_ratio, v, vt))
         return np.stack([g.contains(r, vv, t, margin) for g in self.guards])
 
     @functools.cached_property
@@ -342,51 +335,39 @@ def _cell(lo: tuple[float, float, bool], hi: tuple[float, float, bool]) -> Cell:
     return Cell(Bound(*lo), Bound(*hi))
 
 
-def _paper_layout() -> Layout:
-    return Layout("paper", (
+#: The built-in layouts, by name.
+LAYOUTS: Final[Mapping[str, Layout]] = {layout.name: layout for layout in (
+    Layout("paper", (
         Guard("R", (_cell((0, 1, False), (1, 0, True)),)),
         Guard("S-", (_cell((-1, 0, False), (0, -1, False)),)),
         Guard("S+", (_cell((0, -1, True), (0, 1, True)),)),
     ), "Table III read literally: R if v > v_t, S- if v < -v_t, else S+. With the goal "
-       "on the left it backs up to v = -v_t and then chatters S+/S- without progress.")
-
-
-def _rsminus_layout() -> Layout:
-    return Layout("rsminus", (
+       "on the left it backs up to v = -v_t and then chatters S+/S- without progress."),
+    Layout("rsminus", (
         Guard("S+", (_cell((0, -1, True), (0, 1, True)),)),
         Guard("S-", (_cell((1, -1, True), (1, 0, True)),
                      _cell((-1, 0, False), (-1, 1, True)))),
         Guard("R", (_cell((0, 1, False), (1, -1, False)),
                     _cell((-1, 1, False), (0, -1, False)))),
     ), "Backward motion as in the RS- word: S+ when the front points at the goal within "
-       "v_t, S- when the back does (|v| >= pi - v_t), otherwise turn right.")
-
-
-def _forward_layout() -> Layout:
-    return Layout("forward", (
+       "v_t, S- when the back does (|v| >= pi - v_t), otherwise turn right."),
+    Layout("forward", (
         Guard("S+", (_cell((0, -1, True), (0, 1, True)),)),
         Guard("R", (_cell((0, 1, False), (1, 0, True)),
                     _cell((-1, 0, False), (0, -1, False)))),
     ), "Never reverse: S+ when the front points at the goal within v_t, else turn right "
-       "(RS+ paths only).")
-
-
-#: The built-in layouts, by name.
-LAYOUTS: Final[Mapping[str, Layout]] = {
-    layout.name: layout for layout in (_paper_layout(), _rsminus_layout(), _forward_layout())
-}
+       "(RS+ paths only)."),
+)}
 
 
 def layout_from_dict(data: Mapping[str, Any]) -> Layout:
     """Build a layout from :meth:`Layout.to_dict` output; raises naming the bad field."""
-    _expect_keys("layout", data, required=("name", "guards"), optional=("description",))
+    check_table("layout", data, ("name", "guards", "description"), ("name", "guards"))
     guards_data = data["guards"]
     if not isinstance(guards_data, list) or not guards_data:
         raise ValueError(f"layout.guards must be a non-empty list, got {guards_data!r}")
     guards = [_guard_from_dict(f"layout.guards[{i}]", g) for i, g in enumerate(guards_data)]
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise ValueError(f"layout.description must be a string, got {description!r}")
+    description = check_text("layout.description", data.get("description", ""), empty=True)
     try:
         return Layout(data["name"], tuple(guards), description)
     except ValueError as exc:
@@ -394,20 +375,19 @@ def layout_from_dict(data: Mapping[str, Any]) -> Layout:
 
 
 def _guard_from_dict(where: str, data: Any) -> Guard:
-    _expect_keys(where, data, required=("mode", "cells"), optional=())
+    check_table(where, data, ("mode", "cells"), ("mode", "cells"))
     cells = data["cells"]
     if not isinstance(cells, list) or not cells:
         raise ValueError(f"{where}.cells must be a non-empty list, got {cells!r}")
-    built = []
+    built, bound_fields = [], ("pi", "vt", "closed")
     for i, cell in enumerate(cells):
         at = f"{where}.cells[{i}]"
-        _expect_keys(at, cell, required=("lo", "hi"), optional=("r_lo", "r_hi"))
+        check_table(at, cell, ("lo", "hi", "r_lo", "r_hi"), ("lo", "hi"))
         try:
             bounds = []
             for end in ("lo", "hi"):
-                _expect_keys(f"{at}.{end}", cell[end], required=("pi", "vt", "closed"),
-                             optional=())
-                bounds.append(Bound(cell[end]["pi"], cell[end]["vt"], cell[end]["closed"]))
+                check_table(f"{at}.{end}", cell[end], bound_fields, bound_fields)
+                bounds.append(Bound(*(cell[end][key] for key in bound_fields)))
             built.append(Cell(bounds[0], bounds[1], cell.get("r_lo", 0.0),
                               cell.get("r_hi", math.inf)))
         except ValueError as exc:
@@ -416,100 +396,3 @@ def _guard_from_dict(where: str, data: Any) -> Guard:
         return Guard(data["mode"], tuple(built))
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
-
-
-def _expect_keys(where: str, data: Any, *, required: Iterable[str],
-                 optional: Iterable[str]) -> None:
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{where} must be a table, got {data!r}")
-    required = tuple(required)
-    allowed = set(required) | set(optional)
-    for key in data:
-        if key not in allowed:
-            raise ValueError(f"{where}.{key} is not a known field")
-    for key in required:
-        if key not in data:
-            raise ValueError(f"{where}.{key} is missing")
-
-
-# -------------------------------------------------------------- partition check
-
-
-class PartitionError(ValueError):
-    """A layout whose guards overlap or leave a gap; ``point`` is (r, v) in (-, rad)."""
-
-    def __init__(self, message: str, point: tuple[float, float], modes: tuple[str, ...]):
-        super().__init__(message)
-        self.point = point
-        self.modes = modes
-
-
-def _probe_ratios(layout: Layout, schedule: Schedule, n: int, r_max: float) -> NDArray[np.float64]:
-    edges = [*schedule.breakpoints(), r_max]
-    for guard in layout.guards:
-        for cell in guard.cells:
-            edges += [e for e in (cell.r_lo, cell.r_hi) if math.isfinite(e)]
-    edges_arr = np.asarray([e for e in edges if 0.0 <= e <= r_max])
-    near = np.concatenate([edges_arr, np.nextafter(edges_arr, -np.inf),
-                           np.nextafter(edges_arr, np.inf), edges_arr * (1 - 1e-9),
-                           edges_arr * (1 + 1e-9) + 1e-12])
-    grid = np.linspace(0.0, r_max, n)
-    return np.unique(np.clip(np.concatenate([grid, near]), 0.0, None))
-
-
-def _probe_angles(layout: Layout, vt: NDArray[np.float64], n: int) -> NDArray[np.float64]:
-    """Angles to test at each probe ratio: shape (n_ratios, n_angles)."""
-    grid = np.broadcast_to(np.linspace(-math.pi, math.pi, n)[1:], (vt.size, n - 1))
-    cols = [grid]
-    for guard in layout.guards:
-        for cell in guard.cells:
-            for bound in (cell.lo, cell.hi):
-                b = bound.value(vt)[:, None]
-                cols += [b, np.nextafter(b, -np.inf), np.nextafter(b, np.inf),
-                         b - 1e-9, b + 1e-9]
-    angles = np.concatenate(cols, axis=1)
-    return np.asarray(angles)
-
-
-def check_partition(layout: Layout, schedule: Schedule, *, n_ratio: int = 401,
-                    n_angle: int = 2001, r_max: float = 3.0) -> None:
-    """Check that a layout's guards are mutually exclusive and cover the domain.
-
-    The domain is r = s/s0 ∈ [0, ∞), v ∈ (-π, π].  Probes: an ``n_ratio`` × ``n_angle``
-    grid over [0, r_max] × (-π, π] (r_max raised to 1.5 × the largest finite cell
-    limit), the ratio r = ∞, and, at every probe ratio, every cell bound
-    evaluated with that ratio's threshold and its floating-point neighbours, and
-    ratios at and beside every schedule breakpoint and cell r-limit.  Points outside
-    (-π, π] are dropped.
-
-    Raises
-    ------
-    PartitionError
-        With the first offending point (r, v) and the modes holding it (none for a gap).
-    """
-    limits = [c.r_hi for g in layout.guards for c in g.cells if math.isfinite(c.r_hi)]
-    r_max = max([r_max, *(1.5 * x for x in limits)])
-    ratios = np.append(_probe_ratios(layout, schedule, n_ratio, r_max), np.inf)
-    vt = np.asarray(schedule(ratios), dtype=float)
-    angles = _probe_angles(layout, vt, n_angle)
-    r = np.broadcast_to(ratios[:, None], angles.shape)
-    t = np.broadcast_to(vt[:, None], angles.shape)
-    keep = (angles > -math.pi) & (angles <= math.pi)
-    r, t, v = r[keep], t[keep], angles[keep]
-    member = layout.membership(r, v, t)
-    count = member.sum(axis=0)
-    bad = np.flatnonzero(count != 1)
-    if bad.size:
-        i = int(bad[0])
-        modes = tuple(m for m, hit in zip(layout.mode_names, member[:, i], strict=True) if hit)
-        kind = "overlap" if count[i] > 1 else "gap"
-        point = (float(r[i]), float(v[i]))
-        raise PartitionError(
-            f"layout {layout.name!r} is not a partition: {kind} at s/s0={point[0]:.12g}, "
-            f"v={point[1]:.12g} rad (v_t={float(t[i]):.6g}); guards holding it: "
-            f"{list(modes) or 'none'}", point, modes)
-
-
-def layout_names() -> Sequence[str]:
-    """Names of the built-in layouts."""
-    return tuple(LAYOUTS)

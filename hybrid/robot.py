@@ -7,62 +7,20 @@ what the robot does.  The nominal robot of a controller (:func:`nominal_robot`)
 moves exactly as the controller's modes say; a mismatched robot (slower, wider
 turns, noisier, late) is another robot, never another controller.
 
-What a robot holds:
+A robot holds motions per drive frequency (``u1`` in R_min/s, ``u2`` in rad/s, CCW
+positive), its length unit ``rmin_mm``, the integrator (Euler, eq. 20, or exact arcs),
+process noise, disturbances (:class:`Disturbance`: the paper's air-blower kicks, §V-C,
+and a drift) and a latency in samples (the README's robot-file table lists the fields);
+the simulator and the twin look a motion up by the frequency the controller drives.
 
-* **motions** — per drive frequency, the velocities ``u1`` (R_min per second along
-  the heading, + forward) and ``u2`` (rad/s, counter-clockwise positive: a right
-  turn is negative), keyed by a mode name for readers.  The simulator and the twin
-  look a motion up by the frequency the controller (or the instrument) drives.
-* **rmin_mm** — the robot's length unit, mm: the nominal minimum turning radius in
-  which ``u1``, the noise, the kicks and the drift are expressed (as in the
-  controller file).  A turning motion's radius is ``|u1/u2|`` of that unit.
-* **integrator** — ``"euler"`` (paper eq. 20) or ``"exact"`` arcs
-  (:func:`hybrid.modes.propagate`) over one sample.
-* **process noise** — ``"none"``, ``"gauss"`` (``a·N(0, 1)``) or ``"uniform"``
-  (``a·U[-1, 1]``) added to x, y (R_min units) and θ (rad) after every driven sample.
-* **disturbances** (:class:`Disturbance`) — pose kicks at given times (the paper's
-  air blower, §V-C) and a constant drift velocity.
-* **latency** — ``latency_frames`` samples between a command and the motion it
-  selects (the robot stands still until its first command arrives).
-* **response** (optional) — what the robot does at *any* drive frequency: a table of
-  rows (:class:`ResponseRow`: frequency, speed in mm/s, yaw rate in rad/s), linearly
-  interpolated between rows; outside the table's range the robot stands still (no
-  measurement says it moves there).  A frequency with a motion of its own takes that
-  motion; any other frequency takes the table's.  ``softdubins identify`` writes the
-  table it measured, with ``evidence`` (the logs' hashes and frame counts).
+The optional **response** is what the robot does at *any* drive frequency: rows
+(:class:`ResponseRow`: frequency, speed in mm/s, yaw rate in rad/s) linearly interpolated;
+outside the table's range the robot stands still (no measurement says it moves there).
+A frequency with a motion of its own takes that motion; any other takes the table's.
+``softdubins identify`` writes the table it measured, with ``evidence`` (the logs'
+hashes and frame counts).
 
-File format (schema version 1)::
-
-    schema_version = 1
-    name = "nominal"
-    description = "..."
-    rmin_mm = 30.0            # mm, the length unit of this file
-    integrator = "euler"      # or "exact"
-    latency_frames = 0        # samples
-    content_hash = "sha256:..."
-
-    [motions."S+"]
-    frequency_hz = 30.0
-    u1 = 0.37                 # R_min/s, + forward
-    u2 = 0.0                  # rad/s, CCW positive
-
-    [[response]]              # optional, rows in increasing frequency
-    frequency_hz = 30.0
-    speed_mm_s = 11.1         # along the heading; + forward, - backward
-    yaw_rate_rad_s = 0.0      # CCW positive: a right (clockwise) turn is negative
-    class = "S+"              # optional label: S+ | S- | R | left | other | none
-
-    [noise]
-    kind = "gauss"            # none | gauss | uniform
-    amplitude = 0.01          # per sample: R_min units on x, y; rad on theta
-
-    [disturbance]
-    drift = [0.0, 0.0]        # R_min/s, world frame
-    [[disturbance.kicks]]
-    time = 10.0               # s
-    dx = 0.0                  # R_min units
-    dy = 1.5
-    dtheta = 0.0              # rad
+The TOML file (its format, loading and validation) is :mod:`hybrid.robot_file`.
 """
 
 from __future__ import annotations
@@ -70,7 +28,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Final
 
@@ -78,16 +35,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hybrid.checks import (
+    HashedRecord,
     check_choice,
+    check_distinct_hz,
     check_int,
     check_number,
     check_table,
     check_text,
-    content_hash,
-    read_record,
-    write_record,
 )
-from hybrid.checks import verify_hash as check_hash
 
 __all__ = [
     "INTEGRATORS",
@@ -100,10 +55,8 @@ __all__ = [
     "ResponseRow",
     "Robot",
     "check_noise",
-    "load_robot",
+    "check_response",
     "nominal_robot",
-    "robot_from_dict",
-    "save_robot",
 ]
 
 ROBOT_SCHEMA_VERSION: Final = 1
@@ -117,9 +70,6 @@ _LIMITS: Final[Mapping[str, tuple[float, float]]] = MappingProxyType({
     "rmin_mm": (1e-3, 1e5), "amplitude": (0.0, 10.0), "drift": (-10.0, 10.0),
     "speed_mm_s": (-1e4, 1e4), "yaw_rate_rad_s": (-10.0, 10.0),
 })
-_TOP_FIELDS: Final = ("schema_version", "name", "description", "rmin_mm", "integrator",
-                      "latency_frames", "motions", "response", "noise", "disturbance",
-                      "evidence", "content_hash")
 #: Frequencies closer than this (relative) are the same drive frequency.
 FREQ_RTOL: Final = 1e-6
 
@@ -205,7 +155,7 @@ class ResponseRow:
         return out
 
 
-def _check_response(rows: Sequence[ResponseRow]) -> tuple[ResponseRow, ...]:
+def check_response(rows: Sequence[ResponseRow]) -> tuple[ResponseRow, ...]:
     """The rows as a tuple, checked to be in strictly increasing frequency."""
     rows = tuple(rows)
     for i, row in enumerate(rows):
@@ -285,7 +235,7 @@ class Disturbance:
 
 
 @dataclass(frozen=True, eq=False)
-class Robot:
+class Robot(HashedRecord):
     """The plant: motions per drive frequency, integrator, noise, disturbance, latency.
 
     Parameters
@@ -333,24 +283,17 @@ class Robot:
 
     def __post_init__(self) -> None:
         motions = dict(self.motions)
-        object.__setattr__(self, "response", _check_response(self.response))
+        object.__setattr__(self, "response", check_response(self.response))
         if not motions and not self.response:
             raise ValueError("motions must not be empty (or give a response table)")
-        if not isinstance(self.evidence, Mapping):
-            raise ValueError(f"evidence must be a table, got {self.evidence!r}")
+        check_table("evidence", self.evidence)
         object.__setattr__(self, "evidence", MappingProxyType(dict(self.evidence)))
         for key, motion in motions.items():
             check_text("motions name", key)
             if not isinstance(motion, Motion):
                 raise ValueError(f"motions.{key} must be a Motion, got {motion!r}")
-        names = list(motions)
-        for i, a in enumerate(names):
-            for b in names[:i]:
-                if math.isclose(motions[a].frequency_hz, motions[b].frequency_hz,
-                                rel_tol=FREQ_RTOL):
-                    raise ValueError(f"motions.{a}.frequency_hz equals that of {b} "
-                                     f"({motions[a].frequency_hz!r} Hz): frequencies must be "
-                                     "distinct")
+        check_distinct_hz("motions", {n: m.frequency_hz for n, m in motions.items()},
+                          FREQ_RTOL)
         object.__setattr__(self, "motions", MappingProxyType(motions))
         object.__setattr__(self, "rmin_mm", check_number("rmin_mm", self.rmin_mm,
                                                          _LIMITS["rmin_mm"], low_open=True))
@@ -362,16 +305,6 @@ class Robot:
                            check_int("latency_frames", self.latency_frames, 0, 1000))
         check_text("name", self.name)
         check_text("description", self.description, empty=True)
-
-    def __reduce__(self) -> tuple[Any, ...]:
-        # MappingProxyType does not pickle: rebuild from plain fields (for worker processes).
-        return (_rebuild, (dict(self.motions), {**self._fields(), "source": self.source}))
-
-    def _fields(self) -> dict[str, Any]:
-        fields = {k: getattr(self, k) for k in ("rmin_mm", "integrator", "noise", "amplitude",
-                                                 "disturbance", "latency_frames", "response",
-                                                 "name", "description")}
-        return {**fields, "evidence": dict(self.evidence)}
 
     @property
     def noisy(self) -> bool:
@@ -436,9 +369,7 @@ class Robot:
     def replace(self, **changes: Any) -> Robot:
         """A copy with some constructor fields changed; ``source`` stays the file it
         derives from unless given (its content hash tells whether it still is that file)."""
-        fields = {"motions": dict(self.motions), **self._fields(), "source": self.source}
-        fields.update(changes)
-        return Robot(**fields)
+        return Robot(**{**self._fields(), **changes})
 
     def scaled(self, *, speed: float = 1.0, rmin: float = 1.0) -> Robot:
         """A mismatched robot: every u1, u2 times ``speed``; turning radii times ``rmin``.
@@ -477,23 +408,10 @@ class Robot:
             content["evidence"] = dict(self.evidence)
         return content
 
-    @property
-    def content_hash(self) -> str:
-        """``"sha256:<hex>"`` of the canonical JSON of :meth:`content`."""
-        return content_hash(self.content())
-
-    def to_dict(self) -> dict[str, Any]:
-        """:meth:`content` plus ``content_hash``."""
-        return {**self.content(), "content_hash": self.content_hash}
-
     def record(self) -> dict[str, Any]:
         """Which robot a result was obtained on: ``{"path", "content_hash", "name"}``
         (path None for a robot built in code, such as a nominal robot)."""
         return {"path": self.source, "content_hash": self.content_hash, "name": self.name}
-
-
-def _rebuild(motions: dict[str, Motion], fields: dict[str, Any]) -> Robot:
-    return Robot(motions=motions, **fields)
 
 
 def nominal_robot(controller: Any, **changes: Any) -> Robot:
@@ -513,95 +431,3 @@ def nominal_robot(controller: Any, **changes: Any) -> Robot:
                                              f"{controller.name!r}"}
     fields.update(changes)
     return Robot(**fields)
-
-
-# ----------------------------------------------------------------------- file I/O
-
-def save_robot(robot: Robot, path: str | Path) -> Path:
-    """Write ``robot`` as TOML (with its content hash); returns the path."""
-    return write_record(robot.to_dict(), path)
-
-
-def load_robot(path: str | Path) -> Robot:
-    """Read and validate a robot file.
-
-    Raises
-    ------
-    ValueError
-        Naming the field, for a malformed, out-of-range or tampered file.
-    OSError
-        If the file cannot be read.
-    """
-    try:
-        return robot_from_dict(read_record(path), source=str(path))
-    except ValueError as exc:
-        raise ValueError(f"robot file {str(path)!r}: {exc}") from None
-
-
-def robot_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True,
-                    source: str | None = None) -> Robot:
-    """Build a robot from file data, validating every field by name."""
-    check_table("", data, _TOP_FIELDS, ("schema_version", "rmin_mm", "content_hash"))
-    version = data["schema_version"]
-    if isinstance(version, bool) or version != ROBOT_SCHEMA_VERSION:
-        raise ValueError(f"schema_version must be {ROBOT_SCHEMA_VERSION}, got {version!r}")
-    noise = check_table("noise", data.get("noise", {}), ("kind", "amplitude"))
-    robot = Robot(
-        motions=_motions_from_dict(data.get("motions", {})), rmin_mm=data["rmin_mm"],
-        integrator=data.get("integrator", "euler"), noise=noise.get("kind", "none"),
-        amplitude=noise.get("amplitude", 0.0),
-        disturbance=_disturbance_from_dict(data.get("disturbance", {})),
-        latency_frames=data.get("latency_frames", 0),
-        response=_response_from_list(data.get("response", [])),
-        evidence=check_table("evidence", data.get("evidence", {})),
-        name=data.get("name", "robot"),
-        description=data.get("description", ""), source=source)
-    if verify_hash:
-        check_hash(data["content_hash"], robot.content_hash)
-    return robot
-
-
-def _motions_from_dict(data: Any) -> dict[str, Motion]:
-    table = check_table("motions", data)
-    out = {}
-    for name, spec in table.items():
-        where = f"motions.{name}"
-        spec = check_table(where, spec, ("frequency_hz", "u1", "u2"),
-                           ("frequency_hz", "u1", "u2"))
-        try:
-            out[name] = Motion(spec["frequency_hz"], spec["u1"], spec["u2"])
-        except ValueError as exc:
-            raise ValueError(f"{where}.{exc}") from None
-    return out
-
-
-def _response_from_list(data: Any) -> tuple[ResponseRow, ...]:
-    if not isinstance(data, list):
-        raise ValueError(f"response must be an array of tables ([[response]]), got {data!r}")
-    rows = []
-    for i, spec in enumerate(data):
-        where = f"response[{i}]"
-        spec = check_table(where, spec, ("frequency_hz", "speed_mm_s", "yaw_rate_rad_s", "class"),
-                           ("frequency_hz", "speed_mm_s", "yaw_rate_rad_s"))
-        try:
-            rows.append(ResponseRow(spec["frequency_hz"], spec["speed_mm_s"],
-                                    spec["yaw_rate_rad_s"], spec.get("class")))
-        except ValueError as exc:
-            raise ValueError(f"{where}.{exc}") from None
-    return _check_response(rows)
-
-
-def _disturbance_from_dict(data: Any) -> Disturbance:
-    table = check_table("disturbance", data, ("drift", "kicks"))
-    drift = table.get("drift", [0.0, 0.0])
-    if not isinstance(drift, list) or len(drift) != 2:
-        raise ValueError(f"disturbance.drift must be [vx, vy], got {drift!r}")
-    kicks = table.get("kicks", [])
-    if not isinstance(kicks, list):
-        raise ValueError(f"disturbance.kicks must be an array of tables, got {kicks!r}")
-    out = []
-    for i, k in enumerate(kicks):
-        k = check_table(f"disturbance.kicks[{i}]", k, ("time", "dx", "dy", "dtheta"), ("time",))
-        out.append(Kick(**k))
-    return Disturbance(kicks=tuple(out), drift=(drift[0], drift[1]))
-

@@ -73,7 +73,7 @@ def robot_from_args(args: argparse.Namespace) -> Any:
     """The robot of ``--robot`` (a loaded :class:`hybrid.robot.Robot`), or None."""
     if not getattr(args, "robot", None):
         return None
-    from hybrid.robot import load_robot
+    from hybrid.robot_file import load_robot
 
     return load_robot(args.robot)
 
@@ -104,8 +104,10 @@ def _positive(name: str, value: float) -> float:
 
 
 def _robot(args: argparse.Namespace) -> CommandResult:
-    from hybrid.controller import load_controller, paper_controller
-    from hybrid.robot import nominal_robot, save_robot
+    from hybrid.controller import paper_controller
+    from hybrid.controller_file import load_controller
+    from hybrid.robot import nominal_robot
+    from hybrid.robot_file import save_robot
 
     speed = _positive("--speed-scale", args.speed_scale)
     rmin = _positive("--rmin-scale", args.rmin_scale)

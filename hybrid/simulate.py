@@ -41,11 +41,9 @@ from hybrid.loop import LoopState, Mission, control_step
 from hybrid.noise import state_noise, stream_key
 from hybrid.plant import step_poses
 from hybrid.results import SimulationResult
-from hybrid.results import wilson_interval as wilson_interval  # re-exported for the studies
 from hybrid.robot import Robot, nominal_robot
 
-__all__ = ["Campaign", "SimulationResult", "default_time_limit", "noise_table", "simulate",
-           "simulate_batch"]
+__all__ = ["Campaign", "default_time_limit", "noise_table", "simulate", "simulate_batch"]
 
 
 def default_time_limit(controller: Controller, start_xy: ArrayLike, mission: Mission) -> float:

@@ -9,9 +9,55 @@ finds becomes a fixed test case.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
+import pytest
 from hypothesis import settings
 
 settings.register_profile("default", derandomize=True, database=None)
 settings.register_profile("explore", derandomize=False, max_examples=500)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+@pytest.fixture(scope="module")
+def resource():
+    """The VISA resource of an emulator process (hardware.emulator) shared by a test module."""
+    from hardware.emulator import running_emulator
+
+    with running_emulator() as name:
+        yield name
+
+
+@pytest.fixture
+def probe(resource):
+    """A pyvisa-py session on that emulator, reset first; the outputs OFF at the end."""
+    import pyvisa
+
+    rm = pyvisa.ResourceManager("@py")
+    res = rm.open_resource(resource, read_termination="\n", write_termination="\n",
+                           timeout=2000)
+    res.write("*RST;*CLS")
+    yield res
+    res.write(":OUTP1 OFF;:OUTP2 OFF")
+    assert res.query(":OUTP1?;:OUTP2?") == "OFF;OFF"
+    res.close()
+    rm.close()
+
+
+@pytest.fixture
+def rendered_camera(tmp_path: Path) -> list[str]:
+    """deploy's ``--camera`` (an image folder) and ``--calibration``: six frames rendered
+    through the calibration (robot at x = 60..65 mm, y = 60 mm, heading 0.2 rad)."""
+    import cv2
+
+    from hardware.calibration import save_calibration, scale_calibration
+    from hardware.render import RobotRenderer
+
+    cal = scale_calibration(0.5, (320, 240))
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    renderer = RobotRenderer(cal)
+    for k in range(6):
+        cv2.imwrite(str(frames / f"f{k:02d}.png"), renderer.render([60.0 + k, 60.0, 0.2], k))
+    return ["--camera", str(frames), "--calibration",
+            str(save_calibration(cal, tmp_path / "cal.toml"))]

@@ -10,7 +10,8 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hybrid.automaton import DONE, SAFE, Automaton, observe
-from hybrid.guards import LAYOUTS, Bound, Cell, Guard, Layout, PartitionError
+from hybrid.guards import LAYOUTS, Bound, Cell, Guard, Layout
+from hybrid.partition import PartitionError
 from hybrid.schedules import PAPER_SCHEDULE
 
 MODES = ("S+", "S-", "R")

@@ -22,12 +22,13 @@ from hardware.bench import (
     save_bench,
     tracker_keys,
 )
-from hardware.executor import ExecutorConfig
+from hardware.executor_config import ExecutorConfig
 from hardware.generator import sim_backend
 from hardware.tracker import BLUE, RED, HSVRange, TrackerConfig
 from hybrid.checks import content_hash, read_record, write_record
 from hybrid.cli import main
-from hybrid.controller import paper_controller, save_controller
+from hybrid.controller import paper_controller
+from hybrid.controller_file import save_controller
 
 CUSTOM = Bench(resource="USB0::0x1AB1::0x0643::DG8A123456789::INSTR", backend="@py",
                amplitude_vpp=3.0, offset_v=-0.5, limit_v=4.0, timeout_s=1.5,
@@ -308,24 +309,11 @@ def test_bench_command_writes_a_valid_hashed_file(tmp_path, capsys):
 
 
 @pytest.fixture
-def bench_files(tmp_path):
+def bench_files(tmp_path, rendered_camera):
     """A controller, a calibration and an image folder of six rendered frames (robot at
     x = 60..65 mm, y = 60 mm, heading 0.2 rad)."""
-    import cv2
-
-    from hardware.calibration import save_calibration, scale_calibration
-    from hardware.render import RobotRenderer
-
-    cal = scale_calibration(0.5, (320, 240))
-    save_calibration(cal, tmp_path / "cal.toml")
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    renderer = RobotRenderer(cal)
-    for k in range(6):
-        cv2.imwrite(str(frames / f"f{k:02d}.png"), renderer.render([60.0 + k, 60.0, 0.2], k))
     ctrl = save_controller(paper_controller(layout="rsminus"), tmp_path / "c.toml")
-    return tmp_path, ["--controller", str(ctrl), "--camera", str(frames), "--calibration",
-                      str(tmp_path / "cal.toml"), "--goal", "150,60", "--json"]
+    return tmp_path, ["--controller", str(ctrl), *rendered_camera, "--goal", "150,60", "--json"]
 
 
 def _deploy(bench, files, capsys, *extra):

@@ -17,8 +17,10 @@ from hybrid.checks import (
     verify_hash,
     write_record,
 )
-from hybrid.controller import controller_from_dict, paper_controller
-from hybrid.robot import Disturbance, Kick, nominal_robot, robot_from_dict
+from hybrid.controller import paper_controller
+from hybrid.controller_file import controller_from_dict
+from hybrid.robot import Disturbance, Kick, nominal_robot
+from hybrid.robot_file import robot_from_dict
 
 
 @pytest.mark.parametrize(("check", "bad"), [
@@ -98,3 +100,16 @@ def test_every_field_of_the_files_is_covered_by_the_hash(tmp_path, kind):
             node = node[key]
         with pytest.raises(ValueError):
             load(_edit(data, path, _tampered(node)))
+
+
+@pytest.mark.parametrize("version", [0, 2, True, "1"])
+def test_a_file_of_another_schema_version_is_refused(version):
+    from hardware.bench import Bench, bench_from_dict
+
+    records = [(paper_controller().to_dict(), controller_from_dict),
+               (nominal_robot(paper_controller()).to_dict(), robot_from_dict),
+               (Bench().to_dict(), bench_from_dict)]
+    for data, load in records:
+        assert load(data).to_dict() == data  # version 1 loads
+        with pytest.raises(ValueError, match=r"^schema_version must be 1, got "):
+            load({**data, "schema_version": version})

@@ -168,7 +168,7 @@ def test_run_command_returns_what_json_prints(capsys):
 
 
 def test_twin_scenarios_come_from_the_twin_module():
-    from hardware.twin import ALL_SCENARIOS
+    from hardware.twin_scenarios import ALL_SCENARIOS
 
     assert command_choices("twin", "--scenario") == tuple(ALL_SCENARIOS)
     assert command_choices("twin", "--seed") == ()

@@ -15,11 +15,13 @@ import numpy as np
 import pytest
 
 from hardware.camera import FrameSource
-from hardware.executor import Executor, ExecutorConfig
+from hardware.executor import Executor
+from hardware.executor_config import ExecutorConfig
 from hardware.generator import DG822, GeneratorConfig
 from hardware.runlog import read_log
 from hardware.tracker import Detection
-from hardware.twin import InstrumentProbe, TwinScenario, twin_calibration
+from hardware.twin import InstrumentProbe, twin_calibration
+from hardware.twin_scenarios import TwinScenario
 from hybrid.controller import paper_controller
 from hybrid.plant import Plant
 from hybrid.robot import nominal_robot

@@ -21,10 +21,10 @@ from hybrid.controller import (
     DEFAULT_FREQUENCIES_HZ,
     Controller,
     ModeSpec,
-    load_controller,
+    RobotRecord,
     paper_controller,
-    save_controller,
 )
+from hybrid.controller_file import load_controller, save_controller
 from hybrid.guards import LAYOUTS
 from hybrid.modes import PAPER_MODES
 from hybrid.robot import nominal_robot
@@ -332,7 +332,7 @@ def test_the_paper_placeholders_are_those_of_the_module_docstring() -> None:
 
 
 def test_optional_fields_left_out_of_a_file_take_their_defaults() -> None:
-    from hybrid.controller import controller_from_dict
+    from hybrid.controller_file import controller_from_dict
 
     data = _paper_data()
     for key in ("hysteresis", "name", "description", "evidence"):
@@ -346,8 +346,8 @@ def test_optional_fields_left_out_of_a_file_take_their_defaults() -> None:
     ("S+", 0.0, 0.0), ("S+", -0.3, 0.0), ("S-", 0.3, 0.0), ("S-", 0.0, 0.0),
     ("R", 0.3, 0.3), ("R", -0.3, -0.3), ("R", -0.5, -0.3), ("R", 0.0, -0.3), ("R", 0.3, 0.0)])
 def test_a_robot_motion_that_does_not_do_what_its_mode_must_is_refused(name, u1, u2):
-    from hybrid.controller import modes_from_robot
     from hybrid.robot import Motion, Robot
+    from hybrid.robot_modes import modes_from_robot
 
     motions = {"S+": Motion(30.0, 0.4, 0.0), "S-": Motion(10.0, -0.4, 0.0),
                "R": Motion(50.0, 0.4, -0.4)}
@@ -371,3 +371,12 @@ def test_a_mode_filed_under_another_modes_name_is_refused(key, name):
     modes[key] = ModeSpec(name, modes[key].u1, modes[key].u2, modes[key].frequency_hz)
     with pytest.raises(ValueError, match="mode"):
         ctrl.replace(modes=modes)
+
+
+def test_the_robot_record_takes_a_sha256_hash_and_nothing_else():
+    good = "sha256:" + "0123456789abcdef" * 4
+    assert RobotRecord(good, "bench robot").to_dict() == {"content_hash": good,
+                                                         "name": "bench robot"}
+    for bad in ("sha256:" + "g" * 64, "md5:" + "0" * 64, good[:-1], good + "0", 7, None):
+        with pytest.raises(ValueError, match=r"^robot\.content_hash must be 'sha256:'"):
+            RobotRecord(bad, "bench robot")  # type: ignore[arg-type]

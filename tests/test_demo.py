@@ -20,11 +20,13 @@ from typing import Any
 
 import pytest
 
-from hardware.demo import LAB_RESPONSE, check_out_dir, demo_steps, run_demo
+from hardware.demo import check_out_dir, run_demo
+from hardware.demo_commands import LAB_RESPONSE, demo_steps
 from hardware.runlog import CsvLog, read_log
-from hardware.twin import SCENARIOS
+from hardware.twin_scenarios import SCENARIOS
 from hybrid.cli import run_command
-from hybrid.controller import load_controller, paper_controller, save_controller
+from hybrid.controller import paper_controller
+from hybrid.controller_file import load_controller, save_controller
 
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
@@ -336,7 +338,8 @@ def test_the_demo_and_the_figures_keep_the_layers_apart():
             "a = [m for m in sys.modules if m.split('.')[0] == 'analysis']; "
             "import analysis.paper_figures, analysis.figures_cli; "
             "h = [m for m in sys.modules if m.split('.')[0] == 'hardware' and "
-            "m not in ('hardware', 'hardware.demo', 'hardware.report', 'hardware.cli')]; "
+            "m not in ('hardware', 'hardware.demo', 'hardware.demo_commands', "
+            "'hardware.report', 'hardware.cli')]; "
             "print(a, h)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=60)

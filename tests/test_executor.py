@@ -16,11 +16,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hardware.executor import Executor, ExecutorConfig, load_checked_controller
+from hardware.executor import Executor, load_checked_controller
+from hardware.executor_config import ExecutorConfig
 from hardware.generator import DG822, GeneratorConfig
 from hardware.runlog import LOG_COLUMNS, read_log
-from hardware.twin import Faults, InstrumentProbe, TwinScenario, run_twin, twin_calibration
-from hybrid.controller import paper_controller, save_controller
+from hardware.twin import InstrumentProbe, run_twin, twin_calibration
+from hardware.twin_scenarios import Faults, TwinScenario
+from hybrid.controller import paper_controller
+from hybrid.controller_file import save_controller
 
 CTRL = paper_controller(layout="rsminus")
 SHORT = TwinScenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),),
@@ -193,7 +196,7 @@ def test_a_pose_that_jumps_ends_the_run(tmp_path):
 def test_a_failed_off_is_reported_honestly_and_exits_non_zero(tmp_path):
     # The connection is lost with the output ON: the run must not claim it is off, and
     # the command must not exit 0, even though the robot reached its goal.
-    from hardware.cli import run_exit
+    from hardware.deploy_cli import run_exit
 
     path = tmp_path / "off.csv"
     run = run_twin(CTRL, SHORT, log_path=path, image_size=SMALL, faults=Faults(off_fails=100))
@@ -279,7 +282,8 @@ def test_an_unexpected_exception_ends_the_run_with_a_result_and_the_output_off(t
 
 _FULL_DISK = """
 import json, resource, signal, sys
-from hardware.twin import run_twin, TwinScenario
+from hardware.twin import run_twin
+from hardware.twin_scenarios import TwinScenario
 from hybrid.controller import paper_controller
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG
 resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), int(sys.argv[2])))

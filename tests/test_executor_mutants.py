@@ -12,20 +12,18 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from test_executor import CTRL, SHORT, SMALL
 
 from hardware.camera import SyntheticSource
-from hardware.executor import Executor, ExecutorConfig
+from hardware.executor import Executor
+from hardware.executor_config import ExecutorConfig
 from hardware.generator import DG822, GeneratorConfig
 from hardware.render import RobotRenderer
 from hardware.tracker import Tracker
-from hardware.twin import Faults, TwinScenario, run_twin, twin_calibration
-from hybrid.controller import paper_controller
+from hardware.twin import run_twin, twin_calibration
+from hardware.twin_scenarios import Faults
 from hybrid.geometry import wrap_pi
 
-CTRL = paper_controller(layout="rsminus")
-SHORT = TwinScenario("short", starts=((0.0, 0.0, 0.3),), goals=((2.5, 0.0),),
-                     max_run_time_s=30.0)
-SMALL = (480, 360)
 FREQS = tuple(CTRL.modes[m].frequency_hz for m in CTRL.mode_names)
 #: A robot sliding along x while its heading turns through +-pi (mm, mm, rad).
 ACROSS_PI = [[0.5 * k, 0.0, float(wrap_pi(2.6 + 0.08 * k))] for k in range(24)]

@@ -39,8 +39,10 @@ from hardware.calibration import (
     scale_calibration,
 )
 from hybrid.cli import main
-from hybrid.controller import load_controller, paper_controller, save_controller
-from hybrid.robot import Disturbance, Kick, load_robot, nominal_robot, save_robot
+from hybrid.controller import paper_controller
+from hybrid.controller_file import load_controller, save_controller
+from hybrid.robot import Disturbance, Kick, nominal_robot
+from hybrid.robot_file import load_robot, save_robot
 
 CTRL = paper_controller(evidence=({"metric": "reach_rate", "value": 0.5, "ci": [0.4, 0.6],
                                    "runs": 10, "source": "s", "conditions": {"a": 1.0}},))

@@ -5,14 +5,8 @@ from __future__ import annotations
 import pytest
 from pyvisa import constants, errors
 
-from hardware.generator import (
-    DG822,
-    SIM_RESOURCE,
-    GeneratorConfig,
-    GeneratorError,
-    GeneratorTimeout,
-    sim_backend,
-)
+from hardware.generator import DG822, SIM_RESOURCE, GeneratorConfig, sim_backend
+from hardware.generator_session import GeneratorError, GeneratorTimeout
 
 IDN = "Rigol Technologies,DG822,DG8A000000001,00.02.05.00.00"
 OK = '0,"No error"'
@@ -421,4 +415,41 @@ def test_an_error_queue_answer_that_is_not_a_number_is_a_generator_error():
     gen, res = _driver([*CONNECT, q(":SYST:ERR?", "garbled"), *SHUTDOWN])
     with gen, pytest.raises(GeneratorError, match=r":SYST:ERR\? answered 'garbled'"):
         gen.errors()
+    assert res.script == [] and gen.confirmed_off
+
+
+def test_a_read_back_that_is_not_a_number_is_a_generator_error():
+    script = [*CONNECT, *setting(":SOUR1:FREQ", "30.000000", "thirty"), *SHUTDOWN]
+    gen, res = _driver(script)
+    gen.connect()
+    with pytest.raises(GeneratorError, match=r":SOUR1:FREQ\?: cannot parse .*'thirty'"):
+        gen.set_frequency(30.0)
+    gen.shutdown()
+    assert res.script == [] and gen.confirmed_off
+
+
+def test_a_port_that_fails_to_close_is_logged_and_the_shutdown_still_ends(caplog):
+    gen, res = _driver([*CONNECT, *SHUTDOWN])
+
+    def broken_close() -> None:
+        raise OSError("USB cable pulled")
+
+    res.close = broken_close
+    gen.connect()
+    with caplog.at_level("WARNING", logger="hardware.generator"):
+        gen.shutdown()  # never raises
+    assert gen.confirmed_off and res.script == []
+    assert any("closing the port failed: USB cable pulled" in r.getMessage()
+               for r in caplog.records)
+
+
+def test_an_error_queue_that_never_empties_is_reported_with_its_first_three_errors():
+    from hardware.generator import _MAX_ERRORS
+
+    stuck = [q(":SYST:ERR?", f'-{300 + i},"Device error {i}"') for i in range(_MAX_ERRORS)]
+    gen, res = _driver([*CONNECT, *stuck, *SHUTDOWN])
+    first_three = [f'-{300 + i},"Device error {i}"' for i in range(3)]
+    with gen, pytest.raises(GeneratorError) as refused:
+        gen.errors()
+    assert str(refused.value) == f"error queue does not empty: {first_three}"
     assert res.script == [] and gen.confirmed_off

@@ -13,9 +13,7 @@ import sys
 import time
 
 import pytest
-import pyvisa
 
-from hardware.emulator import running_emulator
 from hardware.guardian import start_guardian
 
 PARENT = """
@@ -27,23 +25,12 @@ time.sleep(60)
 """
 
 
-@pytest.fixture(scope="module")
-def resource():
-    with running_emulator() as name:
-        yield name
-
-
 @pytest.fixture
-def probe(resource):
-    """A session on the emulator with the output switched ON; OFF again at the end."""
-    res = pyvisa.ResourceManager("@py").open_resource(
-        resource, read_termination="\n", write_termination="\n", timeout=2000)
-    res.write("*RST;*CLS;:OUTP1 ON")
-    assert res.query(":OUTP1?") == "ON"
-    yield res
-    res.write(":OUTP1 OFF")
-    assert res.query(":OUTP1?") == "OFF"
-    res.close()
+def probe(probe):
+    """The session of conftest.py (reset; OFF again at the end) with the output switched ON."""
+    probe.write(":OUTP1 ON")
+    assert probe.query(":OUTP1?") == "ON"
+    return probe
 
 
 def _wait_for(path, text, timeout=30.0):
@@ -137,7 +124,7 @@ def test_the_attempt_deadline_interrupts_a_call_that_never_returns():
 
 
 def test_device_clear_is_not_sent_to_a_raw_socket():
-    from hardware.generator import device_clear
+    from hardware.generator_session import device_clear
 
     class Resource:
         cleared = False

@@ -13,7 +13,8 @@ import pytest
 
 from hardware.generator import SIM_RESOURCE, sim_backend
 from hardware.guardian import GuardianError, GuardianLost, _read_line, start_guardian
-from hardware.twin import InstrumentProbe, TwinScenario, run_twin
+from hardware.twin import InstrumentProbe, run_twin
+from hardware.twin_scenarios import TwinScenario
 from hybrid.controller import paper_controller
 
 CTRL = paper_controller(layout="rsminus")
@@ -125,15 +126,18 @@ def test_a_guardian_handed_over_switches_the_output_off_at_the_instrument(tmp_pa
     assert "executor died" in text and ":OUTP1? -> OFF" in text
 
 
-def test_a_guardian_that_cannot_confirm_off_says_so(tmp_path):
+def test_a_guardian_that_cannot_confirm_off_says_so(tmp_path, caplog):
     from hardware.emulator import running_emulator
 
     record = tmp_path / "g.log"
     with running_emulator() as name:
         guardian = start_guardian(name, "@py", record)
     # the instrument is gone: every attempt to switch it off fails
-    assert guardian.hand_over(timeout_s=60.0) is False
-    assert guardian.process.returncode != 0
+    with caplog.at_level("CRITICAL", logger="hardware.guardian"):
+        assert guardian.hand_over(timeout_s=60.0) is False
+    assert guardian.process.returncode == 1
+    assert [r.getMessage() for r in caplog.records if r.levelname == "CRITICAL"] == [
+        "the guardian could not confirm the output OFF either (exit 1)"]
     lines = record.read_text().splitlines()
     attempts = [int(line.split(": attempt ")[1].split(" of 20: ")[0]) for line in lines
                 if ": attempt " in line]
@@ -153,7 +157,7 @@ def test_a_refused_guardian_leaves_no_descriptor_open_and_exits_non_zero(tmp_pat
                                "TCPIP::127.0.0.1::9::SOCKET", "@py", str(cmd_read),
                                str(reply_write)], pass_fds=(cmd_read, reply_write),
                               timeout=60, check=False)
-        assert done.returncode != 0
+        assert done.returncode == 1
         assert os.read(reply_read, 4096).startswith(b"cannot open the instrument")
     finally:
         for fd in (cmd_read, cmd_write, reply_read, reply_write):

@@ -9,17 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hybrid.guards import (
-    LAYOUTS,
-    Bound,
-    Cell,
-    Guard,
-    Layout,
-    PartitionError,
-    check_partition,
-    deviation_angle,
-    layout_from_dict,
-)
+from hybrid.guards import LAYOUTS, Bound, Cell, Guard, Layout, deviation_angle, layout_from_dict
+from hybrid.partition import PartitionError, check_partition
 from hybrid.schedules import PAPER_SCHEDULE, KnotSchedule, PowerSchedule
 
 finite = st.floats(-50, 50, allow_nan=False)

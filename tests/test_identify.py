@@ -22,7 +22,8 @@ from hardware.identify import identify, measure_response
 from hardware.identify_data import Z95, IdentifyConfig, load_logs
 from hardware.runlog import CsvLog
 from hybrid.plant import Plant
-from hybrid.robot import ResponseRow, Robot, load_robot
+from hybrid.robot import ResponseRow, Robot
+from hybrid.robot_file import load_robot
 
 DT = 1.0 / 15.0
 OFF_FRAMES = 7
@@ -121,7 +122,7 @@ def test_modes_latency_noise_and_rmin(identified):
 
 
 def test_the_robot_file_carries_modes_response_and_evidence(identified, tmp_path):
-    from hybrid.robot import save_robot
+    from hybrid.robot_file import save_robot
 
     _, res = identified
     path = save_robot(res.robot("bench-1"), tmp_path / "robot.toml")

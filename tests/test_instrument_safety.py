@@ -14,7 +14,8 @@ import time
 import pytest
 
 from hardware.emulator import running_emulator
-from hardware.twin import Faults, InstrumentProbe, TwinScenario, run_twin
+from hardware.twin import InstrumentProbe, run_twin
+from hardware.twin_scenarios import Faults, TwinScenario
 from hybrid.controller import paper_controller
 
 CTRL = paper_controller(layout="rsminus")
@@ -81,7 +82,7 @@ def test_an_armed_deploy_is_watched_by_a_guardian_and_ends_off(instrument, tmp_p
     from hardware.calibration import save_calibration, scale_calibration
     from hardware.render import RobotRenderer
     from hybrid.cli import main
-    from hybrid.controller import save_controller
+    from hybrid.controller_file import save_controller
 
     cal = scale_calibration(0.5, (320, 240))
     save_calibration(cal, tmp_path / "cal.toml")

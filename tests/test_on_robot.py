@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from analysis.on_robot import compare_on_robot, random_starts_mm
-from hybrid.controller import paper_controller, save_controller
-from hybrid.robot import ResponseRow, Robot, nominal_robot, save_robot
+from hybrid.controller import paper_controller
+from hybrid.controller_file import save_controller
+from hybrid.robot import ResponseRow, Robot, nominal_robot
+from hybrid.robot_file import save_robot
 from hybrid.simulate import Campaign, simulate
 
 CTRL = paper_controller(layout="rsminus")

@@ -14,17 +14,8 @@ from hypothesis import strategies as st
 from hybrid.controller import paper_controller
 from hybrid.modes import propagate
 from hybrid.plant import step_poses
-from hybrid.robot import (
-    Disturbance,
-    Kick,
-    Motion,
-    ResponseRow,
-    Robot,
-    load_robot,
-    nominal_robot,
-    robot_from_dict,
-    save_robot,
-)
+from hybrid.robot import Disturbance, Kick, Motion, ResponseRow, Robot, nominal_robot
+from hybrid.robot_file import load_robot, robot_from_dict, save_robot
 
 
 def _robot(**changes):

@@ -291,7 +291,7 @@ def test_cli_robot_files_drive_simulate(tmp_path) -> None:
 
 def test_cli_controller_file_and_plot(tmp_path) -> None:
     from hybrid.cli import main
-    from hybrid.controller import save_controller
+    from hybrid.controller_file import save_controller
 
     path = save_controller(paper_controller(layout="forward"), tmp_path / "c.toml")
     buf = io.StringIO()
@@ -306,7 +306,7 @@ def test_cli_controller_file_and_plot(tmp_path) -> None:
 
 
 def test_evidence_record_goes_into_a_controller_file(tmp_path) -> None:
-    from hybrid.controller import load_controller, save_controller
+    from hybrid.controller_file import load_controller, save_controller
 
     ctrl = paper_controller(layout="rsminus")
     result = sim(ctrl, [0, 0, 0.5], GOAL, runs=30, noise="gauss", amplitude=0.02, seed=9)

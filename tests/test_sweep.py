@@ -19,32 +19,29 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_cli_all import _assert_one_line_error, _run
 
 from hardware.bench import Bench
 from hardware.camera import SyntheticSource
-from hardware.executor import ExecutorConfig
+from hardware.executor_config import ExecutorConfig
 from hardware.generator import DG822, GeneratorConfig
 from hardware.identify import measure_response
 from hardware.identify_data import load_logs
 from hardware.render import RobotRenderer
 from hardware.runlog import read_log
-from hardware.sweep import (
+from hardware.sweep import TwinRig, run_sweep, twin_calibration
+from hardware.sweep_executor import SweepExecutor
+from hardware.sweep_index import (
     INDEX_NAME,
-    MAX_FREQUENCIES,
     SWEEP_SCHEMA,
-    SweepExecutor,
     SweepIndex,
-    SweepSettings,
-    TwinRig,
     calibration_record,
-    parse_frequencies,
     prepare_out_dir,
-    run_sweep,
-    twin_calibration,
 )
+from hardware.sweep_plan import MAX_FREQUENCIES, SweepSettings, parse_frequencies
 from hardware.twin import InstrumentProbe
-from hybrid.cli import main
-from hybrid.robot import Motion, Robot, save_robot
+from hybrid.robot import Motion, Robot
+from hybrid.robot_file import save_robot
 
 SMALL = (320, 240)
 #: Moves at 20 Hz (forward, 15 mm/s), 40 Hz (a right arc) and 50 Hz (backward); stands
@@ -63,18 +60,19 @@ SLOW = Robot(motions={"S+": Motion(20.0, 0.1, 0.0)}, rmin_mm=30.0, noise="gauss"
 
 def _sweep(tmp_path: Path, frequencies: tuple[float, ...], *, robot: Robot = ROBOT,
            dwell_s: float = 1.0, arm: bool = True, bench: Bench | None = None,
-           on_frame=None, **settings) -> tuple[SweepIndex, TwinRig]:
-    """A twin sweep in this process (simulated DG822, small images); one run per
-    frequency unless ``max_runs`` is given."""
+           on_frame=None, seed: int = 3, image_size: tuple[int, int] = SMALL,
+           **settings) -> tuple[SweepIndex, TwinRig]:
+    """A twin sweep in this process (simulated DG822, small images by default) in
+    ``tmp_path / "sweep"``; one run per frequency unless ``max_runs`` is given."""
     settings.setdefault("max_runs", 1)
     sweep = SweepSettings(frequencies, dwell_s=dwell_s, **settings)
     out = prepare_out_dir(tmp_path / "sweep")
-    rig = TwinRig(sweep, bench or Bench(), arm=arm, robot=robot, on_frame=on_frame, seed=3,
-                  calibration=twin_calibration(robot, SMALL))
+    rig = TwinRig(sweep, bench or Bench(), arm=arm, robot=robot, on_frame=on_frame,
+                  seed=seed, calibration=twin_calibration(robot, image_size))
     assert rig.calibration is not None
     index = SweepIndex(out, sweep, armed=arm, twin=True, robot=robot.record(),
                        calibration=calibration_record(rig.calibration, None),
-                       sample_time_s=rig.sample_time_s, seed=3)
+                       sample_time_s=rig.sample_time_s, seed=seed)
     return run_sweep(index, rig), rig
 
 
@@ -312,19 +310,8 @@ def test_out_dir_must_be_new_or_empty_unless_forced(tmp_path):
 
 # ------------------------------------------------------------------ the command
 
-def _run(argv: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
 def _one_line_error(err: str) -> str:
-    assert "Traceback" not in err
-    assert err.endswith("\n") and err.count("\n") == 1, err
-    assert err.startswith("softdubins sweep: error: "), err
+    _assert_one_line_error(err, "sweep")
     return err
 
 

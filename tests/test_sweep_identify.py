@@ -10,19 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from test_sweep import _sweep
 
-from hardware.bench import Bench
 from hardware.identify import identify
 from hardware.identify_data import load_logs
-from hardware.sweep import (
-    SweepIndex,
-    SweepSettings,
-    TwinRig,
-    calibration_record,
-    prepare_out_dir,
-    run_sweep,
-    twin_calibration,
-)
+from hardware.sweep_plan import SweepSettings
 from hybrid.robot import ResponseRow, Robot
 
 #: The hidden robot: S- 10-20 Hz, S+ 30-45 Hz, R 50-65 Hz (radius 25 mm), still elsewhere.
@@ -38,17 +30,12 @@ CLASSES = {15.0: "S-", 35.0: "S+", 55.0: "R", 80.0: "none"}
 
 
 def sweep_and_identify(folder: Path, seed: int, frequencies=FREQUENCIES):
-    settings = SweepSettings(frequencies)  # the default dwell, precision target and runs
-    out = prepare_out_dir(folder)
-    rig = TwinRig(settings, Bench(), arm=True, robot=LAB, seed=seed,
-                  calibration=twin_calibration(LAB, (480, 360)))
-    assert rig.calibration is not None
-    index = SweepIndex(out, settings, armed=True, twin=True, robot=LAB.record(),
-                       calibration=calibration_record(rig.calibration, None),
-                       sample_time_s=rig.sample_time_s, seed=seed)
-    run_sweep(index, rig)
+    """Sweep ``LAB`` (in ``folder / "sweep"``) with the default dwell, precision target
+    and runs, and identify it from the logs."""
+    index, _ = _sweep(folder, frequencies, robot=LAB, seed=seed, image_size=(480, 360),
+                      dwell_s=SweepSettings.dwell_s, max_runs=SweepSettings.max_runs)
     assert index.output_off and index.complete
-    return identify(load_logs([out]))
+    return identify(load_logs([index.out_dir]))
 
 
 def _truth(hz: float) -> tuple[float, float]:
@@ -79,7 +66,7 @@ def test_one_sweep_of_the_twin_recovers_its_hidden_robot(tmp_path):
     """One seed cannot test a 95 % coverage (with six intervals one misses in a quarter
     of the seeds): it checks within 5 % and the 99.9 % intervals; the slow study below
     measures the coverage."""
-    res = sweep_and_identify(tmp_path / "sweep", seed=0)
+    res = sweep_and_identify(tmp_path, seed=0)
     checks = check_one(res)
     assert all(ok for k, ok in checks.items() if not k.endswith(" inside")), checks
     lo, hi = res.rmin.value - Z999 * res.rmin.se, res.rmin.value + Z999 * res.rmin.se

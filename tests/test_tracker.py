@@ -1,15 +1,18 @@
-"""Tests of hardware.tracker: segmentation, pose, ROI tracking, quality, accuracy."""
+"""Tests of hardware.tracker and hardware.foot_pairing: segmentation, pose, ROI tracking,
+pair choice, quality, accuracy."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from hardware.calibration import scale_calibration
+from hardware.foot_pairing import Prediction, choose_pair
 from hardware.render import RenderNoise, RobotAppearance, RobotRenderer, foot_positions
-from hardware.tracker import HSVRange, Tracker, TrackerConfig
+from hardware.tracker import RED, HSVRange, Tracker, TrackerConfig
 
 CAL = scale_calibration(0.5, (640, 512))
 SMALL = scale_calibration(0.5, (320, 256))  # same scale, a quarter of the pixels
@@ -96,21 +99,7 @@ def test_heading_points_from_back_to_front_in_world_frame():
         assert _heading_error(det.pose_mm[2], theta) < math.radians(1)
 
 
-def test_occlusion_and_implausible_distance_flag_quality():
-    renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=2))
-    tracker = Tracker(CAL)
-    for hidden in ("front", "back", "both"):
-        det = tracker.track(renderer.render([160.0, 128.0, 0.0], 1, occlusion=hidden))
-        assert not det.quality and det.pose_mm is None
-    wide = RobotRenderer(CAL, appearance=RobotAppearance(foot_spacing_mm=60.0),
-                         noise=RenderNoise(pixel_sigma=2))
-    det = tracker.track(wide.render([160.0, 128.0, 0.0], 1))
-    assert not det.quality and det.foot_distance_mm == pytest.approx(60.0, abs=0.5)
-
-
 def test_red_hue_wraps_through_zero():
-    import cv2
-
     red = HSVRange((170, 100, 100), (10, 255, 255))
     hues = np.arange(180, dtype=np.uint8)
     hsv = np.stack([hues, np.full(180, 200, np.uint8), np.full(180, 200, np.uint8)], -1)
@@ -118,7 +107,6 @@ def test_red_hue_wraps_through_zero():
     expected = (hues >= 170) | (hues <= 10)
     assert np.array_equal(mask, expected)
     assert red.wraps and not HSVRange((0, 0, 0), (10, 255, 255)).wraps
-    del cv2
 
 
 def test_bad_config_and_input_refused():
@@ -130,6 +118,10 @@ def test_bad_config_and_input_refused():
         TrackerConfig(foot_distance_mm=(30.0, 10.0))
     with pytest.raises(TypeError):
         Tracker(CAL).track(np.zeros((10, 10), np.uint8))
+    for bad in ({"max_candidates": 0}, {"max_area_ratio": 0.5}, {"max_area_ratio": True},
+                {"ambiguity_margin_mm": -1.0}, {"max_step_mm": 0.0}, {"prediction_frames": -1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            TrackerConfig(**bad)
 
 
 def test_truth_geometry_is_independent_of_tracker():
@@ -243,19 +235,19 @@ def test_two_equally_plausible_front_feet_without_prediction_are_ambiguous():
     assert det.pose_mm == pytest.approx(moved, abs=0.3)
 
 
-def test_quality_reasons_and_to_dict():
-    import dataclasses
-
+def test_occlusion_and_implausible_distance_flag_quality_with_reasons_and_to_dict():
     renderer = RobotRenderer(CAL, noise=RenderNoise(pixel_sigma=2))
     pose = [160.0, 128.0, 0.0]
     for hidden, reason in (("front", "missing_front"), ("back", "missing_back"),
                            ("both", "missing_both")):
         det = Tracker(CAL).track(renderer.render(pose, 1, occlusion=hidden))
-        assert not det.quality and det.reason == reason and det.pairs == 0
+        assert not det.quality and det.pose_mm is None
+        assert det.reason == reason and det.pairs == 0
     wide = RobotRenderer(CAL, appearance=RobotAppearance(foot_spacing_mm=60.0),
                          noise=RenderNoise(pixel_sigma=2))
     det = Tracker(CAL).track(wide.render(pose, 1))
     assert not det.quality and det.reason == "no_pair_in_range" and det.pairs == 0
+    assert det.foot_distance_mm == pytest.approx(60.0, abs=0.5)
     det = Tracker(CAL).track(renderer.render(pose, 1))
     assert det.quality and det.reason == "ok" and det.pairs == 1
     d = det.to_dict()
@@ -290,8 +282,6 @@ def test_orange_and_magenta_markers_are_not_red(hue):
 
 
 def test_default_red_window_bounds():
-    from hardware.tracker import RED
-
     hues = np.arange(180, dtype=np.uint8)
     hsv = np.stack([hues, np.full(180, 255, np.uint8), np.full(180, 210, np.uint8)], -1)
     red = RED.mask(hsv[None]).ravel() > 0
@@ -323,15 +313,11 @@ def test_foot_merged_with_a_touching_red_object_is_not_trusted():
 
 
 def _choose(fronts, backs, predicted=None, areas=None, **config):
-    from hardware.tracker import choose_pair
-
     return choose_pair(np.array(fronts, float), np.array(backs, float),
                        TrackerConfig(**config), predicted, areas=areas)
 
 
 def test_choose_pair_rules():
-    from hardware.tracker import Prediction
-
     back = [[0.0, 0.0]]
     # without a prediction: the distance nearest the nominal 24 mm, if clearly nearest
     assert _choose([[30.0, 0.0], [0.0, 24.5]], back) == (1, 0, "ok", 2)
@@ -353,11 +339,3 @@ def test_choose_pair_rules():
         == (0, 0, "unequal_feet", 0)
     assert _choose([[24.0, 0.0]], back, areas=(np.array([300.0]), np.array([100.0])),
                    max_area_ratio=math.inf).reason == "ok"
-
-
-def test_new_tracker_settings_refused_when_bad():
-    for bad in ({"max_candidates": 0}, {"max_area_ratio": 0.5}, {"max_area_ratio": True},
-                {"ambiguity_margin_mm": -1.0},
-                {"max_step_mm": 0.0}, {"prediction_frames": -1}):
-        with pytest.raises(ValueError, match=next(iter(bad))):
-            TrackerConfig(**bad)

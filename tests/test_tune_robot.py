@@ -14,16 +14,11 @@ from analysis.tuning import tune
 from analysis.tuning_space import SearchSpace, paper_base
 from hybrid.checks import read_record, write_record
 from hybrid.cli import main
-from hybrid.controller import (
-    RobotRecord,
-    controller_from_dict,
-    load_controller,
-    modes_from_robot,
-    on_robot,
-    paper_controller,
-    save_controller,
-)
-from hybrid.robot import Motion, Robot, load_robot, save_robot
+from hybrid.controller import RobotRecord, paper_controller
+from hybrid.controller_file import controller_from_dict, load_controller, save_controller
+from hybrid.robot import Motion, Robot
+from hybrid.robot_file import load_robot, save_robot
+from hybrid.robot_modes import modes_from_robot, on_robot
 from hybrid.schedules import PAPER_SCHEDULE
 
 #: A robot unlike the paper's: other frequencies (and order), speeds and R_min.
@@ -217,23 +212,11 @@ def test_twin_refuses_a_controller_tuned_for_another_robot_file(robot_files, no_
 
 
 @pytest.fixture
-def bench_run(tmp_path, robot_files):
+def bench_run(tmp_path, robot_files, rendered_camera):
     """deploy's arguments for a dry run of six rendered frames on the simulated DG822."""
-    import cv2
-
     from hardware.bench import Bench, save_bench
-    from hardware.calibration import save_calibration, scale_calibration
-    from hardware.render import RobotRenderer
 
-    cal = scale_calibration(0.5, (320, 240))
-    save_calibration(cal, tmp_path / "cal.toml")
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    renderer = RobotRenderer(cal)
-    for k in range(6):
-        cv2.imwrite(str(frames / f"f{k:02d}.png"), renderer.render([60.0 + k, 60.0, 0.2], k))
-    return ["deploy", "--bench", str(save_bench(Bench(), tmp_path / "b.toml")),
-            "--camera", str(frames), "--calibration", str(tmp_path / "cal.toml"),
+    return ["deploy", "--bench", str(save_bench(Bench(), tmp_path / "b.toml")), *rendered_camera,
             "--goal", "150,60", "--log", str(tmp_path / "run.csv"), "--json"]
 
 

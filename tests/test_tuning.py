@@ -27,7 +27,8 @@ from analysis.tuning_space import (
     objective_value,
 )
 from hybrid.cli import main
-from hybrid.controller import load_controller, paper_controller
+from hybrid.controller import paper_controller
+from hybrid.controller_file import load_controller
 from hybrid.schedules import PAPER_SCHEDULE
 
 #: A cheap objective: the ends of the paper's noise range.

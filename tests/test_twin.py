@@ -15,9 +15,11 @@ import pandas as pd
 import pytest
 
 from hardware.runlog import LOG_COLUMNS, read_log
-from hardware.twin import SCENARIOS, InstrumentProbe, run_scenario
+from hardware.twin import InstrumentProbe, run_scenario
+from hardware.twin_scenarios import SCENARIOS
 from hybrid.cli import main
-from hybrid.controller import paper_controller, save_controller
+from hybrid.controller import paper_controller
+from hybrid.controller_file import save_controller
 
 CTRL = paper_controller(layout="rsminus")
 
@@ -64,26 +66,16 @@ def test_twin_moves_the_robot_of_a_robot_file(tmp_path, capsys):
     assert reply["robot"]["path"] == str(robot)
 
 
-def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
-    import cv2
+def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys, rendered_camera):
     import numpy as np
 
     from hardware.bench import Bench, save_bench
-    from hardware.calibration import save_calibration, scale_calibration
-    from hardware.render import RobotRenderer
 
-    cal = scale_calibration(0.5, (320, 240))
-    save_calibration(cal, tmp_path / "cal.toml")
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    renderer = RobotRenderer(cal)
-    for k in range(6):
-        cv2.imwrite(str(frames / f"f{k:02d}.png"), renderer.render([60.0 + k, 60.0, 0.2], k))
     ctrl = save_controller(CTRL, tmp_path / "c.toml")
-    bench = ["--bench", str(save_bench(Bench(), tmp_path / "bench.toml"))]
-    code = main(["deploy", *bench, "--controller", str(ctrl), "--camera", str(frames),
-                 "--generator", "sim", "--calibration", str(tmp_path / "cal.toml"), "--goal",
-                 "150,60", "--log", str(tmp_path / "d.csv"), "--json"])
+    deploy = ["deploy", "--bench", str(save_bench(Bench(), tmp_path / "bench.toml")),
+              *rendered_camera, "--generator", "sim"]
+    code = main([*deploy, "--controller", str(ctrl), "--goal", "150,60", "--log",
+                 str(tmp_path / "d.csv"), "--json"])
     reply = json.loads(capsys.readouterr().out)
     assert code == 1 and reply["reason"] == "camera_stopped" and not reply["armed"]
     df = pd.read_csv(tmp_path / "d.csv").iloc[:-1]  # the last row is the end of the run
@@ -91,9 +83,7 @@ def test_deploy_dry_run_on_the_simulated_generator(tmp_path, capsys):
     assert np.allclose(df["raw_x_mm"], 60.0 + np.arange(6), atol=0.3)
     bad = tmp_path / "bad.toml"
     bad.write_text(Path(ctrl).read_text().replace("rmin_mm = 30.0", "rmin_mm = 31.0"))
-    assert main(["deploy", *bench, "--controller", str(bad), "--camera", str(frames),
-                 "--generator",
-                 "sim", "--calibration", str(tmp_path / "cal.toml"), "--goal", "1,1"]) == 1
+    assert main([*deploy, "--controller", str(bad), "--goal", "1,1"]) == 1
 
 
 def _start_twin(tmp_path) -> tuple[subprocess.Popen[str], Path]:
@@ -156,9 +146,10 @@ def test_a_second_sigterm_while_finishing_does_not_lose_the_result(tmp_path):
 
 
 def test_the_twin_robot_moves_by_its_response_at_whatever_frequency_is_driven(tmp_path):
-    from hardware.twin import TwinScenario, run_twin
-    from hybrid.controller import on_robot
+    from hardware.twin import run_twin
+    from hardware.twin_scenarios import TwinScenario
     from hybrid.robot import Motion, ResponseRow, Robot
+    from hybrid.robot_modes import on_robot
 
     # The true robot walks at any frequency of its bands; the controller drives 12, 36
     # and 58 Hz, none of them a row of the table: it reaches by the interpolated motion.

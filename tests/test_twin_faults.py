@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from hardware.twin import FAULT_SCENARIOS, SCENARIOS
+from hardware.twin_scenarios import FAULT_SCENARIOS, SCENARIOS
 from hybrid.cli import main
 
 #: What ends a run safely when the executor does not believe what it sees.

@@ -19,7 +19,8 @@ import pandas as pd
 
 from hardware.render import RobotRenderer
 from hardware.tracker import Tracker
-from hardware.twin import SCENARIOS, TwinScenario, run_twin, twin_calibration
+from hardware.twin import run_twin, twin_calibration
+from hardware.twin_scenarios import SCENARIOS, TwinScenario
 from hybrid.controller import paper_controller
 
 

@@ -23,7 +23,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from hardware.twin import Faults, TwinScenario, run_twin
+from hardware.twin import run_twin
+from hardware.twin_scenarios import Faults, TwinScenario
 from hybrid.controller import paper_controller
 
 #: A run of about two seconds: the goal is a few goal radii away.
