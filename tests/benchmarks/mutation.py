@@ -263,11 +263,11 @@ def print_report(outcomes: list[Outcome], totals: dict[str, tuple[int, int]], sa
 
     ``totals`` maps each module to (mutants that count, mutants in annotations).
     """
-    print("\nmodule                 mutants annot.  run  killed timeout survived no-test error"
+    print(f"\n{'module':30s} mutants annot.  run  killed timeout survived no-test error"
           "  score")
 
     def row(name: str, total: int, typed: int, counts: Counter[str]) -> None:
-        print(f"{name:22s} {total:7d} {typed:6d} {sum(counts.values()):4d} "
+        print(f"{name:30s} {total:7d} {typed:6d} {sum(counts.values()):4d} "
               f"{counts['killed']:7d} {counts['timeout']:7d} {counts['survived']:8d} "
               f"{counts['no-test']:7d} {counts['error']:5d}  {score_line(counts, sampled)}")
 
