@@ -211,7 +211,7 @@ class RateRow:
 
 def rate_row(result: SimulationResult, condition: NoiseCondition, seed: int,
              case: str = "") -> RateRow:
-    """Summarise a :class:`hybrid.simulate.SimulationResult` as a :class:`RateRow`."""
+    """Summarise a :class:`hybrid.results.SimulationResult` as a :class:`RateRow`."""
     k = int(result.reached.sum())
     rate = k / result.runs
     lo, hi = wilson_interval(k, result.runs)

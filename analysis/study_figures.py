@@ -53,9 +53,9 @@ def plot_closed_loop(nominal: SimulationResult, campaign: SimulationResult, *,
 
     Parameters
     ----------
-    nominal : hybrid.simulate.SimulationResult
+    nominal : hybrid.results.SimulationResult
         A noise-free run with a recorded trajectory.
-    campaign : hybrid.simulate.SimulationResult
+    campaign : hybrid.results.SimulationResult
         The Monte Carlo campaign, with recorded trajectories of its first runs.
     goal : sequence of float
         Goal position, world frame, R_min units.

@@ -96,8 +96,6 @@ _INT_LIMITS: Final[Mapping[str, tuple[int, int]]] = MappingProxyType({
 _PLACEHOLDER_HZ: Final = 1.0
 
 
-# ------------------------------------------------------- settings derived from configs
-
 def _config_keys(cls: type, exclude: Sequence[str]) -> dict[str, Any]:
     """Init fields of the dataclass ``cls`` but ``exclude``, with their defaults
     (``dataclasses.MISSING`` for none), in field order."""
@@ -215,8 +213,6 @@ def _defaults(keys: Mapping[str, Any]) -> dict[str, Any]:
             and not (isinstance(v, float) and not math.isfinite(v))}
 
 
-# ------------------------------------------------------------------ the bench
-
 @dataclass(frozen=True)
 class Bench(HashedRecord):
     """One bench: generator connection and drive signal, tracker, executor settings.
@@ -278,7 +274,6 @@ class Bench(HashedRecord):
     def __hash__(self) -> int:
         return hash(self.content_hash)
 
-    # ------------------------------------------------------------- configs
     def generator_config(self, frequencies_hz: Sequence[float]) -> GeneratorConfig:
         """The generator settings for a controller's mode frequencies.
 
@@ -318,7 +313,6 @@ class Bench(HashedRecord):
                 changes[key] = {**getattr(self, key), **changes[key]}
         return dataclasses.replace(self, **changes)
 
-    # -------------------------------------------------------------- record
     def content(self) -> dict[str, Any]:
         """Every field except the hash, as plain TOML-compatible data."""
         return {
@@ -386,8 +380,6 @@ def _table(name: str, value: Any, fields: Sequence[str] | Mapping[str, Any],
             raise ValueError(f"{exc} (allowed: {', '.join(allowed)})") from None
         raise
 
-
-# ------------------------------------------------------------------- file I/O
 
 def save_bench(bench: Bench, path: str | Path) -> Path:
     """Write ``bench`` as TOML (with its content hash); returns the path."""

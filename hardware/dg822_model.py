@@ -122,8 +122,6 @@ class DG822Model:
         self._commands = self._command_table()
         self.reset()
 
-    # ----------------------------------------------------------- public API
-
     def execute(self, message: str) -> str | None:
         """Execute one program message (without its terminator).
 
@@ -175,8 +173,6 @@ class DG822Model:
         """The oldest queued error, or ``0,"No error"``."""
         with self._lock:
             return self._errors.popleft() if self._errors else ScpiError(0).entry
-
-    # ----------------------------------------------------------- dispatch
 
     def _execute_one(self, command: str, path: str) -> tuple[str | None, str]:
         parts = command.split(None, 1)
@@ -263,8 +259,6 @@ class DG822Model:
             stb |= 64
         return stb
 
-    # ----------------------------------------------------------- state changes
-
     def _update(self, n: int, **changes: Any) -> None:
         """Apply ``changes`` to channel ``n`` if the result is valid (else raise)."""
         new = dataclasses.replace(self._channels[n], **changes)
@@ -301,8 +295,6 @@ class DG822Model:
         ]
         return [_Command(scpi.compile_header(spec), s, g) for spec, s, g in table]
 
-    # table-driven setters and getters ------------------------------------------------
-
     def _set_number(self, setting: NumberSetting) -> Setter:
         def setter(n: int, params: list[str]) -> None:
             self._update(n, **{setting.field: setting.parse(self._channels[n], params)})
@@ -319,8 +311,6 @@ class DG822Model:
             scpi.no_params(params, what)
             return _reply(getattr(self._channels[n], field))
         return getter
-
-    # frequency, function ----------------------------------------------------------
 
     def _get_frequency(self, n: int, params: list[str]) -> str:
         ch = self._channels[n]
@@ -339,8 +329,6 @@ class DG822Model:
         if top is not None and ch.frequency_hz > top:
             return {"function": code, "frequency_hz": top}
         return {"function": code}
-
-    # amplitude, offset, levels ----------------------------------------------------
 
     def _set_amplitude(self, n: int, params: list[str]) -> None:
         ch = self._channels[n]
@@ -382,8 +370,6 @@ class DG822Model:
             raise ScpiError(-221, "dBm needs a finite load")
         self._update(n, unit=unit)
 
-    # APPLy -------------------------------------------------------------------------
-
     def _apply(self, code: str, n: int, params: list[str]) -> None:
         """``APPLy:<fn> [freq[,amp[,offset[,phase]]]]`` (NOISe: amp, offset), checked whole."""
         names = ["amp", "offset"] if code == "NOISE" else ["freq", "amp", "offset", "phase"]
@@ -418,8 +404,6 @@ class DG822Model:
             fields = [ch.function, freq, amp, offs, phase]
         return '"' + ",".join(fields) + '"'
 
-    # load --------------------------------------------------------------------------
-
     def _set_load(self, n: int, params: list[str]) -> None:
         ohms = scpi.parse_number(scpi.one_param(params, "LOAD"), scpi.OHM_UNITS,
                                  {"INFinity": math.inf, "MINimum": LOAD_RANGE[0],
@@ -436,8 +420,6 @@ class DG822Model:
     def _get_load(self, n: int, params: list[str]) -> str:
         ohms = scpi.min_max(params, *LOAD_RANGE) if params else self._channels[n].load_ohm
         return HIGH_Z_REPLY if math.isinf(ohms) else scpi.number_reply(ohms)
-
-    # voltage limit -------------------------------------------------------------------
 
     def _set_limit_high(self, n: int, params: list[str]) -> None:
         ch = self._channels[n]

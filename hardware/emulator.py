@@ -139,9 +139,6 @@ def resource_name(host: str, port: int) -> str:
     return f"TCPIP::{host}::{port}::SOCKET"
 
 
-# ---------------------------------------------------------------------- process
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m hardware.emulator``: serve until SIGTERM/SIGINT (or stdin EOF).
 

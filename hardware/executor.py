@@ -72,8 +72,6 @@ class Executor(ExecutorCore, _ControllerField):
                 f"controller must be a Controller, got {type(self.controller).__name__}")
         super().__post_init__()
 
-    # ---------------------------------------------------------------- hooks
-
     def _check_drive(self) -> None:
         ctrl, cfg = self.controller, self.config
         if cfg.expected_hash is not None and ctrl.content_hash != cfg.expected_hash:

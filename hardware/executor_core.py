@@ -12,19 +12,14 @@ SIGTERM (try/finally plus signal handlers).  A watchdog thread also switches the
 output off if no frame arrives for ``frame_timeout_s`` of wall time (a camera that
 hangs).
 
-Every frame and every pose is checked before it is used
-(:mod:`hardware.plausibility`): the frame's size and format must be the calibration's,
-its content must change, a pose must be within the robot's reach of the last one,
-and the robot must move as the commanded modes predict.  A failed check ends the
-run with the output OFF and a reason of its own; the offending frame is logged as
-a row and saved as an image beside the log.
+Every frame and pose is checked before it is used (:mod:`hardware.plausibility`); a
+failed check ends the run with the output OFF and a reason of its own, the offending
+frame logged as a row and saved as an image beside the log.  Every frame is appended to
+a CSV log (:mod:`hardware.runlog`: whole rows, readable after ``kill -9`` or a full
+disk), and the last row says why the run ended and whether the output was read back OFF.
 
 Without ``arm=True`` the run is a *dry run*: the instrument is set up and checked,
 commands are computed and logged, but the output is never switched on.
-
-Every frame is appended to a CSV log (:mod:`hardware.runlog`; one whole row per write,
-so it stays readable after ``kill -9`` or a full disk).  The end of the run is a row of
-its own: its reason and whether the output was read back OFF.
 """
 
 from __future__ import annotations
@@ -148,8 +143,6 @@ class ExecutorCore:
         if self.tracker is None:
             self.tracker = Tracker(self.calibration)
 
-    # ---------------------------------------------------------------- hooks
-
     def _check_drive(self) -> None:
         """Refuse the run (:meth:`_check_failed`) unless what it drives is allowed."""
         raise NotImplementedError
@@ -173,8 +166,6 @@ class ExecutorCore:
     def _controller_hash(self) -> str:
         """The content hash reported in :attr:`RunResult.controller_hash`."""
         return ""
-
-    # ---------------------------------------------------------------- helpers
 
     def _check_failed(self, detail: str) -> NoReturn:
         """Refuse the run before anything is driven (reason ``"check_failed"``)."""
@@ -203,8 +194,6 @@ class ExecutorCore:
             "quality": int(det.quality), "search": det.search,
             "foot_distance_mm": det.foot_distance_mm,
         }
-
-    # ---------------------------------------------------------------- public
 
     def run(self) -> RunResult:
         """Check, arm, run until something ends the run, and make the output safe.
@@ -302,8 +291,6 @@ class ExecutorCore:
         if not det.quality or det.pose_mm is None:
             raise _Stop("check_failed", "the robot is not tracked in the first frame")
         return frame, det, t_in
-
-    # ---------------------------------------------------------------- loop
 
     def _loop(self, first: tuple[Frame, Detection, float], logfile: _CsvLog) -> None:
         frame, det, t_in = first
@@ -432,8 +419,6 @@ class ExecutorCore:
             return " ".join(parts)
         except GeneratorError as exc:
             raise _Stop("instrument_error", str(exc)) from None
-
-    # ---------------------------------------------------------------- watchdog
 
     @contextmanager
     def _watchdog(self) -> Iterator[None]:

@@ -191,8 +191,6 @@ class DG822(GeneratorSession):
         #: instrument was never set up and so never driven).
         self.confirmed_off = True
 
-    # ------------------------------------------------------------------ lifecycle
-
     def __enter__(self) -> DG822:
         self.connect()
         return self
@@ -336,8 +334,6 @@ class DG822(GeneratorSession):
         finally:
             self._lock.release()
 
-    # ------------------------------------------------------------------ commands
-
     def set_frequency(self, hz: float) -> None:
         """Set the sine frequency to one of the configured mode frequencies.
 
@@ -400,8 +396,6 @@ class DG822(GeneratorSession):
                 raise GeneratorError(f":SYST:ERR? answered {reply!r}") from None
             found.append(reply)
         raise GeneratorError(f"error queue does not empty: {found[:3]}")
-
-    # ------------------------------------------------------------------ helpers
 
     def _check_errors(self, after: str) -> None:
         errs = self.errors()

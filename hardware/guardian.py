@@ -235,8 +235,6 @@ def _dismiss(guardian: Guardian) -> None:
     guardian.write_fd = guardian.read_fd = None
 
 
-# ------------------------------------------------------------- the guardian process
-
 def _record(path: str | None, text: str) -> None:
     """Append a line to the record; a record that cannot be written never stops the
     guardian from acting."""

@@ -81,8 +81,6 @@ _KURTOSIS: Final = {"gauss": 0.0, "uniform": -1.2}
 _MODES: Final = ("S+", "S-", "R")
 
 
-# ----------------------------------------------------------------------- stretches
-
 @dataclass
 class _Stretch:
     """The rows of one log around one stretch driven at one frequency."""
@@ -185,8 +183,6 @@ def _increments(stretch: _Stretch, lo: int, hi: int) -> _Increments:
     return _Increments(np.column_stack([dx * c + dy * s, -dx * s + dy * c, dth]),
                        np.column_stack([dx, dy, dth]), mid, t[b] - t[a], (b - a) == 1, a)
 
-
-# ----------------------------------------------------------------------- estimation
 
 def _autocov(e: NDArray[np.float64], unit: NDArray[np.bool_]) -> tuple[float, float, int]:
     """``(γ0, γ1, pairs)`` of residual increments ``e`` (adjacent unit increments)."""

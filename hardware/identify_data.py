@@ -39,8 +39,6 @@ SWEEP_INDEX: Final = "sweep.json"
 Z95: Final = 1.959963984540054
 
 
-# ----------------------------------------------------------------------- inputs
-
 @dataclass(frozen=True)
 class LogSource:
     """One executor log and what is known of where it came from.
@@ -119,8 +117,6 @@ def _sweep_logs(folder: Path) -> list[LogSource]:
     return out
 
 
-# ----------------------------------------------------------------------- settings
-
 @dataclass(frozen=True)
 class IdentifyConfig:
     """Settings of the identification.
@@ -154,8 +150,6 @@ class IdentifyConfig:
         for name in ("outlier_sd", "z_moving", "min_speed_mm_s", "min_yaw_rate_rad_s"):
             check_number(name, getattr(self, name), (0.0, math.inf), low_open=True)
 
-
-# ----------------------------------------------------------------------- results
 
 @dataclass(frozen=True)
 class Estimate:

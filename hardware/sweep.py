@@ -60,8 +60,6 @@ _NO_GOAL: Final = ((0.0, 0.0),)
 _TWIN_VIEW_RMIN: Final = 16.0
 
 
-# ------------------------------------------------------------------------- rigs
-
 @dataclass
 class _Rig:
     """What drives one frequency: the executor run, with its guardian when armed.
@@ -219,8 +217,6 @@ class TwinRig(_Rig):
                                      dt=dt, seed=self.seed + index)
             return self._execute(hz, camera, generator, cal, log_path, backend, start_mm=start)
 
-
-# ------------------------------------------------------------------------ sweep
 
 def run_sweep(index: SweepIndex, rig: Callable[[int, float, Path], SweepRun | None], *,
               before: Callable[[int, float, int], bool] | None = None,

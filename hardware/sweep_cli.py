@@ -96,8 +96,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "killed (kill -9)")
 
 
-# ------------------------------------------------------------------ arguments
-
 def _number(flag: str, value: float, low: float, high: float, *, low_open: bool = True) -> float:
     inside = (low < value if low_open else low <= value) and value <= high
     if not (math.isfinite(value) and inside):
@@ -170,8 +168,6 @@ def _out_dir(args: argparse.Namespace) -> Path:
         raise UsageError(f"--out: {exc}{hint}") from None
 
 
-# ------------------------------------------------------------------ between runs
-
 def _wait(seconds: float) -> bool:
     """Wait ``seconds`` unless a signal arrives; whether the sweep goes on."""
     end = time.monotonic() + seconds
@@ -191,8 +187,6 @@ def _ask_operator(hz: float, run: int) -> bool:
             return bool(line) and line.strip().lower() not in ("q", "quit")
     return False
 
-
-# ------------------------------------------------------------------ the command
 
 def _sweep(args: argparse.Namespace) -> CommandResult:
     from hardware.calibration import load_calibration

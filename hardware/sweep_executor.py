@@ -85,8 +85,6 @@ class SweepExecutor(ExecutorCore, _SweepFrequency):
                              f"{list(self.settings.frequencies_hz)}")
         super().__post_init__()
 
-    # ---------------------------------------------------------------- hooks
-
     def _check_drive(self) -> None:
         allowed = self.generator.config.frequencies_hz
         if len(allowed) != 1 or not math.isclose(allowed[0], self.frequency_hz, rel_tol=1e-12,
@@ -144,8 +142,6 @@ class SweepExecutor(ExecutorCore, _SweepFrequency):
             notes.append(f"REFUSED {refusal.reason}: {refusal.detail}")
         return self._frame_row(frame, det, t_in, pose_mm,
                                "; ".join(p for p in (command, *notes) if p))
-
-    # ---------------------------------------------------------------- helpers
 
     def _near_edge(self, det: Detection) -> str | None:
         """Why the tracked robot is at the border of the view, or None."""

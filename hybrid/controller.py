@@ -262,7 +262,6 @@ class Controller(HashedRecord):
             raise ValueError(f"layout: {exc}") from None
         object.__setattr__(self, "automaton", automaton)
 
-    # ------------------------------------------------------------- the law
     @property
     def mode_names(self) -> tuple[str, ...]:
         """Actuated mode names, in code order."""
@@ -310,7 +309,6 @@ class Controller(HashedRecord):
         prev = None if previous is None else self.automaton.codes_of(previous)
         return self.automaton.names_of(self.automaton.select_codes(obs, prev))
 
-    # ---------------------------------------------------------- frequencies
     def frequency_of(self, name: str) -> float:
         """Drive frequency in Hz of mode ``name``.
 
@@ -331,7 +329,6 @@ class Controller(HashedRecord):
         u2 = np.array([m.u2 for m in self.modes.values()] + [0.0, 0.0])
         return u1, u2
 
-    # --------------------------------------------------------------- record
     def content(self) -> dict[str, Any]:
         """Every field except the hash, as plain TOML-compatible data (``robot`` only
         when set, so that a controller for no robot keeps the hash it always had)."""

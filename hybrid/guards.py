@@ -94,9 +94,6 @@ def deviation_angle(pose: ArrayLike, goal_xy: ArrayLike) -> NDArray[np.float64]:
     return wrap_pi(p[..., 2] - bearing)
 
 
-# ----------------------------------------------------------------------- guards
-
-
 @dataclass(frozen=True)
 class Bound:
     """One end of a cell in v: ``a·π + b·v_t(r)`` rad, open or closed.

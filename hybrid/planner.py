@@ -46,8 +46,6 @@ from hybrid.words import (
 
 __all__ = ["Path", "Segment", "paper_rule_word", "plan"]
 
-# --------------------------------------------------------------------------- paths
-
 
 @dataclass(frozen=True)
 class Segment:

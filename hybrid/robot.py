@@ -390,7 +390,6 @@ class Robot(HashedRecord):
                          for r in self.response)
         return self.replace(motions=motions, response=response)
 
-    # --------------------------------------------------------------- record
     def content(self) -> dict[str, Any]:
         """Every field except the hash, as plain TOML-compatible data."""
         content: dict[str, Any] = {

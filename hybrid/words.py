@@ -47,9 +47,7 @@ starts, and under the time objective S-RS+ too): the goal heading β = α - φ i
 and each word's cost is minimised over its arc by an exact one-dimensional search
 (:mod:`hybrid.free_srs`).  The time objective adds the words of :mod:`hybrid.time_words`;
 :mod:`hybrid.fast_path` computes only the shortest prescribed length, for large batches.
-
-Ties between words of equal length (within :data:`TIE_TOLERANCE`) go to the
-faster word, since the modes have different speeds.
+Ties between words (:data:`TIE_TOLERANCE`) are broken by :mod:`hybrid.planner`.
 """
 
 from __future__ import annotations
@@ -155,9 +153,6 @@ def parse_word(word: str) -> tuple[str, ...]:
         letters.append(letter)
         rest = rest[len(letter) :]
     return tuple(letters)
-
-
-# --------------------------------------------------------------------------- batch API
 
 
 @dataclass(frozen=True)

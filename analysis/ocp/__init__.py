@@ -46,13 +46,8 @@ signals a sequence that the enumeration missed; one above it is discretisation
 and local optimality.  The only certified lower bound computed here is the
 elementary one of :func:`elementary_lower_bound`.
 
-Modules: :mod:`~analysis.ocp.problem` (the problem, its word data and checked
-solutions), :mod:`~analysis.ocp.shooting` and :mod:`~analysis.ocp.collocation`
-(the transcriptions), :mod:`~analysis.ocp.nlp` (the NLP they are built into),
-:mod:`~analysis.ocp.restricted` (fixed words), :mod:`~analysis.ocp.relaxed`
-(relaxed problem and MILP rounding), :mod:`~analysis.ocp.enumeration` (word
-enumeration) and :mod:`~analysis.ocp.unrestricted` (the free-sequence problem).
-This package re-exports their public names.
+The submodules hold one piece each (problem, transcriptions, NLP builder, solvers, word
+enumeration); this package re-exports their public names.
 """
 
 from __future__ import annotations

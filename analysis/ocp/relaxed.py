@@ -150,9 +150,6 @@ def _sample_onto_grid(problem: OcpProblem, sol: Solution,
     return total, w
 
 
-# --------------------------------------------------------------------------- CIA (MILP)
-
-
 @contextlib.contextmanager
 def _quiet_stdout() -> Iterator[None]:
     """Silence C-level writes to stdout (the MILP solver's banner); libraries do not print."""
