@@ -233,6 +233,14 @@ def test_hung_camera_trips_the_watchdog(tmp_path):
     assert time.monotonic() - start < 10.0
 
 
+def test_a_slow_frame_within_the_frame_timeout_does_not_trip_the_watchdog(tmp_path):
+    # one read takes 0.25 s, well inside the 1 s limit: the run goes on to its goal
+    run, df, _ = _run(tmp_path, faults=Faults(camera_hang_frame=10, hang_s=0.25),
+                      frame_timeout_s=1.0)
+    assert run.result.reason == "done" and run.result.reached and run.result.output_off
+    assert len(df) > 10
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_mid_run_turns_the_output_off(tmp_path, sig):
     path = tmp_path / "sig.csv"

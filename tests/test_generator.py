@@ -453,3 +453,11 @@ def test_an_error_queue_that_never_empties_is_reported_with_its_first_three_erro
         gen.errors()
     assert str(refused.value) == f"error queue does not empty: {first_three}"
     assert res.script == [] and gen.confirmed_off
+
+
+def test_a_validated_configuration_cannot_be_changed_afterwards():
+    import dataclasses
+
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        CONFIG.limit_v = 20.0  # type: ignore[misc]
+    assert CONFIG.limit_v == 3.0

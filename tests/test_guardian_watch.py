@@ -166,9 +166,11 @@ def test_a_refused_guardian_leaves_no_descriptor_open_and_exits_non_zero(tmp_pat
 
 def test_a_run_that_confirmed_off_releases_its_guardian(tmp_path):
     record = tmp_path / "g.log"
+    before = sorted(os.listdir("/proc/self/fd"))
     guardian = start_guardian(SIM_RESOURCE, sim_backend(), record)
     guardian.heartbeat()
     assert guardian.finish(output_off=True) is True
+    assert sorted(os.listdir("/proc/self/fd")) == before  # both pipe ends closed
     assert guardian.process.returncode == 0
     assert record.read_text().splitlines()[-1].endswith("released")
 
