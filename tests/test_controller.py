@@ -380,3 +380,7 @@ def test_the_robot_record_takes_a_sha256_hash_and_nothing_else():
     for bad in ("sha256:" + "g" * 64, "md5:" + "0" * 64, good[:-1], good + "0", 7, None):
         with pytest.raises(ValueError, match=r"^robot\.content_hash must be 'sha256:'"):
             RobotRecord(bad, "bench robot")  # type: ignore[arg-type]
+    record = RobotRecord(good, "bench robot")
+    assert paper_controller(robot=record).robot == record
+    with pytest.raises(ValueError, match=r"^robot must be a RobotRecord or None"):
+        paper_controller(robot=record.to_dict())

@@ -461,3 +461,13 @@ def test_a_validated_configuration_cannot_be_changed_afterwards():
     with pytest.raises(dataclasses.FrozenInstanceError):
         CONFIG.limit_v = 20.0  # type: ignore[misc]
     assert CONFIG.limit_v == 3.0
+
+
+@pytest.mark.parametrize("readback", ["OFF", "0"])
+def test_an_output_that_reads_back_off_after_on_is_a_generator_error(readback):
+    script = [*CONNECT, q(":OUTP1:LOAD?", "9.900000E+37"), *setting(":OUTP1", "ON", readback),
+              *SHUTDOWN]
+    gen, res = _driver(script)
+    with gen, pytest.raises(GeneratorError, match=f":OUTP1 read back '{readback}'"):
+        gen.enable_output()
+    assert res.script == [] and gen.confirmed_off

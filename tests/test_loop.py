@@ -84,7 +84,7 @@ def test_bad_missions_are_named():
         Mission.of((1.0, 2.0, 3.0))
     with pytest.raises(ValueError, match="waypoints"):
         Mission.of((1.0, 2.0), waypoints=[[math.nan, 0.0]])
-    for shape in ((0, 2), (2,), (3, 3), (1, 2, 2)):
+    for shape in ((0, 2), (2,), (3, 3), (4, 1), (1, 2, 2)):
         with pytest.raises(ValueError, match=r"^goals must have shape \(K, 2\)"):
             Mission(np.zeros(shape))
 
