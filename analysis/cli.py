@@ -12,6 +12,7 @@ import math
 import sys
 from typing import Any
 
+from analysis.engine_cli import add_engine_options, engine_from_args, open_engine
 from hybrid.cli import CommandResult, UsageError, add_command, parse_floats, status
 
 __all__ = ["register"]
@@ -104,6 +105,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         softdubins verify --grid default --objective length --out verify/ --json
         softdubins verify --grid random --cases 10000 --seed 1 --json
         softdubins verify --grid small --objective time
+        softdubins verify --grid fine --cluster local:4
         """,
         _verify,
     )
@@ -120,7 +122,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="what 'optimal' means: path length or driving time")
     verify.add_argument("--out", metavar="DIR",
                         help="write report.json, report.md and gap_map.png into DIR")
-    verify.add_argument("--processes", type=int, default=2, help="worker processes (default 2)")
+    add_engine_options(verify, "--processes", "worker processes (default 2)")
 
 
 def _plan(args: argparse.Namespace) -> CommandResult:
@@ -221,14 +223,14 @@ def _verify(args: argparse.Namespace) -> CommandResult:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from analysis.verify import RandomGrid, Settings, format_claims, run_verification
 
-    if args.processes < 1:
-        raise UsageError(f"--processes must be >= 1, got {args.processes}")
+    engine = engine_from_args(args, "--processes")
     if args.cases < 1 or args.seed < 0:
         raise UsageError(f"--cases must be >= 1 and --seed >= 0, got {args.cases} and "
                          f"{args.seed}")
     grid = RandomGrid(args.cases, args.seed) if args.grid == "random" else args.grid
-    report = run_verification(grid, Settings(objective=args.objective),
-                              processes=args.processes, progress=_progress_line())
+    with open_engine(engine) as workers:
+        report = run_verification(grid, Settings(objective=args.objective),
+                                  processes=workers, progress=_progress_line())
     status("")
     summary = _finite(report.summary())
     if args.out:

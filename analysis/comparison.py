@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
+from analysis.parallel import Workers
 from analysis.robustness import (
     ROBUSTNESS_CASES,
     ROBUSTNESS_NOISE,
@@ -141,7 +142,7 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
             scenario: Scenario = PAPER_SCENARIO,
             conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS,
             quadrants: Sequence[Scenario] = QUADRANT_SCENARIOS, robot: Robot | None = None,
-            workers: int = 1) -> Comparison:
+            workers: Workers = 1) -> Comparison:
     """Held-out noise study, robustness cases and quadrant starts of several controllers.
 
     Every controller sees the same seeds.
@@ -162,8 +163,8 @@ def compare(controllers: Sequence[tuple[str, Controller]], *, runs: int = 1000,
         :data:`analysis.tuning_space.QUADRANT_SCENARIOS`; empty for none).
     robot : Robot, optional
         The robot every controller is compared on (default: each one's nominal robot).
-    workers : int, optional
-        Processes.
+    workers : int, Engine or Map, optional
+        Processes, or where else to run (:data:`analysis.parallel.Workers`).
     """
     start = time.perf_counter()
     studies = tuple(run_stability(c, robot=robot, scenario=scenario, conditions=conditions,

@@ -17,6 +17,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from analysis.parallel import Workers
 from analysis.stability import RateRow, Scenario, study_robot
 from hybrid.controller import Controller
 from hybrid.controller_file import save_controller
@@ -44,7 +45,7 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def verification_evidence(grid: str | None = "small", workers: int = 1) -> dict[str, Any]:
+def verification_evidence(grid: str | None = "small", workers: Workers = 1) -> dict[str, Any]:
     """Evidence record of the planner verification (:mod:`analysis.verify`), if available.
 
     Returns a record with ``value`` = the restricted maximum relative error when the

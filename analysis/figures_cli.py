@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from analysis.engine_cli import add_engine_options, engine_from_args, open_engine
 from hybrid.cli import CommandResult, add_command, check_at_least, status
 
 __all__ = ["register"]
@@ -16,6 +17,7 @@ __all__ = ["register"]
 EXAMPLES = """
 softdubins figures
 softdubins figures --out paper_figs --runs 5000
+softdubins figures --out paper_figs --runs 5000 --cluster local:4
 softdubins figures --out figs --controller tuned.toml --twin-logs out/demo/twin --json
 """
 
@@ -31,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="Monte Carlo runs per noise condition for Figs. 8-9 (default 1000; "
                         "paper: 5000)")
     p.add_argument("--seed", type=int, default=0, help="study seed of Figs. 8-9 (default 0)")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    add_engine_options(p)
     p.add_argument("--controller", metavar="FILE",
                    help="controller file for Figs. 7(b)-10 (default: the paper's)")
     p.add_argument("--twin-logs", metavar="DIR",
@@ -44,16 +46,17 @@ def _figures(args: argparse.Namespace) -> CommandResult:
     from analysis.paper_figures import make_figures
     from hybrid.controller_file import load_controller
 
-    check_at_least(("--runs", args.runs, 1), ("--workers", args.workers, 1),
-                   ("--seed", args.seed, 0))
+    check_at_least(("--runs", args.runs, 1), ("--seed", args.seed, 0))
+    engine = engine_from_args(args)
     ctrl = load_controller(args.controller) if args.controller else None
 
     def show(item: Any) -> None:
         status(f"figures: {item.path}  ({item.paper})")
 
-    result = make_figures(args.out, runs=args.runs, seed=args.seed, workers=args.workers,
-                          controller=ctrl, controller_file=args.controller,
-                          twin_logs=args.twin_logs, progress=show)
+    with open_engine(engine) as workers:
+        result = make_figures(args.out, runs=args.runs, seed=args.seed, workers=workers,
+                              controller=ctrl, controller_file=args.controller,
+                              twin_logs=args.twin_logs, progress=show)
     lines = [f"{f.path}  {f.paper}" for f in result.files]
     lines += [f"skipped: {note}" for note in result.skipped]
     lines.append(f"{len(result.files)} figures in {result.seconds:.0f} s")

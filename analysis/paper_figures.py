@@ -43,6 +43,7 @@ from analysis.figures import (
     plot_two_segment_increase,
     save,
 )
+from analysis.parallel import Workers
 from analysis.study_figures import plot_reach_rates, plot_trajectory_domains, plot_twin_runs
 from hybrid.checks import check_int
 from hybrid.controller import Controller, paper_controller
@@ -202,7 +203,8 @@ def _study_caption(study: Any, runs: int) -> str:
             f"seeds {a['seeds']}.")
 
 
-def _fig8_9(write: _Writer, controller: Controller, runs: int, seed: int, workers: int) -> None:
+def _fig8_9(write: _Writer, controller: Controller, runs: int, seed: int,
+            workers: Workers) -> None:
     from analysis.stability import PAPER_SCENARIO, run_stability
 
     study = run_stability(controller, runs=runs, seed=seed, record_runs=min(runs, 1000),
@@ -332,7 +334,7 @@ def _fig10(write: _Writer, folder: Path, controller_file: str | None,
     return ""
 
 
-def make_figures(out_dir: str | Path, *, runs: int = 1000, seed: int = 0, workers: int = 2,
+def make_figures(out_dir: str | Path, *, runs: int = 1000, seed: int = 0, workers: Workers = 2,
                  controller: Controller | None = None, controller_file: str | None = None,
                  twin_logs: str | Path | None = None,
                  progress: Callable[[FigureFile], None] | None = None) -> FiguresResult:
@@ -346,8 +348,8 @@ def make_figures(out_dir: str | Path, *, runs: int = 1000, seed: int = 0, worker
         Monte Carlo runs per noise condition for Figs. 8-9 (paper: 5000).
     seed : int, optional
         Study seed of Figs. 8-9.
-    workers : int, optional
-        Processes of the study.
+    workers : int, Engine or Map, optional
+        Processes of the study, or where else to run it (:data:`analysis.parallel.Workers`).
     controller : Controller, optional
         Controller of Figs. 7(b)-9 (default: the paper's).
     controller_file : str, optional

@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
-from analysis.parallel import check_workers, mapper
+from analysis.parallel import Workers, check_workers, mapper
 from analysis.stability import (
     PAPER_SCENARIO,
     NoiseCondition,
@@ -170,7 +170,7 @@ def run_robustness(controllers: Sequence[Controller], *,
                    cases: Sequence[RobustnessCase] = ROBUSTNESS_CASES, runs: int = 2000,
                    seed: int = 0, scenario: Scenario = PAPER_SCENARIO,
                    noise: NoiseCondition = ROBUSTNESS_NOISE, robot: Robot | None = None,
-                   workers: int = 1) -> list[list[RateRow]]:
+                   workers: Workers = 1) -> list[list[RateRow]]:
     """Every case for every controller, with common random numbers.
 
     Parameters
@@ -187,8 +187,8 @@ def run_robustness(controllers: Sequence[Controller], *,
         Scenario and base noise.
     robot : Robot, optional
         The unperturbed robot (default: each controller's nominal robot).
-    workers : int, optional
-        Processes.
+    workers : int, Engine or Map, optional
+        Processes, or where else to run (:data:`analysis.parallel.Workers`).
 
     Returns
     -------
@@ -200,7 +200,7 @@ def run_robustness(controllers: Sequence[Controller], *,
     case_seed = condition_seed(seed, ROBUSTNESS, 0)
     jobs = [(c, robot, case, runs, case_seed, scenario, noise)
             for c in controllers for case in cases]
-    with mapper(min(workers, max(len(jobs), 1))) as pmap:
+    with mapper(workers, size=len(jobs)) as pmap:
         flat = pmap(_case_job, jobs)
     n = len(cases)
     return [list(flat[i * n:(i + 1) * n]) for i in range(len(controllers))]

@@ -36,7 +36,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from analysis.parallel import check_workers, mapper
+from analysis.parallel import Workers, check_workers, mapper
 from analysis.trajectory_domain import TrajectoryDomain, trajectory_domain
 from hybrid.checks import check_int, check_number, check_vector, none_if_nan
 from hybrid.controller import Controller, paper_controller
@@ -349,7 +349,7 @@ def run_stability(controller: Controller, *, robot: Robot | None = None,
                   scenario: Scenario = PAPER_SCENARIO,
                   conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS, runs: int = 5000,
                   seed: int = 0, role: int = STUDY, record_runs: int = 0, cell: float = 0.1,
-                  workers: int = 1) -> StabilityResult:
+                  workers: Workers = 1) -> StabilityResult:
     """Reach rate of a controller against noise type and amplitude (paper §IV-C).
 
     Parameters
@@ -373,8 +373,8 @@ def run_stability(controller: Controller, *, robot: Robot | None = None,
         Record this many trajectories per condition and build trajectory domains.
     cell : float, optional
         Domain grid cell, R_min units.
-    workers : int, optional
-        Processes (conditions are mapped over them).
+    workers : int, Engine or Map, optional
+        Processes, or where else to map the conditions (:data:`analysis.parallel.Workers`).
 
     Returns
     -------
@@ -387,7 +387,7 @@ def run_stability(controller: Controller, *, robot: Robot | None = None,
         raise ValueError("conditions must not be empty")
     jobs = [(controller, robot, scenario, c, runs, condition_seed(seed, role, i),
              min(record_runs, runs), cell) for i, c in enumerate(conditions)]
-    with mapper(min(workers, len(jobs))) as pmap:
+    with mapper(workers, size=len(jobs)) as pmap:
         out = pmap(_condition_job, jobs)
     plant = study_robot(controller, robot)
     return StabilityResult(

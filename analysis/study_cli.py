@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from analysis.engine_cli import add_engine_options, engine_from_args, open_engine
 from hybrid.cli import CommandResult, UsageError, add_command, check_at_least, status
 from hybrid.robot_cli import add_robot_option, robot_from_args
 
@@ -22,6 +23,8 @@ STABILITY_EXAMPLES = """
 softdubins stability
 softdubins stability --layout all --runs 5000 --out results/stability --json
 softdubins stability --controller tuned.toml --runs 2000
+softdubins stability --runs 5000 --cluster local:2
+softdubins stability --runs 5000 --scheduler tcp://10.0.0.5:8786
 """
 
 TUNE_EXAMPLES = """
@@ -29,6 +32,7 @@ softdubins tune
 softdubins tune --budget 32 --runs 64 --seed 3 --out tuned.toml --json
 softdubins tune --workers 2 --held-out-runs 5000 --report results/tune
 softdubins tune --robot identified.toml --out tuned.toml
+softdubins tune --scheduler tcp://10.0.0.5:8786 --budget 256 --held-out-runs 5000
 
 With --robot, the controller's modes (frequencies, velocities) and R_min are the robot
 file's motions S+, S-, R, the controller records that file, and the comparison's paper
@@ -50,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_robot_option(p)
     p.add_argument("--runs", type=int, default=5000, help="runs per condition (default 5000)")
     p.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    add_engine_options(p)
     p.add_argument("--out", metavar="DIR",
                    help="write fig8/fig9 PNGs and stability.json (every number) here")
 
@@ -64,7 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "paper's start and the four quadrant starts (default 128)")
     t.add_argument("--population", type=int, default=16, help="population size (default 16)")
     add_robot_option(t)
-    t.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    add_engine_options(t)
     t.add_argument("--held-out-runs", type=int, default=2000,
                    help="runs per noise condition on the held-out seeds (default 2000)")
     t.add_argument("--robustness-runs", type=int, default=1000,
@@ -86,8 +90,8 @@ def _stability(args: argparse.Namespace) -> CommandResult:
     from hybrid.controller_file import load_controller
     from hybrid.guards import LAYOUTS
 
-    check_at_least(("--runs", args.runs, 1), ("--workers", args.workers, 1),
-                   ("--seed", args.seed, 0))
+    check_at_least(("--runs", args.runs, 1), ("--seed", args.seed, 0))
+    engine = engine_from_args(args)
     names = list(LAYOUTS) if args.layout == "all" else [args.layout]
     if args.layout not in (None, "all") and args.layout not in LAYOUTS:
         raise UsageError(f"--layout must be one of {', '.join(LAYOUTS)} or all, "
@@ -99,8 +103,9 @@ def _stability(args: argparse.Namespace) -> CommandResult:
         ctrls = [paper_controller(layout=n or "paper") for n in names]
     record = min(DOMAIN_RUNS, args.runs) if args.out else 0
     robot = robot_from_args(args)
-    studies = [run_stability(c, robot=robot, runs=args.runs, seed=args.seed,
-                             record_runs=record, workers=args.workers) for c in ctrls]
+    with open_engine(engine) as workers:
+        studies = [run_stability(c, robot=robot, runs=args.runs, seed=args.seed,
+                                 record_runs=record, workers=workers) for c in ctrls]
     results = [_study_summary(s) for s in studies]
     result: dict[str, Any] = results[0] if len(results) == 1 else {"studies": results}
     if args.out:
@@ -168,22 +173,32 @@ def _progress_line(quiet: bool) -> Callable[[Any], None] | None:
 
 
 def _tune(args: argparse.Namespace) -> CommandResult:
-    from analysis.comparison import compare
-    from analysis.evidence import export_controller, tuned_controller, verification_evidence
-    from analysis.robustness import ROBUSTNESS_CASES
-    from analysis.tuning import DEFAULT_BUDGET, tune
-    from analysis.tuning_space import QUADRANT_SCENARIOS, paper_base
-    from hybrid.controller_file import load_controller
+    from analysis.tuning import DEFAULT_BUDGET
 
     budget = DEFAULT_BUDGET if args.budget is None else args.budget
     check_at_least(("--budget", budget, args.population), ("--runs", args.runs, 1),
-                   ("--population", args.population, 5), ("--workers", args.workers, 1),
-                   ("--seed", args.seed, 0), ("--held-out-runs", args.held_out_runs, 1),
+                   ("--population", args.population, 5), ("--seed", args.seed, 0),
+                   ("--held-out-runs", args.held_out_runs, 1),
                    ("--robustness-runs", args.robustness_runs, 0))
+    engine = engine_from_args(args)
     start = time.perf_counter()
     robot = _tune_robot(args)
+    with open_engine(engine) as workers:
+        return _tune_on(args, budget, robot, workers, start)
+
+
+def _tune_on(args: argparse.Namespace, budget: int, robot: Any, workers: Any,
+             start: float) -> CommandResult:
+    """The tuning, held-out comparison and export of ``tune`` on an open engine."""
+    from analysis.comparison import compare
+    from analysis.evidence import export_controller, tuned_controller, verification_evidence
+    from analysis.robustness import ROBUSTNESS_CASES
+    from analysis.tuning import tune
+    from analysis.tuning_space import QUADRANT_SCENARIOS, paper_base
+    from hybrid.controller_file import load_controller
+
     result = tune(budget=budget, seed=args.seed, runs=args.runs, population=args.population,
-                  robot=robot, workers=args.workers, progress=_progress_line(args.quiet))
+                  robot=robot, workers=workers, progress=_progress_line(args.quiet))
     if not args.quiet:
         status("")
     # The paper's schedule under the rsminus layout separates the layout's effect from
@@ -194,10 +209,10 @@ def _tune(args: argparse.Namespace) -> CommandResult:
                           ("paper-rsminus", paper_base("rsminus", robot)),
                           ("tuned", result.best.controller)],
                          runs=args.held_out_runs, robustness_runs=max(1, args.robustness_runs),
-                         seed=args.seed, robot=robot, workers=args.workers,
+                         seed=args.seed, robot=robot, workers=workers,
                          cases=() if skip_robustness else ROBUSTNESS_CASES,
                          quadrants=() if skip_robustness else QUADRANT_SCENARIOS)
-    verification = verification_evidence(args.verify, args.workers) if args.verify else None
+    verification = verification_evidence(args.verify, workers) if args.verify else None
     source = (f"softdubins tune --budget {budget} --seed {args.seed} --runs {args.runs} "
               f"--held-out-runs {args.held_out_runs}"
               + (f" --robot {args.robot}" if robot is not None else ""))
@@ -213,7 +228,7 @@ def _tune(args: argparse.Namespace) -> CommandResult:
                                           strict=True)),
            "train": {"tuned": result.best.to_dict(), "paper": result.paper.to_dict()},
            "evaluations": result.evaluations, "tuning_seconds": result.seconds,
-           "total_seconds": seconds, "workers": args.workers,
+           "total_seconds": seconds, "workers": result.workers,
            "robot": None if robot is None else robot.record(),
            "modes": {n: m.to_dict() for n, m in ctrl.modes.items()}, "rmin_mm": ctrl.rmin_mm,
            "paper_rows": _paper_rows(robot, paper), "verification": ctrl.evidence[-1]}

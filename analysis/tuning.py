@@ -14,8 +14,8 @@ robot's modes ``S+``, ``S-``, ``R`` and R_min, and the result records the robot
 The budget is the number of candidate evaluations: population P (default 16) ×
 (generations + 1).  Each evaluation decodes the optimiser's vector into one
 :class:`hybrid.controller.Controller` and scores it
-(:func:`analysis.tuning_space.evaluate_controller`); the vectors are mapped over a
-process pool (``workers``), and could be mapped over any distributed engine.
+(:func:`analysis.tuning_space.evaluate_controller`); the vectors are mapped over
+``workers`` (:func:`analysis.parallel.mapper`: local processes or a dask cluster).
 
 The held-out comparison of the result is :mod:`analysis.comparison`; the exported
 controller and its evidence are :mod:`analysis.evidence`.
@@ -32,7 +32,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from analysis.parallel import check_workers, mapper
+from analysis.parallel import Workers, check_workers, mapper
 from analysis.stability import PAPER_CONDITIONS, TRAIN, NoiseCondition, Scenario
 from analysis.tuning_space import (
     TRAINING_SCENARIOS,
@@ -138,7 +138,7 @@ class TuningResult:
     seconds : float
         Wall time, s.
     workers : int
-        Processes used.
+        Candidates evaluated at once (processes, or the dask cluster's worker threads).
     seed : int
         Tuning seed (optimiser and training seeds).
     budget : int
@@ -187,7 +187,7 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
          space: SearchSpace = _SPACE,
          scenarios: Scenario | Sequence[Scenario] = TRAINING_SCENARIOS,
          conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS, population: int = 16,
-         robot: Robot | None = None, workers: int = 1,
+         robot: Robot | None = None, workers: Workers = 1,
          progress: Callable[[TuningProgress], None] | None = None) -> TuningResult:
     """Search the schedule family, hysteresis and layout by differential evolution.
 
@@ -214,8 +214,9 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
         (frequencies, u1, u2) and its R_min, and record it.  The conditions replace
         its process noise.  Default: each candidate's nominal robot, on the paper's
         modes.
-    workers : int, optional
-        Processes evaluating candidates.
+    workers : int, Engine or Map, optional
+        Processes evaluating candidates, or where else to evaluate them
+        (:data:`analysis.parallel.Workers`).
     progress : callable, optional
         Called with a :class:`TuningProgress` after each generation.
 
@@ -262,10 +263,10 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
         res = differential_evolution(
             objective, space.bounds, init=init, maxiter=max(generations, 0), tol=0.0, atol=0.0,
             polish=False, updating="deferred", integrality=space.integrality, rng=rng,
-            workers=pmap if workers > 1 else 1, callback=callback)
+            workers=pmap, callback=callback)
     best = evaluate_controller(space.decode(res.x, name="tuned", robot=robot), spec)
     paper = evaluate_controller(paper_base("paper", robot), spec)
     seconds = time.perf_counter() - start
     _LOG.info("tuning: %d evaluations in %.1f s; best J %.6f", res.nfev, seconds, best.objective)
     return TuningResult(best, paper, spec, space, tuple(history), int(res.nfev), seconds,
-                        workers, seed, budget)
+                        pmap.workers, seed, budget)

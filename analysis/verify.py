@@ -21,8 +21,9 @@ For every case of a grid of (α, β, d) in the planning frame (R_min = 1):
   where the fastest and the shortest sequences differ.
 
 Each case is a pure function of its inputs (:func:`verify_case`,
-:func:`verify_free_case`), so the grid can run on several processes.  The records
-and the report they make up are in :mod:`analysis.verify_report`.
+:func:`verify_free_case`), so the grid can run on several processes or a dask cluster
+(:func:`analysis.parallel.mapper`).  The records and the report they make up are in
+:mod:`analysis.verify_report`.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,7 @@ from analysis.ocp import (
     solve_unrestricted,
     solve_word,
 )
+from analysis.parallel import Workers, check_workers, mapper
 from analysis.verify_report import (
     RECHECK_TOLERANCE,
     CaseResult,
@@ -362,12 +364,11 @@ def _run_one(job: tuple[str, tuple[float, ...], Settings]) -> CaseResult:
     return verify_case(args[0], args[1], args[2], settings)
 
 
-
 def run_verification(
     grid: Grid | RandomGrid | str = "default",
     settings: Settings = Settings(),
     *,
-    processes: int = 2,
+    processes: Workers = 2,
     progress: Callable[[int, int], None] | None = None,
 ) -> VerificationReport:
     """Verify every case of a grid.
@@ -378,8 +379,9 @@ def run_verification(
         A :class:`Grid`, a :class:`RandomGrid` or a name of :data:`GRIDS`.
     settings : Settings, optional
         Objective and numerical settings.
-    processes : int, optional
-        Worker processes (1 runs in this process).
+    processes : int, Engine or Map, optional
+        Worker processes (1 runs in this process), or where else to run the cases
+        (:data:`analysis.parallel.Workers`).
     progress : callable, optional
         Called as ``progress(done, total)`` after each case.
 
@@ -389,43 +391,20 @@ def run_verification(
     """
     if isinstance(grid, str):
         grid = GRIDS[check_choice("grid", grid, tuple(GRIDS))]
-    check_int("processes", processes, 1)
+    check_workers(processes, "processes")
     if isinstance(grid, Grid):
         check_finite("distances", grid.distances)
     jobs: list[tuple[str, tuple[float, ...], Settings]] = [
         ("free", c, settings) for c in grid.free_cases()]
     jobs += [("prescribed", c, settings) for c in grid.prescribed_cases()]
     start = time.perf_counter()
-    results = list(_map(jobs, processes, progress))
+    # forkserver, not fork: a process that has already run a HiGHS MILP (its solver
+    # threads) forks children that can spin forever inside HiGHS.
+    with mapper(processes, start_method="forkserver") as pmap:
+        results = pmap(_run_one, jobs, progress)
     seconds = time.perf_counter() - start
     free = tuple(r for r in results if r.beta is None)
     prescribed = tuple(r for r in results if r.beta is not None)
-    report = VerificationReport(grid.name, settings, prescribed, free, seconds, processes)
+    report = VerificationReport(grid.name, settings, prescribed, free, seconds, pmap.workers)
     _LOG.info("verified %d cases in %.1f s", len(results), seconds)
     return report
-
-
-def _map(jobs: list[tuple[str, tuple[float, ...], Settings]], processes: int,
-         progress: Callable[[int, int], None] | None) -> Iterable[CaseResult]:
-    total = len(jobs)
-    results: list[CaseResult | None] = [None] * total
-    if processes == 1:
-        for k, job in enumerate(jobs):
-            results[k] = _run_one(job)
-            if progress:
-                progress(k + 1, total)
-    else:
-        import multiprocessing as mp
-
-        # forkserver, not fork: a process that has already run a HiGHS MILP (its solver
-        # threads) forks children that can spin forever inside HiGHS.
-        with mp.get_context("forkserver").Pool(processes) as pool:
-            for done, (k, res) in enumerate(pool.imap_unordered(_indexed, enumerate(jobs)), 1):
-                results[k] = res
-                if progress:
-                    progress(done, total)
-    return [r for r in results if r is not None]
-
-
-def _indexed(item: tuple[int, tuple[str, tuple[float, ...], Settings]]) -> tuple[int, CaseResult]:
-    return item[0], _run_one(item[1])
