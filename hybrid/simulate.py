@@ -9,17 +9,15 @@ eq. (20)::
 
     x += u1 cos θ Δt + ε_x,   y += u1 sin θ Δt + ε_y,   θ += u2 Δt + ε_θ
 
-or by the exact arc, plus the robot's process noise ε (``a·N(0, 1)`` or
-``a·U[-1, 1]``, independent per component, run and sample, added while the robot is
-driven), its drift and its kicks.  With an actuation latency of L samples the robot
-executes the mode chosen L samples earlier (and stands still before its first
-command arrives).  The noise is counter-based (:func:`hybrid.noise.state_noise`):
-run i of a seed sees the same noise in every campaign, whatever its size or the
-controller (common random numbers).
+or by the exact arc, plus the robot's process noise ε (``a·N(0, 1)`` or ``a·U[-1, 1]``
+while driven; counter-based, :mod:`hybrid.noise`), drift and kicks.  With a latency of
+L samples the robot executes the mode chosen L samples earlier.
 
-Runs are vectorised: the state is an (N, 3) array and the only Python loop is over
-time; finished runs are dropped from the arrays.  :func:`simulate_batch` runs several
-campaigns (their own start, seed, robot and time limit; one mission) as one loop.
+Two engines give the same runs: the NumPy loop here, vectorised over runs (the state is
+an (N, 3) array, the only Python loop is over time, finished runs are dropped), and the
+numba kernel of :mod:`hybrid.kernel`, each run to its end, on every core (the default
+when numba is installed).  :func:`simulate_batch` runs several campaigns (their own
+start, seed, robot and time limit; one mission) as one batch.
 
 A run *reaches* when the controller selects DONE for the final goal (distance ≤
 goal radius at a sample) before its time limit.
@@ -35,15 +33,31 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hybrid.checks import check_int, check_number, check_vector
+from hybrid.checks import check_choice, check_int, check_number, check_vector
 from hybrid.controller import Controller
+from hybrid.kernel_run import run_compiled, unsupported
 from hybrid.loop import LoopState, Mission, control_step
 from hybrid.noise import state_noise, stream_key
 from hybrid.plant import step_poses
 from hybrid.results import SimulationResult
 from hybrid.robot import Robot, nominal_robot
 
-__all__ = ["Campaign", "default_time_limit", "noise_table", "simulate", "simulate_batch"]
+__all__ = ["ENGINES", "MAX_COORDINATE", "MAX_RUNS", "MAX_SAMPLES", "Campaign",
+           "default_time_limit", "noise_table", "simulate", "simulate_batch"]
+
+#: The engines of :func:`simulate_batch`.
+ENGINES = ("auto", "numpy", "compiled")
+
+#: Largest |x|, |y| of a start, goal or waypoint, R_min units: far beyond any bench,
+#: and small enough that distances, squares and s/s0 stay exact to ~1e-7 R_min.
+MAX_COORDINATE = 1e9
+
+#: Most samples a run may take (a time limit of 10⁷ Δt is 7.7 days at 15 Hz).
+MAX_SAMPLES = 10**7
+
+#: Most runs of one batch held in memory (about 1.3 GB of per-run state and outcomes);
+#: larger campaigns go through :func:`hybrid.stream.simulate_streamed`.
+MAX_RUNS = 1 << 24
 
 
 def default_time_limit(controller: Controller, start_xy: ArrayLike, mission: Mission) -> float:
@@ -85,6 +99,11 @@ class Campaign:
         Record the poses and modes of the first ``record_runs`` runs every this many samples.
     record_runs : int, optional
         How many runs to record (0: none).
+    first_run : int, optional
+        Noise id of the first run (≥ 0): run j draws the noise of run ``first_run + j``
+        of the seed, so a campaign streamed in chunks (same seed, each chunk's
+        ``first_run`` the runs before it) gives every run the noise it has in the whole
+        (in the result's config when not 0).
     """
 
     start: Sequence[float]
@@ -95,11 +114,17 @@ class Campaign:
     time_limit: float | None = None
     record_every: int | None = None
     record_runs: int = 0
+    first_run: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start", tuple(check_vector("start", self.start, 3,
                                                              "(x, y, theta)").tolist()))
         mission = Mission.of(self.goal, self.waypoints)
+        for name, values in (("start", self.start[:2]), ("goal", mission.goals[-1]),
+                             ("waypoints", mission.goals[:-1].reshape(-1))):
+            if np.any(np.abs(values) > MAX_COORDINATE):
+                raise ValueError(f"{name} coordinates must be within ±{MAX_COORDINATE:.0e} "
+                                 f"R_min, got {np.asarray(values).tolist()}")
         object.__setattr__(self, "goal", tuple(mission.goals[-1].tolist()))
         object.__setattr__(self, "waypoints", tuple(map(tuple, mission.goals[:-1].tolist())))
         check_int("runs", self.runs, 1)
@@ -110,6 +135,7 @@ class Campaign:
         if self.record_every is not None:
             check_int("record_every", self.record_every, 1)
         check_int("record_runs", self.record_runs, 0)
+        check_int("first_run", self.first_run, 0)
 
     @property
     def mission(self) -> Mission:
@@ -123,9 +149,9 @@ class Campaign:
         return default_time_limit(controller, self.start[:2], self.mission)
 
 
-def simulate(controller: Controller, robot: Robot | None, campaign: Campaign
-             ) -> SimulationResult:
-    """Monte Carlo of ``controller`` closing the loop on ``robot``, vectorised across runs.
+def simulate(controller: Controller, robot: Robot | None, campaign: Campaign, *,
+             engine: str = "auto") -> SimulationResult:
+    """Monte Carlo of ``controller`` closing the loop on ``robot``, all runs at once.
 
     Parameters
     ----------
@@ -135,16 +161,19 @@ def simulate(controller: Controller, robot: Robot | None, campaign: Campaign
         The plant; None: :func:`hybrid.robot.nominal_robot` of the controller.
     campaign : Campaign
         Start, goal(s), runs, seed, time limit, recording.
+    engine : {"auto", "numpy", "compiled"}, optional
+        As for :func:`simulate_batch`.
 
     Returns
     -------
     SimulationResult
     """
-    return simulate_batch(controller, [(robot, campaign)])[0]
+    return simulate_batch(controller, [(robot, campaign)], engine=engine)[0]
 
 
 def simulate_batch(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]], *,
-                   noise: NDArray[np.float64] | None = None) -> list[SimulationResult]:
+                   noise: NDArray[np.float64] | None = None, engine: str = "auto"
+                   ) -> list[SimulationResult]:
     """Several campaigns of one controller in one time loop (one result each).
 
     The campaigns may differ in start, runs, seed, robot (motions, noise, latency,
@@ -160,17 +189,31 @@ def simulate_batch(controller: Controller, jobs: Sequence[tuple[Robot | None, Ca
     noise : numpy.ndarray, optional
         :func:`noise_table` of these jobs: the process noise read from a table instead
         of drawn in the loop (worth it when many controllers are scored on the same
-        campaigns; the results are the same).
+        campaigns with the NumPy engine; the results are the same).
+    engine : {"auto", "numpy", "compiled"}, optional
+        ``"numpy"``: the vectorised loop of this module (the reference).  ``"compiled"``:
+        the numba kernel (:mod:`hybrid.kernel`; same results, run by run); RuntimeError
+        if numba is missing, if NumPy's float functions round in a way it cannot
+        reproduce here, or for what it lacks: trajectory recording (``record_runs``),
+        a schedule other than PowerSchedule/KnotSchedule, a Controller or Automaton
+        subclass.  ``"auto"``: compiled when it can, else NumPy.
     """
-    run = _prepare(controller, jobs)
+    check_choice("engine", engine, ENGINES)
+    batch = _prepare(controller, jobs)
     if noise is not None:
-        shape = (int(run.limit_steps.max()), int(run.offset[-1]), 3)
+        shape = (int(batch.limit_steps.max()), int(batch.offset[-1]), 3)
         if noise.shape != shape:
             raise ValueError(f"noise must be the noise_table of these jobs, shape {shape}, got "
                              f"{noise.shape}")
-        run.table = noise
-    run.loop()
-    return [run.result(g) for g in range(len(run.campaigns))]
+        batch.table = noise
+    reason = "" if engine == "numpy" else unsupported(batch)
+    if engine == "compiled" and reason:
+        raise RuntimeError(f"the compiled engine cannot run this batch: {reason}")
+    if engine != "numpy" and not reason:
+        run_compiled(batch)
+    else:
+        batch.loop()
+    return [batch.result(g) for g in range(len(batch.campaigns))]
 
 
 def noise_table(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]]
@@ -181,14 +224,15 @@ def noise_table(controller: Controller, jobs: Sequence[tuple[Robot | None, Campa
     the controller's frame (amplitudes applied), runs in job order.
     """
     run = _prepare(controller, jobs)
+    run._live()
     table = np.zeros((int(run.limit_steps.max()), int(run.offset[-1]), 3))
     for k in range(table.shape[0]):
         run._add_noise(table[k], k, None)
     return table
 
 
-def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]]) -> _Run:
-    """The checked time loop of ``jobs`` (None robots: the controller's nominal one)."""
+def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]]) -> _Batch:
+    """The checked batch of ``jobs`` (None robots: the controller's nominal one)."""
     if not isinstance(controller, Controller):
         raise TypeError(f"controller must be a Controller, got {type(controller).__name__}")
     if not jobs:
@@ -198,15 +242,25 @@ def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign
         if not isinstance(r, Robot):
             raise TypeError(f"robot must be a Robot or None, got {type(r).__name__}")
     campaigns = [c for _, c in jobs]
+    runs = sum(c.runs for c in campaigns)
+    if runs > MAX_RUNS:
+        raise ValueError(f"runs must be at most {MAX_RUNS} in one batch (use "
+                         f"hybrid.stream.simulate_streamed), got {runs}")
+    for c in campaigns:
+        if c.limit(controller) / controller.sample_time > MAX_SAMPLES:
+            raise ValueError(f"time_limit must be at most {MAX_SAMPLES:.0e} samples "
+                             f"({MAX_SAMPLES * controller.sample_time:.3g} s), got "
+                             f"{c.limit(controller):g} s")
     mission = campaigns[0].mission
     for c in campaigns[1:]:
         if not np.array_equal(c.mission.goals, mission.goals):
             raise ValueError("campaigns of one batch must share their goals and waypoints")
-    return _Run(controller, robots, campaigns, mission)
+    return _Batch(controller, robots, campaigns, mission)
 
 
-class _Run:
-    """The time loop of a batch: plant and controller state of the live runs (internal)."""
+class _Batch:
+    """A batch: its campaigns (groups), their per-run outcomes (filled by either engine)
+    and the NumPy time loop over the live runs (internal)."""
 
     def __init__(self, ctrl: Controller, robots: list[Robot], campaigns: list[Campaign],
                  mission: Mission) -> None:
@@ -229,22 +283,11 @@ class _Run:
         self.disturbed = [g for g, r in enumerate(robots) if not r.disturbance.none]
         self.kicks = [[(math.floor(k.time / dt + 1e-9), k) for k in r.disturbance.kicks]
                       for r in robots]
-        # Per-run arrays of the live runs (compacted as runs finish).
-        self.ids = np.arange(n)
-        self.group = np.repeat(np.arange(len(campaigns)), sizes).astype(np.intp)
-        self.pose = np.repeat(np.array([c.start for c in campaigns], dtype=float), sizes, axis=0)
-        self.path = np.zeros(n)
-        self.state = LoopState.start(mission, self.pose)
-        self.history = np.zeros((n, int(self.lat.max()) + 1), dtype=np.intp)
-        # Per-run noise parameters (kind code 0 none, 1 gauss, 2 uniform), compacted too.
-        kind_of = [{"gauss": 1, "uniform": 2}.get(r.noise, 0) if r.noisy else 0 for r in robots]
-        self.kind = np.repeat(np.array(kind_of, dtype=np.intp), sizes)
-        self.kinds = set(kind_of) - {0}
-        self.amp = np.repeat(np.array([r.amplitude for r in robots]), sizes)
-        self.xy_scale = np.repeat(np.array(self.scale), sizes)
+        # Noise kind code per group: 0 none, 1 gauss, 2 uniform.
+        self.kind_of = [{"gauss": 1, "uniform": 2}.get(r.noise, 0) if r.noisy else 0
+                        for r in robots]
+        self.kinds = set(self.kind_of) - {0}
         self.rescaled = any(f != 1.0 for f in self.scale)
-        self.key = np.repeat(np.array(self.keys, dtype=np.uint64), sizes)
-        self.local = np.arange(n) - np.repeat(self.offset[:-1], sizes)
         self.table: NDArray[np.float64] | None = None
         # Full-size outcomes.
         self.time_to_reach = np.full(n, np.nan)
@@ -258,7 +301,29 @@ class _Run:
                           for g, c in enumerate(campaigns)]
         self.recording = any(rec.on for rec in self.recorders)
 
+    def _live(self) -> None:
+        """The per-run arrays of the NumPy loop (compacted as runs finish)."""
+        sizes = np.diff(self.offset)
+        n = int(self.offset[-1])
+        self.ids = np.arange(n)
+        self.group = np.repeat(np.arange(len(self.campaigns)), sizes).astype(np.intp)
+        self.pose = np.repeat(np.array([c.start for c in self.campaigns], dtype=float), sizes,
+                              axis=0)
+        self.path = np.zeros(n)
+        self.state = LoopState.start(self.mission, self.pose)
+        self.history = np.zeros((n, int(self.lat.max()) + 1), dtype=np.intp)
+        self.kind = np.repeat(np.array(self.kind_of, dtype=np.intp), sizes)
+        self.amp = np.repeat(np.array([r.amplitude for r in self.robots]), sizes)
+        self.xy_scale = np.repeat(np.array(self.scale), sizes)
+        self.key = np.repeat(np.array(self.keys, dtype=np.uint64), sizes)
+        # Noise id of each run: its index in its campaign, plus the campaign's first_run.
+        first = [c.first_run - int(o) for c, o in zip(self.campaigns, self.offset[:-1],
+                                                      strict=True)]
+        self.local = np.arange(n) + np.repeat(np.array(first, dtype=np.intp), sizes)
+
     def loop(self) -> None:
+        """The NumPy engine: every run, vectorised, one sample at a time."""
+        self._live()
         dt = self.ctrl.sample_time
         n_max = int(self.limit_steps.max())
         first_limit = int(self.limit_steps.min())
@@ -327,7 +392,7 @@ class _Run:
             robot = self.robots[0]
             if robot.noisy:
                 sel: slice | NDArray[np.bool_] = slice(None) if driven is None else driven
-                eps = robot.amplitude * state_noise(self.keys[0], self.ids[sel], k, robot.noise)
+                eps = robot.amplitude * state_noise(self.keys[0], self.local[sel], k, robot.noise)
                 if self.rescaled:
                     eps[:, :2] *= self.scale[0]
                 new[sel] += eps
@@ -382,7 +447,7 @@ class _Run:
         """The result of campaign g."""
         ctrl, robot, camp = self.ctrl, self.robots[g], self.campaigns[g]
         sl = slice(int(self.offset[g]), int(self.offset[g + 1]))
-        ttr = self.time_to_reach[sl].copy()
+        ttr = self.time_to_reach[sl]  # views: the batch is dropped after its results
         dist = robot.disturbance
         config = {
             "controller": ctrl.name, "controller_hash": ctrl.content_hash,
@@ -395,11 +460,13 @@ class _Run:
             "start": list(camp.start), "goals": self.mission.goals.tolist(),
             "kicks": [k.to_dict() for k in dist.kicks], "drift": list(dist.drift),
         }
+        if camp.first_run:  # only then: the configs of whole campaigns stay as they were
+            config["first_run"] = camp.first_run
         traj, times, modes = self.recorders[g].result(ctrl.automaton.names)
         return SimulationResult(
-            reached=np.isfinite(ttr), time_to_reach=ttr, path_length=self.out_path[sl].copy(),
-            switches=self.out_switches[sl].copy(), waypoints_reached=self.out_goals[sl].copy(),
-            final_pose=self.final_pose[sl].copy(), steps=self.steps, config=config,
+            reached=np.isfinite(ttr), time_to_reach=ttr, path_length=self.out_path[sl],
+            switches=self.out_switches[sl], waypoints_reached=self.out_goals[sl],
+            final_pose=self.final_pose[sl], steps=self.steps, config=config,
             trajectory=traj, trajectory_time=times, trajectory_modes=modes)
 
 

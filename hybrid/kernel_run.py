@@ -1,0 +1,166 @@
+"""The compiled engine of :func:`hybrid.simulate.simulate_batch`: can it run, and running it.
+
+:func:`unsupported` says why a batch needs the NumPy engine ("" if it does not): numba
+missing, a batch the kernel lacks (trajectory recording, an unknown schedule, a
+Controller or Automaton subclass), or elementary functions that would not round as
+NumPy's do on this machine — checked once per process on fixed probe values, for
+NumPy's SVML and for the C library (see :mod:`hybrid.kernel`).  :func:`run_compiled`
+packs a batch into the kernel's arrays and fills the batch's per-run outcomes.
+
+numba is imported on first use.  Unless ``NUMBA_THREADING_LAYER`` or
+``NUMBA_THREADING_LAYER_PRIORITY`` is set, this module sets the latter to "tbb workqueue
+omp" (GNU OpenMP aborts a process forked after it ran, and the studies' local pools
+fork); calls are serialised (the workqueue layer is not thread-safe).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import sys
+import threading
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hybrid.automaton import Automaton
+from hybrid.controller import Controller
+from hybrid.schedules import KnotSchedule, PowerSchedule
+
+if TYPE_CHECKING:
+    from hybrid.simulate import _Batch
+
+__all__ = ["run_compiled", "unsupported"]
+
+_LOCK = threading.Lock()
+_LAYERS = ("NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY")
+if "numba" not in sys.modules and not set(_LAYERS) & set(os.environ):
+    os.environ[_LAYERS[1]] = "tbb workqueue omp"  # read when numba is imported
+#: Exponents NumPy's ``array ** float`` computes without pow (fast_scalar_power), by code.
+_FAST_POWER = {2.0: 1, 0.5: 2, 1.0: 3, 0.0: 4}
+
+
+@functools.cache
+def _kernel() -> ModuleType | str:
+    """hybrid.kernel, or why it cannot be used."""
+    try:
+        import numba
+    except ImportError:
+        return "numba is not installed"
+    config: Any = numba.config
+    if not set(_LAYERS) & set(os.environ):  # numba imported first: before it starts threads
+        config.THREADING_LAYER_PRIORITY = ["tbb", "workqueue", "omp"]
+    from hybrid import kernel
+    return kernel
+
+
+@functools.cache
+def _flags() -> tuple[bool, bool] | str:
+    """(svml, port): whether the kernel must call NumPy's SVML (else the C library) and may
+    use its written-out hypot (else the C library's) to round as NumPy does here; or why
+    nothing matches.  Decided on fixed probe values, NumPy's results against the kernel's."""
+    kernel = _kernel()
+    if isinstance(kernel, str):
+        return kernel
+    import llvmlite.binding as llvm
+    from numba.core import config as numba_config
+
+    from hybrid import svml
+
+    rng = np.random.default_rng(14)
+    n = 4096
+    y, x = rng.uniform(-20.0, 20.0, (2, n))
+    y[:8], x[:8] = (0.0, -0.0, 1e-300, -3.0, 0.0, 5.0, -1.0, 2.0), (-1.0, -2.0, 1.0, 0.0, 3.0,
+                                                                     -1e-300, -1.0, 2.0)
+    base = rng.uniform(0.0, 1.0, n)
+    base[:3] = (1.0, 0.5, 1e-12)
+    expo = np.repeat([math.log(2.0) / math.log(10.0), 0.3, 1.7, 7.25], n // 4)
+    with np.errstate(divide="ignore"):
+        expected = np.stack([np.arctan2(y, x), base ** expo, np.log1p(-base), np.sin(x),
+                             np.cos(x), np.hypot(y, x)])
+
+    def same(use_svml: bool, port: bool, rows: slice) -> bool:
+        got = kernel.probe(y, x, base, expo, use_svml, port)
+        return np.array_equal(got[rows], expected[rows], equal_nan=True)
+
+    config: Any = numba_config  # the target numba compiles for: the host unless set
+    features = (config.CPU_FEATURES or "" if config.CPU_NAME
+                else llvm.get_host_cpu_features().flatten())
+    # SVML takes zmm arguments: AVX-512 in NumPy's dispatch and in numba's target.
+    avx512 = bool(svml.numpy_cpu_features().get("AVX512_SKX")) and "+avx512f" in features.split(",")
+    calls = [c for c in ([True, False] if svml.LINKED and avx512 else [False])
+             if same(c, False, slice(0, 5))]
+    ports = [p for p in (True, False) if same(False, p, slice(5, 6))]
+    if not calls or not ports:
+        return "NumPy's float64 functions round here as neither SVML nor the C library"
+    return calls[0], ports[0]
+
+
+def unsupported(batch: _Batch) -> str:
+    """Why the compiled engine cannot run ``batch``; "" when it can."""
+    ctrl = batch.ctrl
+    if batch.recording:
+        return "it does not record trajectories (record_runs)"
+    if type(ctrl) is not Controller or type(ctrl.automaton) is not Automaton:
+        return "it runs the Controller and Automaton classes only, not subclasses"
+    if type(ctrl.schedule) not in (PowerSchedule, KnotSchedule):
+        return f"it knows PowerSchedule and KnotSchedule, not {type(ctrl.schedule).__name__}"
+    flags = _flags()
+    return flags if isinstance(flags, str) else ""
+
+
+def _i64(rows: object) -> NDArray[np.int64]:
+    return np.ascontiguousarray(rows, dtype=np.int64)
+
+
+def _f64(rows: object) -> NDArray[np.float64]:
+    return np.ascontiguousarray(rows, dtype=np.float64)
+
+
+def run_compiled(batch: _Batch) -> None:
+    """Run every run of ``batch`` in the kernel: fills its outcomes and ``steps``."""
+    kernel, flags = _kernel(), _flags()
+    assert not isinstance(kernel, str) and not isinstance(flags, str), "check unsupported() first"
+    ctrl, aut, sched = batch.ctrl, batch.ctrl.automaton, batch.ctrl.schedule
+    dt = ctrl.sample_time
+    knots = isinstance(sched, KnotSchedule)
+    power = ((sched.far, sched.near, sched.knee, sched.exponent)
+             if isinstance(sched, PowerSchedule) else (0.0, 0.0, 1.0, 1.0))
+    cf = _f64([dt, ctrl.goal_radius, aut.hysteresis, *power])
+    width = int(batch.lat.max()) + 1
+    ci = _i64([aut.done_code, aut.safe_code, knots, 0 if knots else _FAST_POWER.get(power[3], 0),
+               width, batch.table is not None, flags[0], batch.mission.size, flags[1]])
+    t = ctrl.layout._table
+    cells_f = _f64(np.hstack([t[k] for k in ("lo", "lo_vt", "hi", "hi_vt", "r_lo", "r_hi")]))
+    cells_i = _i64(np.hstack([t[k] for k in ("lo_closed", "hi_closed", "r_open")]
+                             + [t["guard"][:, None]]))
+    xp, fp = (sched.ratios, sched.values) if isinstance(sched, KnotSchedule) else ((0.0,), (0.0,))
+    gf: list[list[float]] = []
+    gi: list[list[int]] = []
+    kick_f: list[list[float]] = []
+    kick_k: list[int] = []
+    for g, (robot, camp) in enumerate(zip(batch.robots, batch.campaigns, strict=True)):
+        scale = batch.scale[g]
+        drift = np.array(robot.disturbance.drift) * scale  # as _Batch._disturb
+        on = g in batch.disturbed and bool(drift.any())
+        step = drift * dt
+        gf.append([robot.amplitude, scale, step[0], step[1], *camp.start])
+        lo = len(kick_k)
+        if g in batch.disturbed:
+            for k, kick in batch.kicks[g]:
+                kick_f.append([kick.dx * scale, kick.dy * scale, kick.dtheta])
+                kick_k.append(k)
+        gi.append([camp.first_run, int(batch.limit_steps[g]), int(batch.lat[g]),
+                   robot.integrator == "exact", batch.kind_of[g], on, lo, len(kick_k)])
+    table = batch.table if batch.table is not None else np.zeros((1, 1, 3))
+    with _LOCK:
+        steps = kernel.run_kernel(
+            cf, ci, _f64(batch.mission.goals), cells_f, cells_i, _i64(aut._codes),
+            _i64(aut._guard_of_code), _f64(xp), _f64(fp), _i64(batch.offset), _f64(gf),
+            _i64(gi), np.array(batch.keys, dtype=np.uint64), _f64(batch.u1), _f64(batch.u2),
+            _f64(kick_f).reshape(-1, 3), _i64(kick_k), _f64(table), batch.time_to_reach,
+            batch.out_path, batch.out_switches, batch.out_goals, batch.final_pose)
+    batch.steps = int(steps)
