@@ -11,7 +11,7 @@ import argparse
 import math
 from typing import Any
 
-from hybrid.cli import CommandResult, UsageError, add_command, parse_floats
+from hybrid.cli import CommandResult, UsageError, add_command, parse_floats, status
 from hybrid.robot_cli import DEFAULT_NOISE, add_robot_option, robot_from_args
 
 __all__ = ["JSON_KEYS", "LAYOUT_NAMES", "register"]
@@ -95,8 +95,10 @@ def _controller(args: argparse.Namespace) -> Any:
 
 
 def _check(args: argparse.Namespace) -> None:
-    if args.runs < 1:
-        raise UsageError(f"--runs must be >= 1, got {args.runs}")
+    from hybrid.stream import MAX_STREAMED_RUNS
+
+    if not 1 <= args.runs <= MAX_STREAMED_RUNS:
+        raise UsageError(f"--runs must be in [1, {MAX_STREAMED_RUNS:.0e}], got {args.runs}")
     if args.amplitude is not None and not (math.isfinite(args.amplitude)
                                            and args.amplitude >= 0):
         raise UsageError(f"--amplitude must be a finite number >= 0, got {args.amplitude}")
@@ -123,19 +125,36 @@ def _robot(args: argparse.Namespace, ctrl: Any) -> Any:
     return robot.replace(**changes) if changes else robot
 
 
+def _check_scale(args: argparse.Namespace, ctrl: Any, points: dict[str, list[float]]) -> None:
+    """Coordinates and a time limit the simulator can represent, or one usage line."""
+    from hybrid.simulate import MAX_COORDINATE, MAX_SAMPLES
+
+    for name, values in points.items():
+        if any(abs(v) > MAX_COORDINATE for v in values):
+            raise UsageError(f"{name} coordinates must be within ±{MAX_COORDINATE:.0e} R_min, "
+                             f"got {','.join(f'{v:g}' for v in values)}")
+    if args.time_limit is not None and args.time_limit / ctrl.sample_time > MAX_SAMPLES:
+        raise UsageError(f"--time-limit must be at most {MAX_SAMPLES:.0e} samples "
+                         f"({MAX_SAMPLES * ctrl.sample_time:.3g} s), got {args.time_limit:g}")
+
+
 def _simulate(args: argparse.Namespace) -> CommandResult:
     from hybrid.simulate import Campaign, simulate
+    from hybrid.stream import DEFAULT_CHUNK_RUNS, simulate_streamed
 
     _check(args)
     start = parse_floats(args.start, name="--start", counts=(3,), degrees=args.deg)
     goal = parse_floats(args.goal, name="--goal", counts=(2,))
     waypoints = _waypoints(args.waypoints)
     ctrl = _controller(args)
+    _check_scale(args, ctrl, {"--start": start[:2], "--goal": goal,
+                              **{"--waypoints": [v for w in waypoints or [] for v in w]}})
     robot = _robot(args, ctrl)
     common: dict[str, Any] = {"waypoints": waypoints, "time_limit": args.time_limit}
     record: dict[str, Any] = {"record_every": 3, "record_runs": PLOT_RUNS} if args.plot else {}
-    result = simulate(ctrl, robot, Campaign(start, goal, runs=args.runs, seed=args.seed,
-                                            **common, **record))
+    result = simulate_streamed(ctrl, robot, Campaign(start, goal, runs=args.runs,
+                                                     seed=args.seed, **common, **record),
+                               progress=_progress if args.runs > DEFAULT_CHUNK_RUNS else None)
     summary = result.to_dict()
     out = {key: summary[key] for key in JSON_KEYS}
     lines = _text(out, result)
@@ -146,9 +165,15 @@ def _simulate(args: argparse.Namespace) -> CommandResult:
         calm = robot.replace(noise="none", amplitude=0.0)
         nominal = simulate(ctrl, calm, Campaign(start, goal, record_every=1, record_runs=1,
                                                 **common))
-        path = save(plot_closed_loop(nominal, result, goal=goal, waypoints=waypoints), args.plot)
+        path = save(plot_closed_loop(nominal, result.first, goal=goal, waypoints=waypoints),
+                    args.plot)
         lines.append(f"plot          {path}")
     return CommandResult(out, "\n".join(lines))
+
+
+def _progress(done: int, runs: int) -> None:
+    """``simulate: done/runs runs`` on stderr after each chunk of a long campaign."""
+    status(f"\rsimulate: {done}/{runs} runs", end="\n" if done == runs else "")
 
 
 def _text(out: dict[str, Any], result: Any) -> list[str]:

@@ -14,7 +14,14 @@ from pathlib import Path
 from typing import Any
 
 from analysis.engine_cli import add_engine_options, engine_from_args, open_engine
-from hybrid.cli import CommandResult, UsageError, add_command, check_at_least, status
+from hybrid.cli import (
+    CommandResult,
+    UsageError,
+    add_command,
+    check_at_least,
+    check_at_most,
+    status,
+)
 from hybrid.robot_cli import add_robot_option, robot_from_args
 
 __all__ = ["register"]
@@ -89,8 +96,10 @@ def _stability(args: argparse.Namespace) -> CommandResult:
     from hybrid.controller import paper_controller
     from hybrid.controller_file import load_controller
     from hybrid.guards import LAYOUTS
+    from hybrid.simulate import MAX_RUNS
 
     check_at_least(("--runs", args.runs, 1), ("--seed", args.seed, 0))
+    check_at_most(("--runs", args.runs, MAX_RUNS))
     engine = engine_from_args(args)
     names = list(LAYOUTS) if args.layout == "all" else [args.layout]
     if args.layout not in (None, "all") and args.layout not in LAYOUTS:
@@ -180,6 +189,10 @@ def _tune(args: argparse.Namespace) -> CommandResult:
                    ("--population", args.population, 5), ("--seed", args.seed, 0),
                    ("--held-out-runs", args.held_out_runs, 1),
                    ("--robustness-runs", args.robustness_runs, 0))
+    from hybrid.simulate import MAX_RUNS
+
+    check_at_most(("--runs", args.runs, MAX_RUNS), ("--held-out-runs", args.held_out_runs,
+                  MAX_RUNS), ("--robustness-runs", args.robustness_runs, MAX_RUNS))
     engine = engine_from_args(args)
     start = time.perf_counter()
     robot = _tune_robot(args)

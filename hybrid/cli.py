@@ -135,6 +135,14 @@ def check_at_least(*options: tuple[str, int | None, int]) -> None:
             raise UsageError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
+def check_at_most(*options: tuple[str, int | None, int]) -> None:
+    """Refuse an integer option above its largest value: ``(name, value, high)`` each
+    (a run count that would not fit in memory or in a day); None passes."""
+    for name, value, high in options:
+        if value is not None and value > high:
+            raise UsageError(f"{name} must be at most {high}, got {value!r}")
+
+
 def parse_floats(text: str, *, name: str, counts: Sequence[int], degrees: bool = False,
                  angle_index: int | None = 2) -> list[float]:
     """Parse ``"X,Y[,THETA]"``-style text into floats.
