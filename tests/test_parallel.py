@@ -17,12 +17,12 @@ import numpy as np
 import psutil
 import pytest
 from distributed import default_client
+from test_cli_all import _run
 
 from analysis.parallel import Engine, mapper
 from analysis.stability import PAPER_CONDITIONS, run_stability
 from analysis.tuning import tune
 from analysis.verify import Grid, run_verification
-from hybrid.cli import main
 from hybrid.controller import paper_controller
 
 
@@ -141,15 +141,6 @@ def test_a_killed_worker_does_not_lose_the_study():
         client.wait_for_workers(2, timeout=30)  # the nanny restarted it
         assert killed[0] not in client.run(os.getpid).values()
     _closed_cluster(before)
-
-
-def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def test_stability_command_on_a_local_cluster_prints_the_serial_json(capsys):
