@@ -43,7 +43,7 @@ __all__ = [
 
 
 def check_number(name: str, value: Any, limits: tuple[float, float] | None = None, *,
-                 low_open: bool = False) -> float:
+                 low_open: bool = False, high_open: bool = False) -> float:
     """A finite real number (not a bool), optionally within ``limits``.
 
     Parameters
@@ -54,8 +54,8 @@ def check_number(name: str, value: Any, limits: tuple[float, float] | None = Non
         The value to check.
     limits : tuple of float, optional
         ``(low, high)``, inclusive.
-    low_open : bool, optional
-        Exclude the lower limit itself.
+    low_open, high_open : bool, optional
+        Exclude the lower (upper) limit itself.
     """
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
         raise ValueError(f"{name} must be a number, got {value!r}")
@@ -64,9 +64,10 @@ def check_number(name: str, value: Any, limits: tuple[float, float] | None = Non
         raise ValueError(f"{name} must be finite, got {value!r}")
     if limits is not None:
         lo, hi = limits
-        if number < lo or number > hi or (low_open and number <= lo):
-            raise ValueError(f"{name} must be in {'(' if low_open else '['}{lo:g}, {hi:g}], "
-                             f"got {value!r}")
+        if number < lo or number > hi or (low_open and number <= lo) or (
+                high_open and number >= hi):
+            raise ValueError(f"{name} must be in {'(' if low_open else '['}{lo:g}, {hi:g}"
+                             f"{')' if high_open else ']'}, got {value!r}")
     return number
 
 

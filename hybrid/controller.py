@@ -246,7 +246,8 @@ class Controller(HashedRecord):
             object.__setattr__(self, key, check_number(key, getattr(self, key), LIMITS[key],
                                                   low_open=True))
         object.__setattr__(self, "hysteresis",
-                           check_number("hysteresis", self.hysteresis, (0.0, math.pi / 2)))
+                           check_number("hysteresis", self.hysteresis, (0.0, math.pi / 2),
+                                        high_open=True))
         check_text("name", self.name)
         check_text("description", self.description, empty=True)
         object.__setattr__(self, "evidence",

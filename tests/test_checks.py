@@ -27,6 +27,7 @@ from hybrid.robot_file import robot_from_dict
     (lambda v: check_number("x", v), True), (lambda v: check_number("x", v), math.nan),
     (lambda v: check_number("x", v), "3"), (lambda v: check_number("x", v, (0, 1)), 2.0),
     (lambda v: check_number("x", v, (0, 1), low_open=True), 0.0),
+    (lambda v: check_number("x", v, (0, 1), high_open=True), 1.0),
     (lambda v: check_int("x", v, 1), 0), (lambda v: check_int("x", v), 1.0),
     (lambda v: check_int("x", v), False), (lambda v: check_choice("x", v, ("a",)), "b"),
     (lambda v: check_vector("x", v, 2, "(a, b)"), [1.0, np.inf]),

@@ -357,9 +357,9 @@ def test_a_robot_motion_that_does_not_do_what_its_mode_must_is_refused(name, u1,
         modes_from_robot(Robot(motions, 25.0))
 
 
-@pytest.mark.parametrize("hysteresis", [-0.01, math.pi / 2 + 0.01, 2.0])
+@pytest.mark.parametrize("hysteresis", [-0.01, math.pi / 2, math.pi / 2 + 0.01, 2.0])
 def test_hysteresis_beyond_a_quarter_turn_is_refused(hysteresis):
-    with pytest.raises(ValueError, match="hysteresis"):
+    with pytest.raises(ValueError, match=r"^hysteresis must be in \[0, 1\.5708\), got "):
         paper_controller().replace(hysteresis=hysteresis)
     assert paper_controller().replace(hysteresis=1.5).hysteresis == 1.5
 
