@@ -246,11 +246,6 @@ def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign
     if runs > MAX_RUNS:
         raise ValueError(f"runs must be at most {MAX_RUNS} in one batch (use "
                          f"hybrid.stream.simulate_streamed), got {runs}")
-    for c in campaigns:
-        if c.limit(controller) / controller.sample_time > MAX_SAMPLES:
-            raise ValueError(f"time_limit must be at most {MAX_SAMPLES:.0e} samples "
-                             f"({MAX_SAMPLES * controller.sample_time:.3g} s), got "
-                             f"{c.limit(controller):g} s")
     mission = campaigns[0].mission
     for c in campaigns[1:]:
         if not np.array_equal(c.mission.goals, mission.goals):
@@ -271,6 +266,9 @@ class _Batch:
         self.offset = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
         self.limits = [c.limit(ctrl) for c in campaigns]
         self.limit_steps = np.array([math.ceil(t / dt - 1e-9) for t in self.limits])
+        if self.limit_steps.max() > MAX_SAMPLES:
+            raise ValueError(f"time_limit must be at most {MAX_SAMPLES:.0e} samples "
+                             f"({MAX_SAMPLES * dt:.3g} s), got {max(self.limits):g} s")
         self.keys = [stream_key(c.seed) for c in campaigns]
         freqs = [m.frequency_hz for m in ctrl.modes.values()]
         tables = [r.velocities_for(freqs, ctrl.rmin_mm) for r in robots]
