@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from hybrid.svml import atan2_8, log1p_8, pow_8
+from hybrid.vecmath import atan2_4, atan2_8, cos_4, hypot_4, log1p_4, log1p_8, pow_4, pow_8, sin_4
 
 __all__ = ["CHUNK", "LANES", "probe", "run_kernel"]
 
@@ -38,34 +38,54 @@ _jit = njit(error_model="numpy")  # x / 0 = inf, as NumPy
 _inline = njit(error_model="numpy", inline="always")
 
 
-@_jit
-def _atan2_all(y, x, out, svml):
+@_inline
+def _atan2_all(y, x, out, svml, vec):
     if svml:
         for i in range(0, y.size, 8):
             atan2_8(y, x, out, i)
+    elif vec:
+        for i in range(0, y.size, 4):
+            atan2_4(y, x, out, i)
     else:
         for i in range(y.size):
             out[i] = math.atan2(y[i], x[i])
 
 
-@_jit
-def _pow_all(x, e, out, svml):
+@_inline
+def _pow_all(x, e, out, svml, vec):
     if svml:
         for i in range(0, x.size, 8):
             pow_8(x, e, out, i)
+    elif vec:
+        for i in range(0, x.size, 4):
+            pow_4(x, e, out, i)
     else:
         for i in range(x.size):
             out[i] = x[i] ** e[i]
 
 
-@_jit
-def _log1p_all(x, out, svml):
+@_inline
+def _log1p_all(x, out, svml, vec):
     if svml:
         for i in range(0, x.size, 8):
             log1p_8(x, out, i)
+    elif vec:
+        for i in range(0, x.size, 4):
+            log1p_4(x, out, i)
     else:
         for i in range(x.size):
             out[i] = math.log1p(x[i])
+
+
+@_inline
+def _sin_cos_all(x, sin_out, cos_out, vec):
+    if vec:
+        for i in range(0, x.size, 4):
+            sin_4(x, sin_out, i)
+            cos_4(x, cos_out, i)
+    else:
+        for i in range(x.size):
+            sin_out[i], cos_out[i] = math.sin(x[i]), math.cos(x[i])
 
 
 _SCALE, _LARGE, _TINY, _EPS54 = 2.0 ** -600, 2.0 ** 511, 2.0 ** -511, 2.0 ** -54
@@ -96,17 +116,20 @@ def _hypot(x, y, port):
 
 
 @njit(cache=True, error_model="numpy")
-def probe(y, x, base, expo, svml, port):
+def probe(y, x, base, expo, svml, port, vec):
     """atan2(y, x), base**expo, log1p(-base), sin(x), cos(x), hypot(y, x) as the kernel
     computes them (size a multiple of 8), for the check against NumPy."""
     out = np.empty((6, y.size))
-    _atan2_all(y, x, out[0], svml)
-    _pow_all(base, expo, out[1], svml)
-    _log1p_all(-base, out[2], svml)
-    for i in range(y.size):
-        out[3, i] = math.sin(x[i])
-        out[4, i] = math.cos(x[i])
-        out[5, i] = _hypot(y[i], x[i], port)
+    _atan2_all(y, x, out[0], svml, vec)
+    _pow_all(base, expo, out[1], svml, vec)
+    _log1p_all(-base, out[2], svml, vec)
+    _sin_cos_all(x, out[3], out[4], vec)
+    if vec:
+        for i in range(0, y.size, 4):
+            hypot_4(y, x, out[5], i)
+    else:
+        for i in range(y.size):
+            out[5, i] = _hypot(y[i], x[i], port)
     return out
 
 
@@ -118,14 +141,15 @@ _EPS = float(np.finfo(np.float64).eps)  # np.sinc's stand-in for 0
 
 # Controller scalars: cf (float) and ci (int) entries.
 DT, RADIUS, HYST, FAR, NEAR, KNEE, EXPO = range(7)
-DONE, SAFE, KNOTS, PMODE, WIDTH, TABLE, SVML, NGOALS, PORT = range(9)
+DONE, SAFE, KNOTS, PMODE, WIDTH, TABLE, SVML, NGOALS, PORT, VEC = range(10)
 # Group columns: gf (float) and gi (int).
-AMP, SCALE, DRIFT_X, DRIFT_Y, START_X, START_Y, START_T = range(7)
+AMP, SCALE, DRIFT_X, DRIFT_Y = range(4)
 FIRST, LIMIT, LAT, EXACT, KIND, DRIFT_ON, KICK_LO, KICK_HI = range(8)
 # Lane rows, one quantity of all LANES lanes each: lf (float) and li (int); the group's
 # values are copied into the lane with its run, so that the loops over lanes vectorise.
 (X, Y, T, S0, PATH, S, R, DY, DX, ATAN, BASE, POW, EXP, NX, NY, NT, U0, U1, U2, U3, IX, IY,
- IT, GX, GY, LAMP, LSCALE, LDRIFT_X, LDRIFT_Y) = range(29)
+ IT, GX, GY, LAMP, LSCALE, LDRIFT_X, LDRIFT_Y, COS_T, SIN_T, ANG0, ANG1, COS0, SIN0,
+ COS1, SIN1) = range(37)
 (RUN, GRP, K, IDX, PREV, LAST, SW, NGOAL, CODE, SEL, VALID, ZERO, MOVED, NOISY, RARE, LKIND,
  LOCAL, LDRIFT) = range(18)
 
@@ -182,23 +206,30 @@ def _interp(x, xp, fp):
 @_inline
 def _guard(r, v, vt, margin, prev, cells_f, cells_i):
     """Layout._cell_membership: the first cell's guard (prev < 0), or whether a cell of
-    guard ``prev`` widened by ``margin`` holds the observation (1/0)."""
+    guard ``prev`` widened by ``margin`` holds the observation (1/0).  Every cell is
+    tested, without branches: which cell holds a noisy observation is unpredictable."""
+    first = -1
     for c in range(cells_f.shape[0]):
-        if prev >= 0 and cells_i[c, 3] != prev:
-            continue
         lo = cells_f[c, 0] + cells_f[c, 1] * vt - margin
         hi = cells_f[c, 2] + cells_f[c, 3] * vt + margin
-        above = (v > lo) or (cells_i[c, 0] != 0 and v == lo)
-        below = (v < hi) or (cells_i[c, 1] != 0 and v == hi)
-        if above and below and r >= cells_f[c, 4] and (r < cells_f[c, 5] or cells_i[c, 2] != 0):
-            return 1 if prev >= 0 else cells_i[c, 3]
-    return 0 if prev >= 0 else -1
+        above = (v > lo) | ((cells_i[c, 0] != 0) & (v == lo))
+        below = (v < hi) | ((cells_i[c, 1] != 0) & (v == hi))
+        inside = (r >= cells_f[c, 4]) & ((r < cells_f[c, 5]) | (cells_i[c, 2] != 0))
+        hit = above & below & inside & ((prev < 0) | (cells_i[c, 3] == prev))
+        first = cells_i[c, 3] if hit & (first < 0) else first
+    if prev >= 0:
+        return 1 if first >= 0 else 0
+    return first
 
 
 @_inline
-def _hypot_rows(lf, li, a, b, out, port):
-    """lf[out] = hypot(lf[a], lf[b]) on every lane: glibc's common case vectorised, the
-    rest (or everything, without ``port``) one by one."""
+def _hypot_rows(lf, li, a, b, out, port, vec):
+    """lf[out] = hypot(lf[a], lf[b]) on every lane: libmvec's (``vec``), or glibc's common
+    case vectorised and the rest (or everything, without ``port``) one by one."""
+    if vec:  # within 1 ulp of hypot (no overflow: coordinates are bounded by MAX_COORDINATE)
+        for ln in range(lf.shape[1]):
+            lf[out, ln] = math.sqrt(lf[a, ln] * lf[a, ln] + lf[b, ln] * lf[b, ln])
+        return
     for ln in range(lf.shape[1]):
         x, y = abs(lf[a, ln]), abs(lf[b, ln])
         ax, ay = max(x, y), min(x, y)
@@ -216,7 +247,7 @@ def _decide(lf, li, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp):
     for ln in range(n):
         lf[DX, ln] = lf[GX, ln] - lf[X, ln]
         lf[DY, ln] = lf[GY, ln] - lf[Y, ln]
-    _hypot_rows(lf, li, DX, DY, S, ci[PORT])
+    _hypot_rows(lf, li, DX, DY, S, ci[PORT], ci[VEC])
     knee = cf[KNEE]
     for ln in range(n):  # s/s0, validity and np.clip(1 - r, 0, 1), vectorised
         s, s0 = lf[S, ln], lf[S0, ln]
@@ -230,10 +261,10 @@ def _decide(lf, li, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp):
         r = 0.0 if r < 0.0 else r
         b = 1.0 - r  # 0.5 where the far value is taken (unused)
         lf[BASE, ln] = 0.5 if r > knee else (0.0 if b < 0.0 else (1.0 if b > 1.0 else b))
-    _atan2_all(lf[DY], lf[DX], lf[ATAN], ci[SVML])
+    _atan2_all(lf[DY], lf[DX], lf[ATAN], ci[SVML], ci[VEC])
     pmode = ci[PMODE]
     if ci[KNOTS] == 0 and pmode == 0:
-        _pow_all(lf[BASE], lf[EXP], lf[POW], ci[SVML])
+        _pow_all(lf[BASE], lf[EXP], lf[POW], ci[SVML], ci[VEC])
     for ln in range(n):
         if li[SEL, ln] == 0:
             continue
@@ -268,23 +299,27 @@ def _decide(lf, li, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp):
 
 
 @_jit
-def _start(ln, run, g, lf, li, lkey, gf, gi, keys, offsets, goals, port):
-    """Put run ``run`` of group g in lane ln, at its first sample (LoopState.start)."""
+def _start(ln, run, g, lf, li, lkey, gf, gi, keys, offsets, goals, run_goals, starts, port):
+    """Put run ``run`` of group g in lane ln, at its first sample (LoopState.start): its
+    start, and its goal (run_goals[run] if it has its own, else the mission's first)."""
     li[RUN, ln], li[GRP, ln], li[K, ln], li[IDX, ln] = run, g, 0, 0
     li[PREV, ln], li[LAST, ln], li[SW, ln], li[NGOAL, ln] = -1, -1, 0, 0
     li[LKIND, ln], li[LOCAL, ln] = gi[g, KIND], gi[g, FIRST] + run - offsets[g]
     li[LDRIFT, ln], lkey[ln] = gi[g, DRIFT_ON], keys[g]
     lf[LAMP, ln], lf[LSCALE, ln] = gf[g, AMP], gf[g, SCALE]
     lf[LDRIFT_X, ln], lf[LDRIFT_Y, ln] = gf[g, DRIFT_X], gf[g, DRIFT_Y]
-    lf[X, ln], lf[Y, ln], lf[T, ln] = gf[g, START_X], gf[g, START_Y], gf[g, START_T]
-    lf[GX, ln], lf[GY, ln] = goals[0, 0], goals[0, 1]
-    lf[S0, ln] = _hypot(goals[0, 0] - lf[X, ln], goals[0, 1] - lf[Y, ln], port)
+    lf[X, ln], lf[Y, ln], lf[T, ln] = starts[run, 0], starts[run, 1], starts[run, 2]
+    own = run_goals.shape[0] != 0
+    lf[GX, ln] = run_goals[run, 0] if own else goals[0, 0]
+    lf[GY, ln] = run_goals[run, 1] if own else goals[0, 1]
+    lf[S0, ln] = _hypot(lf[GX, ln] - lf[X, ln], lf[GY, ln] - lf[Y, ln], port)
     lf[PATH, ln] = 0.0
 
 
 @_jit
-def _move(px, py, pt, a, w, dt, exact):
-    """One kinematic step (plant.step_poses) at velocity a, yaw rate w."""
+def _move(px, py, pt, a, w, dt, exact, cos_t, sin_t):
+    """One kinematic step (plant.step_poses) at velocity a, yaw rate w (cos_t, sin_t: the
+    cosine and sine of pt, for the Euler step)."""
     if exact:  # modes.propagate
         dtheta = w * dt
         half = 0.5 * dtheta
@@ -293,29 +328,31 @@ def _move(px, py, pt, a, w, dt, exact):
         chord = a * dt * (math.sin(z) / z)
         mean = pt + half
         return px + chord * math.cos(mean), py + chord * math.sin(mean), pt + dtheta
-    return px + a * math.cos(pt) * dt, py + a * math.sin(pt) * dt, pt + w * dt
+    return px + a * cos_t * dt, py + a * sin_t * dt, pt + w * dt
 
 
 @_jit
-def _chunk(first, last, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, offsets, gf, gi,
-           keys, u1, u2, kick_f, kick_k, table, ttr, path, switches, reached, final):
+def _chunk(first, last, cf, ci, goals, run_goals, starts, cells_f, cells_i, gcode, gofc, xp, fp,
+           offsets, gf, gi, keys, u1, u2, kick_f, kick_k, table, ttr, path, switches, reached,
+           final):
     """Runs first … last-1 to their ends; returns the last sample any of them saw."""
     n = LANES
-    lf = np.zeros((29, n))
+    lf = np.zeros((37, n))
     li = np.zeros((18, n), dtype=np.int64)
     lkey = np.zeros(n, dtype=np.uint64)
     lf[EXP] = cf[EXPO]
     hist = np.zeros((n, ci[WIDTH]), dtype=np.int64)
     logs = np.full(2 * n, -0.5)  # -u0 of every lane, then -u1
     log1p = np.zeros(2 * n)
-    done, width, n_goals, dt, port = ci[DONE], ci[WIDTH], ci[NGOALS], cf[DT], ci[PORT]
+    done, width, n_goals, dt, port, vec = ci[DONE], ci[WIDTH], ci[NGOALS], cf[DT], ci[PORT], ci[VEC]
     g_next, nxt, live, steps = 0, first, 0, 0
     for ln in range(n):
         li[RUN, ln] = -1
         if nxt < last:
             while nxt >= offsets[g_next + 1]:
                 g_next += 1
-            _start(ln, nxt, g_next, lf, li, lkey, gf, gi, keys, offsets, goals, port)
+            _start(ln, nxt, g_next, lf, li, lkey, gf, gi, keys, offsets, goals, run_goals,
+                   starts, port)
             nxt += 1
             live += 1
     while live > 0:
@@ -340,6 +377,7 @@ def _chunk(first, last, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, of
             if moving == 0:
                 break
         noisy = 0
+        _sin_cos_all(lf[T], lf[SIN_T], lf[COS_T], vec)
         for ln in range(n):  # switches, ends (the lane takes the next run), latency, motion
             li[MOVED, ln], li[NOISY, ln] = 0, 0
             run = li[RUN, ln]
@@ -364,7 +402,8 @@ def _chunk(first, last, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, of
                 if nxt < last:
                     while nxt >= offsets[g_next + 1]:
                         g_next += 1
-                    _start(ln, nxt, g_next, lf, li, lkey, gf, gi, keys, offsets, goals, port)
+                    _start(ln, nxt, g_next, lf, li, lkey, gf, gi, keys, offsets, goals,
+                           run_goals, starts, port)
                     nxt += 1
                     live += 1
                 continue
@@ -375,19 +414,25 @@ def _chunk(first, last, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, of
                 executed = hist[ln, (k - lat) % width] if k >= lat else done
             lf[NX, ln], lf[NY, ln], lf[NT, ln] = _move(lf[X, ln], lf[Y, ln], lf[T, ln],
                                                        u1[g, executed], u2[g, executed], dt,
-                                                       gi[g, EXACT])
+                                                       gi[g, EXACT], lf[COS_T, ln], lf[SIN_T, ln])
             li[MOVED, ln] = 1
             li[NOISY, ln] = executed < done and (ci[TABLE] != 0 or gi[g, KIND] != 0)
             noisy += li[NOISY, ln]
         if noisy and ci[TABLE] == 0:
+            gauss = 0
             for ln in range(lf.shape[1]):  # the uniforms of noise.state_noise, vectorised
+                gauss += li[NOISY, ln] & (li[LKIND, ln] != 2)
                 base = _mix(lkey[ln] + np.uint64(li[K, ln]) * _GOLDEN)
                 count = np.uint64(3) if li[LKIND, ln] == 2 else np.uint64(4)
                 at = np.uint64(li[LOCAL, ln]) * count + base
                 lf[U0, ln], lf[U1, ln] = _unit(at), _unit(at + np.uint64(1))
                 lf[U2, ln], lf[U3, ln] = _unit(at + np.uint64(2)), _unit(at + np.uint64(3))
                 logs[ln], logs[n + ln] = -lf[U0, ln], -lf[U1, ln]
-            _log1p_all(logs, log1p, ci[SVML])
+                lf[ANG0, ln], lf[ANG1, ln] = _TWO_PI * lf[U2, ln], _TWO_PI * lf[U3, ln]
+            if gauss:  # Box–Muller's
+                _log1p_all(logs, log1p, ci[SVML], vec)
+                _sin_cos_all(lf[ANG0], lf[SIN0], lf[COS0], vec)
+                _sin_cos_all(lf[ANG1], lf[SIN1], lf[COS1], vec)
         for ln in range(n):  # the noise increments (noise.state_noise × amplitude, scale)
             if not li[NOISY, ln]:
                 continue
@@ -400,8 +445,7 @@ def _chunk(first, last, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, of
                 e0, e1, e2 = 2.0 * lf[U0, ln] - 1.0, 2.0 * lf[U1, ln] - 1.0, 2.0 * lf[U2, ln] - 1.0
             else:  # Box–Muller
                 r0, r1 = math.sqrt(-2.0 * log1p[ln]), math.sqrt(-2.0 * log1p[n + ln])
-                a0, a1 = _TWO_PI * lf[U2, ln], _TWO_PI * lf[U3, ln]
-                e0, e1, e2 = r0 * math.cos(a0), r0 * math.sin(a0), r1 * math.cos(a1)
+                e0, e1, e2 = r0 * lf[COS0, ln], r0 * lf[SIN0, ln], r1 * lf[COS1, ln]
             amp, scale = lf[LAMP, ln], lf[LSCALE, ln]
             lf[IX, ln], lf[IY, ln], lf[IT, ln] = e0 * amp * scale, e1 * amp * scale, e2 * amp
         for ln in range(lf.shape[1]):  # noise, then drift (vectorised)
@@ -420,7 +464,7 @@ def _chunk(first, last, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, of
                     lf[NT, ln] += kick_f[q, 2]
         for ln in range(lf.shape[1]):
             lf[DX, ln], lf[DY, ln] = lf[NX, ln] - lf[X, ln], lf[NY, ln] - lf[Y, ln]
-        _hypot_rows(lf, li, DX, DY, S, port)
+        _hypot_rows(lf, li, DX, DY, S, port, vec)
         for ln in range(lf.shape[1]):  # path length and the new poses of the lanes that moved
             on = li[MOVED, ln] != 0
             lf[PATH, ln] = lf[PATH, ln] + lf[S, ln] if on else lf[PATH, ln]
@@ -432,8 +476,8 @@ def _chunk(first, last, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, of
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def run_kernel(cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, offsets, gf, gi,
-               keys, u1, u2, kick_f, kick_k, table, ttr, path, switches, reached, final):
+def run_kernel(cf, ci, goals, run_goals, starts, cells_f, cells_i, gcode, gofc, xp, fp, offsets,
+               gf, gi, keys, u1, u2, kick_f, kick_k, table, ttr, path, switches, reached, final):
     """Every run of a packed batch (see :mod:`hybrid.kernel_run`); returns the last
     sample any run saw.  Outputs (per run): ttr (NaN on entry), path, switches,
     goals reached, final pose."""
@@ -441,7 +485,7 @@ def run_kernel(cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp, offsets, gf
     chunks = (n + CHUNK - 1) // CHUNK
     steps = np.zeros(chunks, dtype=np.int64)
     for c in prange(chunks):
-        steps[c] = _chunk(c * CHUNK, min(n, (c + 1) * CHUNK), cf, ci, goals, cells_f, cells_i,
-                          gcode, gofc, xp, fp, offsets, gf, gi, keys, u1, u2, kick_f, kick_k,
-                          table, ttr, path, switches, reached, final)
+        steps[c] = _chunk(c * CHUNK, min(n, (c + 1) * CHUNK), cf, ci, goals, run_goals, starts,
+                          cells_f, cells_i, gcode, gofc, xp, fp, offsets, gf, gi, keys, u1, u2,
+                          kick_f, kick_k, table, ttr, path, switches, reached, final)
     return steps.max()

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from hybrid.automaton import Automaton
 from hybrid.controller import Controller
+from hybrid.loop import RunGoals
 from hybrid.schedules import KnotSchedule, PowerSchedule
 
 if TYPE_CHECKING:
@@ -57,10 +58,27 @@ def _kernel() -> ModuleType | str:
     return kernel
 
 
+def _within_ulps(got: NDArray[np.float64], expected: NDArray[np.float64], ulps: float) -> bool:
+    """Whether ``got`` is ``expected`` to ``ulps`` units in the last place (same NaNs and
+    infinities)."""
+    finite = np.isfinite(expected)
+    if not np.array_equal(got[~finite], expected[~finite], equal_nan=True):
+        return False
+    error = np.abs(got[finite] - expected[finite])
+    return bool(np.all(error <= ulps * np.spacing(np.abs(expected[finite]))))
+
+
+#: Largest error of libmvec's routines allowed against NumPy's, in ulp (glibc states 4).
+MVEC_ULPS = 4.0
+#: Set to 1 for a kernel that rounds every operation as the NumPy engine does (no libmvec).
+EXACT_VARIABLE = "SOFTDUBINS_EXACT_KERNEL"
+
+
 @functools.cache
-def _flags() -> tuple[bool, bool] | str:
-    """(svml, port): whether the kernel must call NumPy's SVML (else the C library) and may
-    use its written-out hypot (else the C library's) to round as NumPy does here; or why
+def _flags() -> tuple[bool, bool, bool] | str:
+    """(svml, port, vec): whether the kernel must call NumPy's SVML (else the C library)
+    and may use its written-out hypot (else the C library's) to round as NumPy does here,
+    and whether it uses libmvec instead (faster; within :data:`MVEC_ULPS` of NumPy); or why
     nothing matches.  Decided on fixed probe values, NumPy's results against the kernel's."""
     kernel = _kernel()
     if isinstance(kernel, str):
@@ -68,7 +86,7 @@ def _flags() -> tuple[bool, bool] | str:
     import llvmlite.binding as llvm
     from numba.core import config as numba_config
 
-    from hybrid import svml
+    from hybrid import vecmath
 
     rng = np.random.default_rng(14)
     n = 4096
@@ -83,20 +101,25 @@ def _flags() -> tuple[bool, bool] | str:
                              np.cos(x), np.hypot(y, x)])
 
     def same(use_svml: bool, port: bool, rows: slice) -> bool:
-        got = kernel.probe(y, x, base, expo, use_svml, port)
+        got = kernel.probe(y, x, base, expo, use_svml, port, False)
         return np.array_equal(got[rows], expected[rows], equal_nan=True)
 
     config: Any = numba_config  # the target numba compiles for: the host unless set
     features = (config.CPU_FEATURES or "" if config.CPU_NAME
                 else llvm.get_host_cpu_features().flatten())
     # SVML takes zmm arguments: AVX-512 in NumPy's dispatch and in numba's target.
-    avx512 = bool(svml.numpy_cpu_features().get("AVX512_SKX")) and "+avx512f" in features.split(",")
-    calls = [c for c in ([True, False] if svml.LINKED and avx512 else [False])
+    flags = features.split(",")
+    avx512 = bool(vecmath.numpy_cpu_features().get("AVX512_SKX")) and "+avx512f" in flags
+    calls = [c for c in ([True, False] if vecmath.LINKED and avx512 else [False])
              if same(c, False, slice(0, 5))]
     ports = [p for p in (True, False) if same(False, p, slice(5, 6))]
     if not calls or not ports:
         return "NumPy's float64 functions round here as neither SVML nor the C library"
-    return calls[0], ports[0]
+    vec = (vecmath.MVEC_LINKED and "+avx2" in flags
+           and os.environ.get(EXACT_VARIABLE, "0") in ("", "0")
+           and _within_ulps(kernel.probe(y, x, base, expo, calls[0], ports[0], True), expected,
+                            MVEC_ULPS))
+    return calls[0], ports[0], vec
 
 
 def unsupported(batch: _Batch) -> str:
@@ -132,7 +155,7 @@ def run_compiled(batch: _Batch) -> None:
     cf = _f64([dt, ctrl.goal_radius, aut.hysteresis, *power])
     width = int(batch.lat.max()) + 1
     ci = _i64([aut.done_code, aut.safe_code, knots, 0 if knots else _FAST_POWER.get(power[3], 0),
-               width, batch.table is not None, flags[0], batch.mission.size, flags[1]])
+               width, batch.table is not None, flags[0], batch.mission.size, flags[1], flags[2]])
     t = ctrl.layout._table
     cells_f = _f64(np.hstack([t[k] for k in ("lo", "lo_vt", "hi", "hi_vt", "r_lo", "r_hi")]))
     cells_i = _i64(np.hstack([t[k] for k in ("lo_closed", "hi_closed", "r_open")]
@@ -147,7 +170,7 @@ def run_compiled(batch: _Batch) -> None:
         drift = np.array(robot.disturbance.drift) * scale  # as _Batch._disturb
         on = g in batch.disturbed and bool(drift.any())
         step = drift * dt
-        gf.append([robot.amplitude, scale, step[0], step[1], *camp.start])
+        gf.append([robot.amplitude, scale, step[0], step[1]])
         lo = len(kick_k)
         if g in batch.disturbed:
             for k, kick in batch.kicks[g]:
@@ -156,11 +179,16 @@ def run_compiled(batch: _Batch) -> None:
         gi.append([camp.first_run, int(batch.limit_steps[g]), int(batch.lat[g]),
                    robot.integrator == "exact", batch.kind_of[g], on, lo, len(kick_k)])
     table = batch.table if batch.table is not None else np.zeros((1, 1, 3))
+    mission = batch.mission
+    per_run = isinstance(mission, RunGoals)
+    goals = np.zeros((1, 2)) if per_run else mission.goals
+    run_goals = mission.goals if per_run else np.zeros((0, 2))
     with _LOCK:
         steps = kernel.run_kernel(
-            cf, ci, _f64(batch.mission.goals), cells_f, cells_i, _i64(aut._codes),
-            _i64(aut._guard_of_code), _f64(xp), _f64(fp), _i64(batch.offset), _f64(gf),
-            _i64(gi), np.array(batch.keys, dtype=np.uint64), _f64(batch.u1), _f64(batch.u2),
-            _f64(kick_f).reshape(-1, 3), _i64(kick_k), _f64(table), batch.time_to_reach,
+            cf, ci, _f64(goals), _f64(run_goals), _f64(batch.starts), cells_f, cells_i,
+            _i64(aut._codes), _i64(aut._guard_of_code), _f64(xp), _f64(fp), _i64(batch.offset),
+            _f64(gf), _i64(gi), np.array(batch.keys, dtype=np.uint64), _f64(batch.u1),
+            _f64(batch.u2), _f64(kick_f).reshape(-1, 3), _i64(kick_k), _f64(table),
+            batch.time_to_reach,
             batch.out_path, batch.out_switches, batch.out_goals, batch.final_pose)
     batch.steps = int(steps)

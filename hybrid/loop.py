@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from hybrid.automaton import Observation
 from hybrid.geometry import check_finite
 
-__all__ = ["Decision", "LoopState", "Mission", "control_step"]
+__all__ = ["Decision", "LoopState", "Mission", "RunGoals", "control_step"]
 
 
 @dataclass(frozen=True)
@@ -91,6 +91,12 @@ class Mission:
         pts = np.vstack([np.asarray(start_xy, dtype=float).reshape(1, 2), self.goals])
         return float(np.hypot(*np.diff(pts, axis=0).T).sum())
 
+    def lengths(self, start_xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Polyline lengths from starts (M, 2) → waypoints → goal, normalised."""
+        legs = np.hypot(*np.diff(self.goals, axis=0).T).sum()
+        first = self.goals[0] - start_xy
+        return np.hypot(first[:, 0], first[:, 1]) + legs
+
     def distance(self, pose: NDArray[np.float64], index: ArrayLike) -> NDArray[np.float64]:
         """Distance from poses (N, 3) to their goals, normalised."""
         goal = self.goal_of(index)
@@ -99,6 +105,41 @@ class Mission:
     def to_dict(self) -> dict[str, Any]:
         """Return ``{"goals": [[x, y], ...]}``."""
         return {"goals": self.goals.tolist()}
+
+
+@dataclass(frozen=True)
+class RunGoals:
+    """One destination per run and no waypoints: the :class:`Mission` of runs that do
+    not share their goal (same methods; indices are ignored, every goal is final).
+
+    Parameters
+    ----------
+    goals : numpy.ndarray, shape (N, 2)
+        The destination of each run, world frame, normalised lengths.
+    """
+
+    goals: NDArray[np.float64]
+
+    @property
+    def size(self) -> int:
+        """Goals per run: 1."""
+        return 1
+
+    def goal_of(self, index: ArrayLike) -> NDArray[np.float64]:
+        """The runs' goals, (N, 2)."""
+        return self.goals
+
+    def is_final(self, index: ArrayLike) -> NDArray[np.bool_]:
+        """True for every run."""
+        return np.ones(np.shape(index), dtype=bool)
+
+    def distance(self, pose: NDArray[np.float64], index: ArrayLike) -> NDArray[np.float64]:
+        """Distance from poses (N, 3) to their goals, normalised."""
+        return np.hypot(self.goals[:, 0] - pose[:, 0], self.goals[:, 1] - pose[:, 1])
+
+    def keep(self, mask: NDArray[np.bool_]) -> RunGoals:
+        """The goals of the runs where ``mask`` is True."""
+        return RunGoals(self.goals[mask])
 
 
 @dataclass
@@ -129,7 +170,7 @@ class LoopState:
     goals_reached: NDArray[np.int64]
 
     @classmethod
-    def start(cls, mission: Mission, pose: NDArray[np.float64]) -> LoopState:
+    def start(cls, mission: Mission | RunGoals, pose: NDArray[np.float64]) -> LoopState:
         """The state at the first sample of runs starting at ``pose`` (N, 3)."""
         n = pose.shape[0]
         index = np.zeros(n, dtype=np.intp)
@@ -166,7 +207,7 @@ class Decision:
     threshold: NDArray[np.float64]
 
 
-def control_step(controller: Any, mission: Mission, state: LoopState,
+def control_step(controller: Any, mission: Mission | RunGoals, state: LoopState,
                  pose: NDArray[np.float64]) -> Decision:
     """Decide the modes of N runs at one sample and update ``state`` in place.
 
@@ -174,8 +215,8 @@ def control_step(controller: Any, mission: Mission, state: LoopState,
     ----------
     controller : hybrid.controller.Controller
         The law.
-    mission : Mission
-        The goals.
+    mission : Mission or RunGoals
+        The goals (shared, or one per run).
     state : LoopState
         Controller state of the N runs (updated).
     pose : numpy.ndarray, (N, 3)

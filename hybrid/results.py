@@ -121,7 +121,7 @@ class SimulationResult:
         conditions: dict[str, Any] = {
             "noise": cfg["noise"], "amplitude": cfg["amplitude"], "integrator": cfg["integrator"],
             "dt": cfg["dt"], "time_limit": cfg["time_limit"], "goal_radius": cfg["goal_radius"],
-            "start": cfg["start"], "goal": cfg["goals"][-1], "waypoints": len(cfg["goals"]) - 1,
+            "start": cfg["start"], **_goal_conditions(cfg["goals"]),
             "kicks": len(cfg["kicks"]), "drift": cfg["drift"], "layout": cfg["layout"],
             "latency": cfg["latency"],
         }
@@ -153,3 +153,11 @@ class SimulationResult:
                 "waypoints_reached": self.waypoints_reached.tolist(),
             }
         return out
+
+
+def _goal_conditions(goals: list[list[float]] | str) -> dict[str, Any]:
+    """The goal and the number of waypoints of a campaign's config ("per run": one goal
+    per run, no waypoints)."""
+    if isinstance(goals, str):
+        return {"goal": goals, "waypoints": 0}
+    return {"goal": goals[-1], "waypoints": len(goals) - 1}

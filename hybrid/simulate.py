@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -36,14 +36,14 @@ from numpy.typing import ArrayLike, NDArray
 from hybrid.checks import check_choice, check_int, check_number, check_vector
 from hybrid.controller import Controller
 from hybrid.kernel_run import run_compiled, unsupported
-from hybrid.loop import LoopState, Mission, control_step
+from hybrid.loop import LoopState, Mission, RunGoals, control_step
 from hybrid.noise import state_noise, stream_key
 from hybrid.plant import step_poses
 from hybrid.results import SimulationResult
 from hybrid.robot import Robot, nominal_robot
 
 __all__ = ["ENGINES", "MAX_COORDINATE", "MAX_RUNS", "MAX_SAMPLES", "Campaign",
-           "default_time_limit", "noise_table", "simulate", "simulate_batch"]
+           "default_time_limit", "noise_table", "simulate", "simulate_batch", "time_limit_for"]
 
 #: The engines of :func:`simulate_batch`.
 ENGINES = ("auto", "numpy", "compiled")
@@ -68,12 +68,38 @@ def default_time_limit(controller: Controller, start_xy: ArrayLike, mission: Mis
     d = 10 this is 4·(10/0.37 + 2π/0.37) ≈ 176 s, about six times the nominal RS+
     time from (0, 0, π/6).
     """
+    return time_limit_for(controller, mission.length(start_xy))
+
+
+def time_limit_for(controller: Controller, length: float) -> float:
+    """:func:`default_time_limit` of a mission ``length`` R_min long, s."""
     speeds = [abs(m.u1) for m in controller.modes.values() if m.u1 != 0.0]
     rates = [abs(m.u2) for m in controller.modes.values() if m.u2 != 0.0]
     if not speeds:
         raise ValueError("the controller has no mode that moves (all u1 = 0)")
     turn = 2.0 * math.pi / min(rates) if rates else 0.0
-    return 4.0 * (mission.length(start_xy) / min(speeds) + turn)
+    return 4.0 * (length / min(speeds) + turn)
+
+
+def _per_run(name: str, value: ArrayLike, width: int, what: str,
+             runs: int) -> tuple[float, ...] | NDArray[np.float64]:
+    """``value`` as one shared tuple of ``width`` entries, or as a read-only array of one
+    row per run (runs, width)."""
+    arr = np.asarray(value, dtype=object if isinstance(value, str) else None)
+    if arr.ndim < 2 or arr.shape[0] == 1:
+        return tuple(check_vector(name, value, width, what).tolist())
+    if arr.ndim != 2 or arr.shape != (runs, width):
+        raise ValueError(f"{name} must be {what} or one {what} per run, shape ({runs}, {width}),"
+                         f" got shape {arr.shape}")
+    try:
+        rows = np.array(arr, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers, got {value!r}") from None
+    bad = np.flatnonzero(~np.isfinite(rows).all(axis=1))
+    if bad.size:
+        raise ValueError(f"{name} must be finite, got {rows[bad[0]].tolist()} in row {bad[0]}")
+    rows.setflags(write=False)
+    return rows
 
 
 @dataclass(frozen=True)
@@ -82,19 +108,21 @@ class Campaign:
 
     Parameters
     ----------
-    start : array_like, (3,)
-        Start pose ``[x, y, theta]``, world frame, R_min units (of the controller), rad.
-    goal : array_like, (2,)
-        Destination, world frame, R_min units.
+    start : array_like, (3,) or (runs, 3)
+        Start pose ``[x, y, theta]``, world frame, R_min units (of the controller), rad;
+        or one start per run.
+    goal : array_like, (2,) or (runs, 2)
+        Destination, world frame, R_min units; or one destination per run (then no
+        waypoints).
     runs : int, optional
         Number of runs N ≥ 1.
     seed : int or numpy.random.Generator, optional
         Noise seed; the same seed gives the same noise to the same run index.  None:
         fresh entropy (the key used is in the result's config).
     waypoints : array_like, (K, 2), optional
-        Intermediate goals visited first, in order.
+        Intermediate goals visited first, in order (with one shared destination).
     time_limit : float, optional
-        s; default :func:`default_time_limit`.
+        s; default :func:`default_time_limit` (of the longest run's mission).
     record_every : int, optional
         Record the poses and modes of the first ``record_runs`` runs every this many samples.
     record_runs : int, optional
@@ -106,8 +134,8 @@ class Campaign:
         (in the result's config when not 0).
     """
 
-    start: Sequence[float]
-    goal: Sequence[float]
+    start: Sequence[float] | NDArray[np.float64]
+    goal: Sequence[float] | NDArray[np.float64]
     runs: int = 1
     seed: int | np.random.Generator | None = None
     waypoints: Sequence[Sequence[float]] | None = None
@@ -117,17 +145,21 @@ class Campaign:
     first_run: int = 0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "start", tuple(check_vector("start", self.start, 3,
-                                                             "(x, y, theta)").tolist()))
-        mission = Mission.of(self.goal, self.waypoints)
-        for name, values in (("start", self.start[:2]), ("goal", mission.goals[-1]),
+        check_int("runs", self.runs, 1)
+        object.__setattr__(self, "start", _per_run("start", self.start, 3, "(x, y, theta)",
+                                                   self.runs))
+        goal = _per_run("goal", self.goal, 2, "(x, y)", self.runs)
+        if isinstance(goal, np.ndarray) and self.waypoints is not None and np.size(self.waypoints):
+            raise ValueError("waypoints need one shared goal, got one goal per run")
+        mission = Mission.of(goal if isinstance(goal, tuple) else (0.0, 0.0), self.waypoints)
+        for name, values in (("start", np.asarray(self.start)[..., :2]), ("goal", np.asarray(goal)),
                              ("waypoints", mission.goals[:-1].reshape(-1))):
             if np.any(np.abs(values) > MAX_COORDINATE):
+                worst = float(np.asarray(values).reshape(-1)[np.argmax(np.abs(values))])
                 raise ValueError(f"{name} coordinates must be within ±{MAX_COORDINATE:.0e} "
-                                 f"R_min, got {np.asarray(values).tolist()}")
-        object.__setattr__(self, "goal", tuple(mission.goals[-1].tolist()))
+                                 f"R_min, got {worst!r}")
+        object.__setattr__(self, "goal", goal)
         object.__setattr__(self, "waypoints", tuple(map(tuple, mission.goals[:-1].tolist())))
-        check_int("runs", self.runs, 1)
         if self.seed is not None and not isinstance(self.seed, np.random.Generator):
             check_int("seed", self.seed, 0)
         if self.time_limit is not None:
@@ -138,14 +170,47 @@ class Campaign:
         check_int("first_run", self.first_run, 0)
 
     @property
+    def per_run(self) -> bool:
+        """Whether the runs have their own starts or goals."""
+        return isinstance(self.start, np.ndarray) or isinstance(self.goal, np.ndarray)
+
+    @property
+    def starts(self) -> NDArray[np.float64]:
+        """The start of every run, (runs, 3)."""
+        return np.broadcast_to(np.asarray(self.start, dtype=np.float64), (self.runs, 3))
+
+    @property
+    def goals(self) -> NDArray[np.float64] | None:
+        """The destination of every run (runs, 2), or None when they share one."""
+        return self.goal if isinstance(self.goal, np.ndarray) else None
+
+    @property
     def mission(self) -> Mission:
-        """The goals: waypoints, then the destination."""
+        """The goals: waypoints, then the destination (a shared one)."""
+        if isinstance(self.goal, np.ndarray):
+            raise ValueError("this campaign has one goal per run, not one mission")
         return Mission(np.array([*(self.waypoints or ()), self.goal], dtype=np.float64))
 
+    def runs_from(self, first: int, size: int) -> Campaign:
+        """Runs first … first+size-1 as a campaign of their own: their starts and goals, and
+        the noise they have in this one (``first_run``).  Its default time limit is that
+        of its own runs: set ``time_limit`` to this campaign's limit to keep it."""
+        def rows(value: Any) -> Any:
+            return value[first:first + size] if isinstance(value, np.ndarray) else value
+        return replace(self, start=rows(self.start), goal=rows(self.goal), runs=size,
+                       first_run=self.first_run + first)
+
     def limit(self, controller: Controller) -> float:
-        """The time limit, s (the default of :func:`default_time_limit` when unset)."""
+        """The time limit, s (the default of :func:`default_time_limit` when unset, for the
+        longest mission of the runs)."""
         if self.time_limit is not None:
             return float(self.time_limit)
+        if isinstance(self.goal, np.ndarray):
+            gap = self.goal - self.starts[:, :2]
+            return time_limit_for(controller, float(np.max(np.hypot(gap[:, 0], gap[:, 1]))))
+        if isinstance(self.start, np.ndarray):
+            lengths = self.mission.lengths(self.start[:, :2])
+            return time_limit_for(controller, float(np.max(lengths)))
         return default_time_limit(controller, self.start[:2], self.mission)
 
 
@@ -246,11 +311,23 @@ def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign
     if runs > MAX_RUNS:
         raise ValueError(f"runs must be at most {MAX_RUNS} in one batch (use "
                          f"hybrid.stream.simulate_streamed), got {runs}")
-    mission = campaigns[0].mission
-    for c in campaigns[1:]:
-        if not np.array_equal(c.mission.goals, mission.goals):
-            raise ValueError("campaigns of one batch must share their goals and waypoints")
-    return _Batch(controller, robots, campaigns, mission)
+    return _Batch(controller, robots, campaigns, _goals_of(campaigns))
+
+
+def _goals_of(campaigns: list[Campaign]) -> Mission | RunGoals:
+    """The batch's shared mission, or the goal of every run when some campaign has one
+    per run (none may have waypoints then)."""
+    if all(c.goals is None for c in campaigns):
+        mission = campaigns[0].mission
+        for c in campaigns[1:]:
+            if not np.array_equal(c.mission.goals, mission.goals):
+                raise ValueError("campaigns of one batch must share their goals and waypoints "
+                                 "(or have one goal per run)")
+        return mission
+    if any(c.waypoints for c in campaigns):
+        raise ValueError("a batch with one goal per run cannot have waypoints")
+    return RunGoals(np.concatenate([np.broadcast_to(np.asarray(c.goal, dtype=np.float64),
+                                                    (c.runs, 2)) for c in campaigns]))
 
 
 class _Batch:
@@ -258,8 +335,9 @@ class _Batch:
     and the NumPy time loop over the live runs (internal)."""
 
     def __init__(self, ctrl: Controller, robots: list[Robot], campaigns: list[Campaign],
-                 mission: Mission) -> None:
+                 mission: Mission | RunGoals) -> None:
         self.ctrl, self.robots, self.campaigns, self.mission = ctrl, robots, campaigns, mission
+        self.starts = np.concatenate([c.starts for c in campaigns])
         dt = ctrl.sample_time
         sizes = [c.runs for c in campaigns]
         n = sum(sizes)
@@ -305,9 +383,9 @@ class _Batch:
         n = int(self.offset[-1])
         self.ids = np.arange(n)
         self.group = np.repeat(np.arange(len(self.campaigns)), sizes).astype(np.intp)
-        self.pose = np.repeat(np.array([c.start for c in self.campaigns], dtype=float), sizes,
-                              axis=0)
+        self.pose = self.starts.copy()
         self.path = np.zeros(n)
+        self.live_mission = self.mission  # the goals of the live runs
         self.state = LoopState.start(self.mission, self.pose)
         self.history = np.zeros((n, int(self.lat.max()) + 1), dtype=np.intp)
         self.kind = np.repeat(np.array(self.kind_of, dtype=np.intp), sizes)
@@ -327,7 +405,7 @@ class _Batch:
         first_limit = int(self.limit_steps.min())
         k = 0
         for k in range(n_max + 1):
-            decision = control_step(self.ctrl, self.mission, self.state, self.pose)
+            decision = control_step(self.ctrl, self.live_mission, self.state, self.pose)
             code = decision.code
             self._record(k, k * dt, code)
             stop = decision.finished
@@ -440,6 +518,8 @@ class _Batch:
                      "local"):
             setattr(self, name, getattr(self, name)[mask])
         self.state.keep(mask)
+        if isinstance(self.live_mission, RunGoals):
+            self.live_mission = self.live_mission.keep(mask)
 
     def result(self, g: int) -> SimulationResult:
         """The result of campaign g."""
@@ -455,7 +535,8 @@ class _Batch:
             "integrator": robot.integrator, "noise": robot.noise, "amplitude": robot.amplitude,
             "latency": robot.latency_frames,
             "seed": camp.seed if isinstance(camp.seed, int) else None, "noise_key": self.keys[g],
-            "start": list(camp.start), "goals": self.mission.goals.tolist(),
+            "start": "per run" if isinstance(camp.start, np.ndarray) else list(camp.start),
+            "goals": "per run" if camp.goals is not None else self.mission.goals.tolist(),
             "kicks": [k.to_dict() for k in dist.kicks], "drift": list(dist.drift),
         }
         if camp.first_run:  # only then: the configs of whole campaigns stay as they were

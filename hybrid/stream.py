@@ -133,9 +133,10 @@ def simulate_streamed(controller: Controller, robot: Robot | None, campaign: Cam
     reached = switch_sum = done = steps = 0
     time_sum = path_sum = 0.0
     first: SimulationResult | None = None
+    limit = campaign.limit(controller)  # of the whole campaign (the runs' starts may differ)
     while done < campaign.runs:
         size = min(chunk_runs, campaign.runs - done)
-        chunk = dataclasses.replace(campaign, runs=size, first_run=campaign.first_run + done,
+        chunk = dataclasses.replace(campaign.runs_from(done, size), time_limit=limit,
                                     record_runs=campaign.record_runs if first is None else 0)
         result = simulate(controller, robot, chunk)
         first = result if first is None else first

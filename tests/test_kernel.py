@@ -55,15 +55,46 @@ def test_every_layout_from_every_quadrant(layout) -> None:
     assert any(r.reached.any() for r in results)
 
 
-def test_the_poses_are_bit_identical() -> None:
-    # Not only within 1e-9: the kernel rounds every operation as the NumPy path does.
+_EXACT_RUN = ("import math, numpy as np; from hybrid import kernel_run; "
+              "from hybrid.controller import paper_controller; "
+              "from hybrid.robot import nominal_robot; "
+              "from hybrid.simulate import Campaign, simulate; c = paper_controller(); "
+              "r = nominal_robot(c, noise='gauss', amplitude={amplitude}); "
+              "k = Campaign((0, 0, math.pi / 6), (10, 0), runs={runs}, seed={seed}); "
+              "a, b = (simulate(c, r, k, engine=e) for e in ('numpy', 'compiled')); "
+              "print(kernel_run._flags()[{flag}], np.array_equal(a.final_pose, b.final_pose), "
+              "np.array_equal(a.path_length, b.path_length), "
+              "np.array_equal(a.time_to_reach, b.time_to_reach, equal_nan=True))")
+
+
+def _in_child(env: dict[str, str], **values: object) -> list[str]:
+    """_EXACT_RUN's printed words in a fresh process with ``env`` added."""
+    import os
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _EXACT_RUN.format(**values)], capture_output=True,
+                         text=True, env={**os.environ, **env}, check=True, timeout=300)
+    return out.stdout.split()
+
+
+def test_the_exact_kernel_is_bit_identical() -> None:
+    # Not only within 1e-9: without libmvec the kernel rounds every operation as NumPy does.
+    from hybrid.kernel_run import EXACT_VARIABLE
+
+    words = _in_child({EXACT_VARIABLE: "1"}, amplitude=0.01, runs=50, seed=2024, flag=2)
+    assert words == ["False", "True", "True", "True"]
+
+
+def test_libmvec_is_used_where_present_and_agrees_to_1e_9() -> None:
+    from hybrid import kernel_run, vecmath
+
+    if not vecmath.MVEC_LINKED:
+        pytest.skip("no libmvec here: the kernel is the exact one")
+    assert kernel_run._flags()[2]
     ctrl = paper_controller()
-    jobs = [(nominal_robot(ctrl, noise="gauss", amplitude=0.01), Campaign(START, GOAL, runs=50,
-                                                                          seed=2024))]
-    reference = simulate_batch(ctrl, jobs, engine="numpy")[0]
-    compiled = simulate_batch(ctrl, jobs, engine="compiled")[0]
-    assert np.array_equal(reference.final_pose, compiled.final_pose)
-    assert np.array_equal(reference.path_length, compiled.path_length)
+    both(ctrl, [(nominal_robot(ctrl, noise="gauss", amplitude=0.01),
+                 Campaign(START, GOAL, runs=2000, seed=2024))])
 
 
 @pytest.mark.parametrize("changes", [
@@ -197,25 +228,22 @@ def test_a_process_forked_after_the_kernel_ran_runs_it_too() -> None:
 
 def test_with_numpys_avx512_off_the_kernel_rounds_as_the_c_library() -> None:
     # Then NumPy calls the C library for arctan2, power and log1p, and so does the kernel.
-    import os
-    import subprocess
-    import sys
-
-    from hybrid.svml import numpy_cpu_features
+    from hybrid.kernel_run import EXACT_VARIABLE
+    from hybrid.vecmath import numpy_cpu_features
 
     off = [f for f, on in numpy_cpu_features().items() if on and f.startswith(("AVX512", "X86_V4"))]
     if not off:
         pytest.skip("NumPy does not use AVX-512 here: the C library path is the one tested")
-    code = ("import math, numpy as np; from hybrid import kernel_run; "
-            "from hybrid.controller import paper_controller; "
-            "from hybrid.robot import nominal_robot; "
-            "from hybrid.simulate import Campaign, simulate; c = paper_controller(); "
-            "r = nominal_robot(c, noise='gauss', amplitude=0.02); "
-            "k = Campaign((0, 0, math.pi / 6), (10, 0), runs=20, seed=5); "
-            "a, b = (simulate(c, r, k, engine=e) for e in ('numpy', 'compiled')); "
-            "print(kernel_run._flags()[0], np.array_equal(a.final_pose, b.final_pose), "
-            "np.array_equal(a.time_to_reach, b.time_to_reach, equal_nan=True))")
-    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(off)}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         check=True, timeout=300)
-    assert out.stdout.split() == ["False", "True", "True"]
+    words = _in_child({"NPY_DISABLE_CPU_FEATURES": " ".join(off), EXACT_VARIABLE: "1"},
+                      amplitude=0.02, runs=20, seed=5, flag=0)
+    assert words == ["False", "True", "True", "True"]
+
+
+def test_per_run_starts_and_goals() -> None:
+    rng = np.random.default_rng(8)
+    n = 200
+    starts = np.column_stack([rng.uniform(-8.0, 8.0, (n, 2)), rng.uniform(-4.0, 4.0, n)])
+    ctrl = paper_controller(layout="rsminus", hysteresis=0.05)
+    robot = nominal_robot(ctrl, noise="uniform", amplitude=0.03)
+    both(ctrl, [(robot, Campaign(starts, rng.uniform(-9.0, 9.0, (n, 2)), runs=n, seed=4)),
+                (robot, Campaign(starts[:50], (3.0, -2.0), runs=50, seed=6))])

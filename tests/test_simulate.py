@@ -387,8 +387,8 @@ def test_a_precomputed_noise_table_gives_the_same_runs() -> None:
     jobs = [(base, Campaign([0, 0, 0.5], GOAL, runs=6, seed=1, time_limit=80.0)),
             (base.replace(noise="uniform", amplitude=0.05), Campaign([0, 0, 3.0], GOAL, runs=3,
                                                                      seed=2, time_limit=80.0))]
-    drawn = simulate_batch(ctrl, jobs)
-    read = simulate_batch(ctrl, jobs, noise=noise_table(ctrl, jobs))
+    drawn = simulate_batch(ctrl, jobs, engine="numpy")
+    read = simulate_batch(ctrl, jobs, noise=noise_table(ctrl, jobs), engine="numpy")
     for a, b in zip(drawn, read, strict=True):
         assert np.array_equal(a.final_pose, b.final_pose)
         assert np.array_equal(a.time_to_reach, b.time_to_reach, equal_nan=True)
