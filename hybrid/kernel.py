@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from hybrid.vecmath import atan2_4, atan2_8, cos_4, hypot_4, log1p_4, log1p_8, pow_4, pow_8, sin_4
+from hybrid.vecmath import atan2_4, atan2_8, cos_4, log1p_4, log1p_8, pow_4, pow_8, sin_4
 
 __all__ = ["CHUNK", "LANES", "probe", "run_kernel"]
 
@@ -38,54 +38,63 @@ _jit = njit(error_model="numpy")  # x / 0 = inf, as NumPy
 _inline = njit(error_model="numpy", inline="always")
 
 
+# Row functions: on rows of a 2-D C-contiguous array ``a`` (indices, not views of it).
 @_inline
-def _atan2_all(y, x, out, svml, vec):
+def _atan2_rows(a, y, x, out, svml, vec):
+    n = a.shape[1]
     if svml:
-        for i in range(0, y.size, 8):
-            atan2_8(y, x, out, i)
+        for i in range(0, n, 8):
+            atan2_8(a, y * n + i, a, x * n + i, a, out * n + i)
     elif vec:
-        for i in range(0, y.size, 4):
-            atan2_4(y, x, out, i)
+        for i in range(0, n, 4):
+            atan2_4(a, y * n + i, a, x * n + i, a, out * n + i)
     else:
-        for i in range(y.size):
-            out[i] = math.atan2(y[i], x[i])
+        for i in range(n):
+            a[out, i] = math.atan2(a[y, i], a[x, i])
 
 
 @_inline
-def _pow_all(x, e, out, svml, vec):
+def _pow_rows(a, x, e, out, svml, vec):
+    n = a.shape[1]
     if svml:
-        for i in range(0, x.size, 8):
-            pow_8(x, e, out, i)
+        for i in range(0, n, 8):
+            pow_8(a, x * n + i, a, e * n + i, a, out * n + i)
     elif vec:
-        for i in range(0, x.size, 4):
-            pow_4(x, e, out, i)
+        for i in range(0, n, 4):
+            pow_4(a, x * n + i, a, e * n + i, a, out * n + i)
     else:
-        for i in range(x.size):
-            out[i] = x[i] ** e[i]
+        for i in range(n):
+            a[out, i] = a[x, i] ** a[e, i]
 
 
 @_inline
-def _log1p_all(x, out, svml, vec):
+def _log1p_rows(a, x, out, svml, vec):
+    n = a.shape[1]
     if svml:
-        for i in range(0, x.size, 8):
-            log1p_8(x, out, i)
+        for i in range(0, n, 8):
+            log1p_8(a, x * n + i, a, out * n + i)
     elif vec:
-        for i in range(0, x.size, 4):
-            log1p_4(x, out, i)
+        for i in range(0, n, 4):
+            log1p_4(a, x * n + i, a, out * n + i)
     else:
-        for i in range(x.size):
-            out[i] = math.log1p(x[i])
+        for i in range(n):
+            a[out, i] = math.log1p(a[x, i])
 
 
 @_inline
-def _sin_cos_all(x, sin_out, cos_out, vec):
+def _sin_cos_rows(a, x, sin_out, cos_out, vec):
+    """a[cos_out] = cos(a[x]), and a[sin_out] = sin(a[x]) unless sin_out < 0."""
+    n = a.shape[1]
     if vec:
-        for i in range(0, x.size, 4):
-            sin_4(x, sin_out, i)
-            cos_4(x, cos_out, i)
+        for i in range(0, n, 4):
+            if sin_out >= 0:
+                sin_4(a, x * n + i, a, sin_out * n + i)
+            cos_4(a, x * n + i, a, cos_out * n + i)
     else:
-        for i in range(x.size):
-            sin_out[i], cos_out[i] = math.sin(x[i]), math.cos(x[i])
+        for i in range(n):
+            if sin_out >= 0:
+                a[sin_out, i] = math.sin(a[x, i])
+            a[cos_out, i] = math.cos(a[x, i])
 
 
 _SCALE, _LARGE, _TINY, _EPS54 = 2.0 ** -600, 2.0 ** 511, 2.0 ** -511, 2.0 ** -54
@@ -119,17 +128,16 @@ def _hypot(x, y, port):
 def probe(y, x, base, expo, svml, port, vec):
     """atan2(y, x), base**expo, log1p(-base), sin(x), cos(x), hypot(y, x) as the kernel
     computes them (size a multiple of 8), for the check against NumPy."""
+    a = np.empty((10, y.size))
+    a[0], a[1], a[2], a[3], a[4] = y, x, base, expo, -base
+    _atan2_rows(a, 0, 1, 5, svml, vec)
+    _pow_rows(a, 2, 3, 6, svml, vec)
+    _log1p_rows(a, 4, 7, svml, vec)
+    _sin_cos_rows(a, 1, 8, 9, vec)
     out = np.empty((6, y.size))
-    _atan2_all(y, x, out[0], svml, vec)
-    _pow_all(base, expo, out[1], svml, vec)
-    _log1p_all(-base, out[2], svml, vec)
-    _sin_cos_all(x, out[3], out[4], vec)
-    if vec:
-        for i in range(0, y.size, 4):
-            hypot_4(y, x, out[5], i)
-    else:
-        for i in range(y.size):
-            out[5, i] = _hypot(y[i], x[i], port)
+    out[:5] = a[5:]
+    for i in range(y.size):
+        out[5, i] = math.sqrt(y[i] * y[i] + x[i] * x[i]) if vec else _hypot(y[i], x[i], port)
     return out
 
 
@@ -149,9 +157,9 @@ FIRST, LIMIT, LAT, EXACT, KIND, DRIFT_ON, KICK_LO, KICK_HI = range(8)
 # values are copied into the lane with its run, so that the loops over lanes vectorise.
 (X, Y, T, S0, PATH, S, R, DY, DX, ATAN, BASE, POW, EXP, NX, NY, NT, U0, U1, U2, U3, IX, IY,
  IT, GX, GY, LAMP, LSCALE, LDRIFT_X, LDRIFT_Y, COS_T, SIN_T, ANG0, ANG1, COS0, SIN0,
- COS1, SIN1) = range(37)
+ COS1, V, VT, NLOG0, NLOG1, LOG0, LOG1, VEL, RATE) = range(44)
 (RUN, GRP, K, IDX, PREV, LAST, SW, NGOAL, CODE, SEL, VALID, ZERO, MOVED, NOISY, RARE, LKIND,
- LOCAL, LDRIFT) = range(18)
+ LOCAL, LDRIFT, ANY, WANT, GUARD, HELD, LEXACT) = range(23)
 
 
 @_jit
@@ -204,22 +212,29 @@ def _interp(x, xp, fp):
 
 
 @_inline
-def _guard(r, v, vt, margin, prev, cells_f, cells_i):
-    """Layout._cell_membership: the first cell's guard (prev < 0), or whether a cell of
-    guard ``prev`` widened by ``margin`` holds the observation (1/0).  Every cell is
-    tested, without branches: which cell holds a noisy observation is unpredictable."""
-    first = -1
+def _guards(lf, li, margin, want_row, out_row, cells_f, cells_i):
+    """Layout._cell_membership of every lane's (r, v) at its v_t: li[out_row] = the guard
+    of the first cell widened by ``margin`` that holds it, among the cells of guard
+    li[want_row] (-1: of any guard; -2: of none), else -1.  Cell by cell over the lanes,
+    without branches: the lane loop vectorises, and which cell holds a noisy observation
+    is unpredictable anyway."""
+    n = lf.shape[1]
+    for ln in range(n):
+        li[out_row, ln] = -1
     for c in range(cells_f.shape[0]):
-        lo = cells_f[c, 0] + cells_f[c, 1] * vt - margin
-        hi = cells_f[c, 2] + cells_f[c, 3] * vt + margin
-        above = (v > lo) | ((cells_i[c, 0] != 0) & (v == lo))
-        below = (v < hi) | ((cells_i[c, 1] != 0) & (v == hi))
-        inside = (r >= cells_f[c, 4]) & ((r < cells_f[c, 5]) | (cells_i[c, 2] != 0))
-        hit = above & below & inside & ((prev < 0) | (cells_i[c, 3] == prev))
-        first = cells_i[c, 3] if hit & (first < 0) else first
-    if prev >= 0:
-        return 1 if first >= 0 else 0
-    return first
+        lo0, lo1, hi0, hi1 = cells_f[c, 0], cells_f[c, 1], cells_f[c, 2], cells_f[c, 3]
+        r_lo, r_hi = cells_f[c, 4], cells_f[c, 5]
+        lo_closed, hi_closed = cells_i[c, 0] != 0, cells_i[c, 1] != 0
+        r_open, guard = cells_i[c, 2] != 0, cells_i[c, 3]
+        for ln in range(n):
+            v, vt, r, want = lf[V, ln], lf[VT, ln], lf[R, ln], li[want_row, ln]
+            lo = lo0 + lo1 * vt - margin
+            hi = hi0 + hi1 * vt + margin
+            above = (v > lo) | (lo_closed & (v == lo))
+            below = (v < hi) | (hi_closed & (v == hi))
+            inside = (r >= r_lo) & ((r < r_hi) | r_open)
+            hit = above & below & inside & ((want == -1) | (want == guard))
+            li[out_row, ln] = guard if hit & (li[out_row, ln] < 0) else li[out_row, ln]
 
 
 @_inline
@@ -261,10 +276,10 @@ def _decide(lf, li, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp):
         r = 0.0 if r < 0.0 else r
         b = 1.0 - r  # 0.5 where the far value is taken (unused)
         lf[BASE, ln] = 0.5 if r > knee else (0.0 if b < 0.0 else (1.0 if b > 1.0 else b))
-    _atan2_all(lf[DY], lf[DX], lf[ATAN], ci[SVML], ci[VEC])
+    _atan2_rows(lf, DY, DX, ATAN, ci[SVML], ci[VEC])
     pmode = ci[PMODE]
     if ci[KNOTS] == 0 and pmode == 0:
-        _pow_all(lf[BASE], lf[EXP], lf[POW], ci[SVML], ci[VEC])
+        _pow_rows(lf, BASE, EXP, POW, ci[SVML], ci[VEC])
     for ln in range(n):
         if li[SEL, ln] == 0:
             continue
@@ -285,11 +300,21 @@ def _decide(lf, li, cf, ci, goals, cells_f, cells_i, gcode, gofc, xp, fp):
             p = lf[POW, ln] if pmode == 0 else (b * b if pmode == 1 else (
                 math.sqrt(b) if pmode == 2 else (b if pmode == 3 else 1.0)))
             vt = cf[NEAR] * p
+        lf[V, ln], lf[VT, ln] = v, vt
         prev = li[PREV, ln]
-        index = _guard(r, v, vt, 0.0, -1, cells_f, cells_i)
-        if (cf[HYST] > 0.0 and prev >= 0 and gofc[prev] >= 0
-                and _guard(r, v, vt, cf[HYST], gofc[prev], cells_f, cells_i)):
-            index = gofc[prev]
+        li[ANY, ln] = -1
+        li[WANT, ln] = gofc[prev] if cf[HYST] > 0.0 and prev >= 0 and gofc[prev] >= 0 else -2
+    _guards(lf, li, 0.0, ANY, GUARD, cells_f, cells_i)
+    if cf[HYST] > 0.0:
+        _guards(lf, li, cf[HYST], WANT, HELD, cells_f, cells_i)
+    for ln in range(n):
+        if li[SEL, ln] == 0:
+            continue
+        ok = li[VALID, ln] != 0
+        index = li[GUARD, ln]
+        if cf[HYST] > 0.0 and li[HELD, ln] >= 0:  # hysteresis: the previous guard, widened
+            index = li[HELD, ln]
+        prev = li[PREV, ln]
         code = gcode[index] if index >= 0 else ci[SAFE]
         if ok and lf[S, ln] <= cf[RADIUS]:
             code = ci[DONE]
@@ -317,18 +342,15 @@ def _start(ln, run, g, lf, li, lkey, gf, gi, keys, offsets, goals, run_goals, st
 
 
 @_jit
-def _move(px, py, pt, a, w, dt, exact, cos_t, sin_t):
-    """One kinematic step (plant.step_poses) at velocity a, yaw rate w (cos_t, sin_t: the
-    cosine and sine of pt, for the Euler step)."""
-    if exact:  # modes.propagate
-        dtheta = w * dt
-        half = 0.5 * dtheta
-        z = math.pi * (half / math.pi)
-        z = z if z != 0.0 else _EPS
-        chord = a * dt * (math.sin(z) / z)
-        mean = pt + half
-        return px + chord * math.cos(mean), py + chord * math.sin(mean), pt + dtheta
-    return px + a * cos_t * dt, py + a * sin_t * dt, pt + w * dt
+def _exact_move(px, py, pt, a, w, dt):
+    """One exact arc (plant.step_poses, modes.propagate) at velocity a, yaw rate w."""
+    dtheta = w * dt
+    half = 0.5 * dtheta
+    z = math.pi * (half / math.pi)
+    z = z if z != 0.0 else _EPS
+    chord = a * dt * (math.sin(z) / z)
+    mean = pt + half
+    return px + chord * math.cos(mean), py + chord * math.sin(mean), pt + dtheta
 
 
 @_jit
@@ -337,13 +359,11 @@ def _chunk(first, last, cf, ci, goals, run_goals, starts, cells_f, cells_i, gcod
            final):
     """Runs first … last-1 to their ends; returns the last sample any of them saw."""
     n = LANES
-    lf = np.zeros((37, n))
-    li = np.zeros((18, n), dtype=np.int64)
+    lf = np.zeros((44, n))
+    li = np.zeros((23, n), dtype=np.int64)
     lkey = np.zeros(n, dtype=np.uint64)
     lf[EXP] = cf[EXPO]
     hist = np.zeros((n, ci[WIDTH]), dtype=np.int64)
-    logs = np.full(2 * n, -0.5)  # -u0 of every lane, then -u1
-    log1p = np.zeros(2 * n)
     done, width, n_goals, dt, port, vec = ci[DONE], ci[WIDTH], ci[NGOALS], cf[DT], ci[PORT], ci[VEC]
     g_next, nxt, live, steps = 0, first, 0, 0
     for ln in range(n):
@@ -377,7 +397,7 @@ def _chunk(first, last, cf, ci, goals, run_goals, starts, cells_f, cells_i, gcod
             if moving == 0:
                 break
         noisy = 0
-        _sin_cos_all(lf[T], lf[SIN_T], lf[COS_T], vec)
+        _sin_cos_rows(lf, T, SIN_T, COS_T, vec)
         for ln in range(n):  # switches, ends (the lane takes the next run), latency, motion
             li[MOVED, ln], li[NOISY, ln] = 0, 0
             run = li[RUN, ln]
@@ -412,12 +432,20 @@ def _chunk(first, last, cf, ci, goals, run_goals, starts, cells_f, cells_i, gcod
                 hist[ln, k % width] = code
                 lat = gi[g, LAT]
                 executed = hist[ln, (k - lat) % width] if k >= lat else done
-            lf[NX, ln], lf[NY, ln], lf[NT, ln] = _move(lf[X, ln], lf[Y, ln], lf[T, ln],
-                                                       u1[g, executed], u2[g, executed], dt,
-                                                       gi[g, EXACT], lf[COS_T, ln], lf[SIN_T, ln])
+            lf[VEL, ln], lf[RATE, ln] = u1[g, executed], u2[g, executed]
+            li[LEXACT, ln] = gi[g, EXACT]
+            if li[LEXACT, ln]:
+                lf[NX, ln], lf[NY, ln], lf[NT, ln] = _exact_move(
+                    lf[X, ln], lf[Y, ln], lf[T, ln], lf[VEL, ln], lf[RATE, ln], dt)
             li[MOVED, ln] = 1
             li[NOISY, ln] = executed < done and (ci[TABLE] != 0 or gi[g, KIND] != 0)
             noisy += li[NOISY, ln]
+        for ln in range(n):  # the Euler step (plant.step_poses) of the other lanes, vectorised
+            euler = li[LEXACT, ln] == 0
+            a, w = lf[VEL, ln], lf[RATE, ln]
+            lf[NX, ln] = lf[X, ln] + a * lf[COS_T, ln] * dt if euler else lf[NX, ln]
+            lf[NY, ln] = lf[Y, ln] + a * lf[SIN_T, ln] * dt if euler else lf[NY, ln]
+            lf[NT, ln] = lf[T, ln] + w * dt if euler else lf[NT, ln]
         if noisy and ci[TABLE] == 0:
             gauss = 0
             for ln in range(lf.shape[1]):  # the uniforms of noise.state_noise, vectorised
@@ -427,25 +455,25 @@ def _chunk(first, last, cf, ci, goals, run_goals, starts, cells_f, cells_i, gcod
                 at = np.uint64(li[LOCAL, ln]) * count + base
                 lf[U0, ln], lf[U1, ln] = _unit(at), _unit(at + np.uint64(1))
                 lf[U2, ln], lf[U3, ln] = _unit(at + np.uint64(2)), _unit(at + np.uint64(3))
-                logs[ln], logs[n + ln] = -lf[U0, ln], -lf[U1, ln]
+                lf[NLOG0, ln], lf[NLOG1, ln] = -lf[U0, ln], -lf[U1, ln]
                 lf[ANG0, ln], lf[ANG1, ln] = _TWO_PI * lf[U2, ln], _TWO_PI * lf[U3, ln]
             if gauss:  # Box–Muller's
-                _log1p_all(logs, log1p, ci[SVML], vec)
-                _sin_cos_all(lf[ANG0], lf[SIN0], lf[COS0], vec)
-                _sin_cos_all(lf[ANG1], lf[SIN1], lf[COS1], vec)
-        for ln in range(n):  # the noise increments (noise.state_noise × amplitude, scale)
-            if not li[NOISY, ln]:
-                continue
-            g, k, run = li[GRP, ln], li[K, ln], li[RUN, ln]
-            if ci[TABLE]:
+                _log1p_rows(lf, NLOG0, LOG0, ci[SVML], vec)
+                _log1p_rows(lf, NLOG1, LOG1, ci[SVML], vec)
+                _sin_cos_rows(lf, ANG0, SIN0, COS0, vec)
+                _sin_cos_rows(lf, ANG1, -1, COS1, vec)
+        for ln in range(n if ci[TABLE] else 0):  # the noise increments: from the table
+            k, run = li[K, ln], li[RUN, ln]
+            if li[NOISY, ln]:
                 lf[IX, ln], lf[IY, ln], lf[IT, ln] = table[k, run, 0], table[k, run, 1], table[
                     k, run, 2]
-                continue
-            if li[LKIND, ln] == 2:
-                e0, e1, e2 = 2.0 * lf[U0, ln] - 1.0, 2.0 * lf[U1, ln] - 1.0, 2.0 * lf[U2, ln] - 1.0
-            else:  # Box–Muller
-                r0, r1 = math.sqrt(-2.0 * log1p[ln]), math.sqrt(-2.0 * log1p[n + ln])
-                e0, e1, e2 = r0 * lf[COS0, ln], r0 * lf[SIN0, ln], r1 * lf[COS1, ln]
+        for ln in range(0 if ci[TABLE] or not noisy else n):  # or drawn: noise.state_noise
+            # × amplitude, scale; both kinds on every lane, then the lane's (vectorised)
+            uniform = li[LKIND, ln] == 2
+            r0, r1 = math.sqrt(-2.0 * lf[LOG0, ln]), math.sqrt(-2.0 * lf[LOG1, ln])  # Box–Muller
+            e0 = 2.0 * lf[U0, ln] - 1.0 if uniform else r0 * lf[COS0, ln]
+            e1 = 2.0 * lf[U1, ln] - 1.0 if uniform else r0 * lf[SIN0, ln]
+            e2 = 2.0 * lf[U2, ln] - 1.0 if uniform else r1 * lf[COS1, ln]
             amp, scale = lf[LAMP, ln], lf[LSCALE, ln]
             lf[IX, ln], lf[IY, ln], lf[IT, ln] = e0 * amp * scale, e1 * amp * scale, e2 * amp
         for ln in range(lf.shape[1]):  # noise, then drift (vectorised)

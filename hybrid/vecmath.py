@@ -2,11 +2,11 @@
 
 * **NumPy's SVML (8 lanes, AVX-512).**  On an AVX-512 CPU NumPy computes float64
   ``arctan2``, ``power`` and ``log1p`` with the SVML it bundles and exports;
-  :func:`atan2_8`, :func:`pow_8` and :func:`log1p_8` call those same routines on
-  ``out[at:at+8]``, so that the kernel (:mod:`hybrid.kernel`) rounds as NumPy does.
+  :func:`atan2_8`, :func:`pow_8` and :func:`log1p_8` call those same routines on 8
+  lanes, so that the kernel (:mod:`hybrid.kernel`) rounds as NumPy does.
 * **glibc's libmvec (4 lanes, AVX2).**  The C library's vector functions (``sin``,
-  ``cos``, ``atan2``, ``log1p``, ``hypot``, ``pow``; glibc >= 2.35), within 4 ulp of the
-  correctly rounded result: :func:`sin_4` … :func:`pow_4` on ``out[at:at+4]``.  Where
+  ``cos``, ``atan2``, ``log1p``, ``pow``; glibc >= 2.35), within 4 ulp of the
+  correctly rounded result: :func:`sin_4` … :func:`pow_4` on 4 lanes.  Where
   NumPy has no SVML they replace the C library's scalar calls, which are most of a
   scalar kernel's time; the results then agree with NumPy's to a few ulp, not bit for bit.
 
@@ -28,7 +28,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["LINKED", "MVEC_LINKED", "atan2_4", "atan2_8", "cos_4", "hypot_4", "log1p_4",
+__all__ = ["LINKED", "MVEC_LINKED", "atan2_4", "atan2_8", "cos_4", "log1p_4",
            "log1p_8", "numpy_cpu_features", "pow_4", "pow_8", "sin_4"]
 
 try:  # NumPy 2 / 1.x
@@ -39,7 +39,7 @@ _NAMES = ("__svml_atan28_ha", "__svml_pow8_ha", "__svml_log1p8_ha")
 
 
 _MVEC = {"sin": "_ZGVdN4v_sin", "cos": "_ZGVdN4v_cos", "atan2": "_ZGVdN4vv_atan2",
-         "log1p": "_ZGVdN4v_log1p", "hypot": "_ZGVdN4vv_hypot", "pow": "_ZGVdN4vv_pow"}
+         "log1p": "_ZGVdN4v_log1p", "pow": "_ZGVdN4vv_pow"}
 
 
 def _link(path: str | None, names: tuple[str, ...]) -> bool:
@@ -69,15 +69,17 @@ def numpy_cpu_features() -> dict[str, bool]:
 
 
 def _codegen(name: str, nargs: int, lanes: int) -> Any:
-    """Code of ``out[at:at+lanes] = name(in1[at:at+lanes], ...)``: vector arguments (zmm
-    for 8 lanes, ymm for 4), one call."""
+    """Code of ``out.flat[o:o+lanes] = name(in1.flat[i1:i1+lanes], ...)`` for arguments
+    (in1, i1, …, out, o) of C-contiguous arrays and flat offsets (a row of a 2-D array
+    without a view of it: no reference counting): vector arguments (zmm for 8 lanes,
+    ymm for 4), one call."""
     def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
         vec = ir.VectorType(ir.DoubleType(), lanes)
         fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vec, [vec] * nargs),
                                             name)
         ptrs = [builder.bitcast(cgutils.gep(builder, context.make_array(ty)(context, builder, a)
-                                            .data, args[-1]), vec.as_pointer())
-                for ty, a in zip(sig.args[:-1], args[:-1], strict=True)]
+                                            .data, at), vec.as_pointer())
+                for ty, a, at in zip(sig.args[::2], args[::2], args[1::2], strict=True)]
         out = builder.call(fn, [builder.load(p, align=8) for p in ptrs[:-1]])
         builder.store(out, ptrs[-1], align=8)
         return context.get_dummy_value()
@@ -85,35 +87,35 @@ def _codegen(name: str, nargs: int, lanes: int) -> Any:
 
 
 def _unary(name: str, lanes: int) -> Any:
-    """The intrinsic ``f(x, out, at)``: ``out[at:at+lanes] = name(x[at:at+lanes])``."""
-    def typer(typingctx: Any, x: Any, out: Any, at: Any) -> Any:
-        return types.void(x, out, at), _codegen(name, 1, lanes)
+    """The intrinsic ``f(x, i, out, o)``: ``out.flat[o:o+lanes] = name(x.flat[i:i+lanes])``."""
+    def typer(typingctx: Any, x: Any, i: Any, out: Any, o: Any) -> Any:
+        return types.void(x, i, out, o), _codegen(name, 1, lanes)
     return intrinsic(typer)
 
 
 def _binary(name: str, lanes: int) -> Any:
-    """The intrinsic ``f(a, b, out, at)``: ``out[at:at+lanes] = name(a[…], b[…])``."""
-    def typer(typingctx: Any, a: Any, b: Any, out: Any, at: Any) -> Any:
-        return types.void(a, b, out, at), _codegen(name, 2, lanes)
+    """The intrinsic ``f(a, i, b, j, out, o)``: ``out.flat[o:o+lanes] = name(a.flat[i:…],
+    b.flat[j:…])``."""
+    def typer(typingctx: Any, a: Any, i: Any, b: Any, j: Any, out: Any, o: Any) -> Any:
+        return types.void(a, i, b, j, out, o), _codegen(name, 2, lanes)
     return intrinsic(typer)
 
 
-# Typed Any: compiled-code calls pass one argument less than the typers take.
-#: ``out[at:at+8] = arctan2(y[at:at+8], x[at:at+8])`` (NumPy's SVML).
+# Typed Any: compiled-code calls pass one argument less than the typers take.  Each takes
+# (input, flat offset, …, output, flat offset) and computes 8 or 4 lanes.
+#: arctan2(y, x), 8 lanes (NumPy's SVML).
 atan2_8: Any = _binary(_NAMES[0], 8)
-#: ``out[at:at+8] = x[at:at+8] ** e[at:at+8]`` (NumPy's SVML).
+#: x ** e, 8 lanes (NumPy's SVML).
 pow_8: Any = _binary(_NAMES[1], 8)
-#: ``out[at:at+8] = log1p(x[at:at+8])`` (NumPy's SVML).
+#: log1p(x), 8 lanes (NumPy's SVML).
 log1p_8: Any = _unary(_NAMES[2], 8)
-#: ``out[at:at+4] = sin(x[at:at+4])`` (libmvec).
+#: sin(x), 4 lanes (libmvec).
 sin_4: Any = _unary(_MVEC["sin"], 4)
-#: ``out[at:at+4] = cos(x[at:at+4])`` (libmvec).
+#: cos(x), 4 lanes (libmvec).
 cos_4: Any = _unary(_MVEC["cos"], 4)
-#: ``out[at:at+4] = log1p(x[at:at+4])`` (libmvec).
+#: log1p(x), 4 lanes (libmvec).
 log1p_4: Any = _unary(_MVEC["log1p"], 4)
-#: ``out[at:at+4] = arctan2(y[at:at+4], x[at:at+4])`` (libmvec).
+#: arctan2(y, x), 4 lanes (libmvec).
 atan2_4: Any = _binary(_MVEC["atan2"], 4)
-#: ``out[at:at+4] = hypot(x[at:at+4], y[at:at+4])`` (libmvec).
-hypot_4: Any = _binary(_MVEC["hypot"], 4)
-#: ``out[at:at+4] = x[at:at+4] ** e[at:at+4]`` (libmvec).
+#: x ** e, 4 lanes (libmvec).
 pow_4: Any = _binary(_MVEC["pow"], 4)
