@@ -7,6 +7,12 @@ NumPy's do on this machine — checked once per process on fixed probe values, f
 NumPy's SVML and for the C library (see :mod:`hybrid.kernel`).  :func:`run_compiled`
 packs a batch into the kernel's arrays and fills the batch's per-run outcomes.
 
+**The first use.**  Compiling the kernel takes about 20 s, once: numba caches it.  Until
+it is in the cache the "auto" engine does not wait for it: the first call starts
+:mod:`hybrid.kernel_prepare` in the background and runs NumPy meanwhile (the same
+outcomes); later calls, in this process or others, load the cached kernel in well under
+a second.  Set ``SOFTDUBINS_KERNEL_COMPILE=wait`` to compile in the foreground instead.
+
 numba is imported on first use.  Unless ``NUMBA_THREADING_LAYER`` or
 ``NUMBA_THREADING_LAYER_PRIORITY`` is set, this module sets the latter to "tbb workqueue
 omp" (GNU OpenMP aborts a process forked after it ran, and the studies' local pools
@@ -16,8 +22,10 @@ fork); calls are serialised (the workqueue layer is not thread-safe).
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import os
+import subprocess
 import sys
 import threading
 from types import ModuleType
@@ -34,9 +42,13 @@ from hybrid.schedules import KnotSchedule, PowerSchedule
 if TYPE_CHECKING:
     from hybrid.simulate import _Batch
 
-__all__ = ["run_compiled", "unsupported"]
+__all__ = ["COMPILE_VARIABLE", "EXACT_VARIABLE", "prepared", "run_compiled", "unsupported"]
 
+log = logging.getLogger(__name__)
 _LOCK = threading.Lock()
+#: "wait": the "auto" engine compiles the kernel in the foreground on first use, instead of
+#: running NumPy while :mod:`hybrid.kernel_prepare` compiles it in the background.
+COMPILE_VARIABLE = "SOFTDUBINS_KERNEL_COMPILE"
 _LAYERS = ("NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY")
 if "numba" not in sys.modules and not set(_LAYERS) & set(os.environ):
     os.environ[_LAYERS[1]] = "tbb workqueue omp"  # read when numba is imported
@@ -122,8 +134,66 @@ def _flags() -> tuple[bool, bool, bool] | str:
     return calls[0], ports[0], vec
 
 
-def unsupported(batch: _Batch) -> str:
-    """Why the compiled engine cannot run ``batch``; "" when it can."""
+def _from_cache(function: Any, signature: tuple[Any, ...]) -> bool:
+    """Whether ``function`` (a numba dispatcher with ``cache=True``) is compiled for
+    ``signature`` (argument types) in this process or in numba's cache; loads it from the
+    cache if so, as ``Dispatcher.compile`` does, so that calling it then compiles nothing."""
+    from numba.core.compiler_lock import global_compiler_lock
+
+    with global_compiler_lock:
+        if signature in function.overloads:
+            return True
+        cres = function._cache.load_overload(signature, function.targetctx)
+        if cres is None:
+            return False
+        if not cres.objectmode:
+            function.targetctx.insert_user_function(cres.entry_point, cres.fndesc,
+                                                    [cres.library])
+        function.add_overload(cres)
+        return True
+
+
+def _probe_signature() -> tuple[Any, ...]:
+    from numba import typeof, types
+
+    return (typeof(np.zeros(8)),) * 4 + (types.boolean,) * 3
+
+
+_STARTED: list[subprocess.Popen[bytes]] = []
+
+
+def _prepare_in_background() -> None:
+    """Start :mod:`hybrid.kernel_prepare` (once per process), detached: it outlives this
+    process and ignores its terminal's Ctrl-C."""
+    if _STARTED:
+        return
+    _STARTED.append(subprocess.Popen(
+        [sys.executable, "-m", "hybrid.kernel_prepare"], stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+    log.info("compiling the simulation kernel in the background (once, about 20 s); the "
+             "NumPy engine runs until it is ready")
+
+
+def _waits(engine: str) -> bool:
+    """Whether ``engine`` compiles the kernel in the foreground when it must."""
+    return engine == "compiled" or os.environ.get(COMPILE_VARIABLE) == "wait"
+
+
+def prepared(engine: str = "auto") -> bool:
+    """Whether the compiled engine may run now: always for ``engine="compiled"`` (it
+    compiles if it must) or with ``SOFTDUBINS_KERNEL_COMPILE=wait``; for "auto", whether
+    the kernel's probe is compiled (else its compilation starts in the background)."""
+    if _waits(engine):
+        return True
+    kernel = _kernel()
+    if isinstance(kernel, str) or _from_cache(kernel.probe, _probe_signature()):
+        return True
+    _prepare_in_background()
+    return False
+
+
+def unsupported(batch: _Batch, engine: str = "compiled") -> str:
+    """Why the compiled engine cannot run ``batch`` (now, for ``engine``); "" when it can."""
     ctrl = batch.ctrl
     if batch.recording:
         return "it does not record trajectories (record_runs)"
@@ -131,6 +201,8 @@ def unsupported(batch: _Batch) -> str:
         return "it runs the Controller and Automaton classes only, not subclasses"
     if type(ctrl.schedule) not in (PowerSchedule, KnotSchedule):
         return f"it knows PowerSchedule and KnotSchedule, not {type(ctrl.schedule).__name__}"
+    if not prepared(engine):
+        return "it is being compiled in the background (its first use)"
     flags = _flags()
     return flags if isinstance(flags, str) else ""
 
@@ -143,10 +215,31 @@ def _f64(rows: object) -> NDArray[np.float64]:
     return np.ascontiguousarray(rows, dtype=np.float64)
 
 
-def run_compiled(batch: _Batch) -> None:
-    """Run every run of ``batch`` in the kernel: fills its outcomes and ``steps``."""
-    kernel, flags = _kernel(), _flags()
-    assert not isinstance(kernel, str) and not isinstance(flags, str), "check unsupported() first"
+def run_compiled(batch: _Batch, engine: str = "compiled") -> bool:
+    """Run every run of ``batch`` in the kernel: fills its outcomes and ``steps``.  For
+    ``engine="auto"`` and a kernel not yet compiled, starts its compilation in the
+    background and returns False instead (nothing run)."""
+    kernel = _kernel()
+    assert not isinstance(kernel, str), "check unsupported() first"
+    args = _packed(batch)
+    if not _waits(engine) and not _from_cache(kernel.run_kernel, _types(args)):
+        _prepare_in_background()
+        return False
+    with _LOCK:
+        batch.steps = int(kernel.run_kernel(*args))
+    return True
+
+
+def _types(args: tuple[Any, ...]) -> tuple[Any, ...]:
+    from numba import typeof
+
+    return tuple(typeof(a) for a in args)
+
+
+def _packed(batch: _Batch) -> tuple[Any, ...]:
+    """The arguments of :func:`hybrid.kernel.run_kernel` for ``batch``."""
+    flags = _flags()
+    assert not isinstance(flags, str), "check unsupported() first"
     ctrl, aut, sched = batch.ctrl, batch.ctrl.automaton, batch.ctrl.schedule
     dt = ctrl.sample_time
     knots = isinstance(sched, KnotSchedule)
@@ -183,12 +276,9 @@ def run_compiled(batch: _Batch) -> None:
     per_run = isinstance(mission, RunGoals)
     goals = np.zeros((1, 2)) if per_run else mission.goals
     run_goals = mission.goals if per_run else np.zeros((0, 2))
-    with _LOCK:
-        steps = kernel.run_kernel(
-            cf, ci, _f64(goals), _f64(run_goals), _f64(batch.starts), cells_f, cells_i,
+    return (cf, ci, _f64(goals), _f64(run_goals), _f64(batch.starts), cells_f, cells_i,
             _i64(aut._codes), _i64(aut._guard_of_code), _f64(xp), _f64(fp), _i64(batch.offset),
             _f64(gf), _i64(gi), np.array(batch.keys, dtype=np.uint64), _f64(batch.u1),
             _f64(batch.u2), _f64(kick_f).reshape(-1, 3), _i64(kick_k), _f64(table),
-            batch.time_to_reach,
-            batch.out_path, batch.out_switches, batch.out_goals, batch.final_pose)
-    batch.steps = int(steps)
+            batch.time_to_reach, batch.out_path, batch.out_switches, batch.out_goals,
+            batch.final_pose)

@@ -1,5 +1,7 @@
 """Test configuration: every test gives the same verdict on every run.
 
+The "auto" engine waits for the kernel's compilation (``SOFTDUBINS_KERNEL_COMPILE``).
+
 Hypothesis draws its examples from a fixed seed by default (``derandomize``), and
 keeps no example database, so CI and a developer's machine see the same cases.
 Random exploration is opt-in: ``HYPOTHESIS_PROFILE=explore pytest ...``; a case it
@@ -13,6 +15,10 @@ from pathlib import Path
 
 import pytest
 from hypothesis import settings
+
+# The "auto" engine compiles the kernel in the foreground (not NumPy while it compiles in
+# the background), so that which engine ran never depends on timing.
+os.environ.setdefault("SOFTDUBINS_KERNEL_COMPILE", "wait")
 
 settings.register_profile("default", derandomize=True, database=None)
 settings.register_profile("explore", derandomize=False, max_examples=500)

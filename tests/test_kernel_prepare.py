@@ -1,0 +1,50 @@
+"""The kernel's first use: "auto" runs NumPy while hybrid.kernel_prepare compiles it."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("numba")
+
+_FIRST = """
+import math
+from hybrid import kernel, kernel_run
+from hybrid.controller import paper_controller
+from hybrid.simulate import Campaign, simulate
+r = simulate(paper_controller(), None, Campaign((0, 0, math.pi / 6), (10, 0), runs=50, seed=1))
+started = bool(kernel_run._STARTED)
+code = kernel_run._STARTED[0].wait(timeout=600) if started else None
+loaded = len(kernel.run_kernel.overloads)
+misses = sum(kernel.run_kernel.stats.cache_misses.values())
+print(started, code, loaded, misses, r.reach_rate)
+"""
+
+
+def _first(cache) -> list[str]:
+    env = {k: v for k, v in os.environ.items() if k != "SOFTDUBINS_KERNEL_COMPILE"}
+    out = subprocess.run([sys.executable, "-c", _FIRST], capture_output=True, text=True,
+                         env={**env, "NUMBA_CACHE_DIR": str(cache)}, timeout=900, check=True)
+    return out.stdout.split()
+
+
+def test_first_use_runs_numpy_and_compiles_in_the_background(tmp_path) -> None:
+    # An empty cache: the first process starts the preparer, runs NumPy (the kernel is
+    # neither loaded nor compiled in it) and the preparer exits 0; the next process
+    # loads the kernel from the cache (one overload, no compilation) and starts nothing.
+    started, code, loaded, misses, rate = _first(tmp_path)
+    assert (started, code, loaded, misses) == ("True", "0", "0", "0")
+    again = _first(tmp_path)
+    assert again[:4] == ["False", "None", "1", "0"]
+    assert again[4] == rate  # the same outcomes from both engines
+
+
+def test_a_second_preparer_returns_at_once() -> None:
+    from hybrid.kernel_prepare import _only_one, prepare
+
+    with _only_one() as mine:
+        assert mine
+        assert prepare() is None
