@@ -247,3 +247,19 @@ def test_per_run_starts_and_goals() -> None:
     robot = nominal_robot(ctrl, noise="uniform", amplitude=0.03)
     both(ctrl, [(robot, Campaign(starts, rng.uniform(-9.0, 9.0, (n, 2)), runs=n, seed=4)),
                 (robot, Campaign(starts[:50], (3.0, -2.0), runs=50, seed=6))])
+
+
+def test_recorded_runs_run_on_numpy_the_others_compiled() -> None:
+    # "auto" with record_runs: the recorded head on the NumPy engine, the rest compiled;
+    # the trajectories are the NumPy engine's bit for bit.
+    ctrl = paper_controller()
+    robot = nominal_robot(ctrl, noise="gauss", amplitude=0.02)
+    jobs = [(robot, Campaign(START, GOAL, runs=300, seed=4, record_runs=40, record_every=3)),
+            (robot, Campaign((0.0, 0.0, 2.0), GOAL, runs=20, seed=5, record_runs=50,
+                                  record_every=1))]
+    auto = simulate_batch(ctrl, jobs, engine="auto")
+    for a, b in zip(simulate_batch(ctrl, jobs, engine="numpy"), auto, strict=True):
+        same(a, b)
+        assert np.array_equal(a.trajectory, b.trajectory, equal_nan=True)
+        assert np.array_equal(a.trajectory_modes, b.trajectory_modes)
+        assert np.array_equal(a.trajectory_time, b.trajectory_time)
