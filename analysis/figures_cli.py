@@ -29,9 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "as PNG", EXAMPLES, _figures)
     p.add_argument("--out", default="figures", metavar="DIR",
                    help="folder for the PNGs (default: figures)")
-    p.add_argument("--runs", type=int, default=1000,
-                   help="Monte Carlo runs per noise condition for Figs. 8-9 (default 1000; "
-                        "paper: 5000)")
+    p.add_argument("--runs", type=int, default=5000,
+                   help="Monte Carlo runs per noise condition for Figs. 8-9 (default 5000, "
+                        "as the paper)")
     p.add_argument("--seed", type=int, default=0, help="study seed of Figs. 8-9 (default 0)")
     add_engine_options(p)
     p.add_argument("--controller", metavar="FILE",

@@ -68,7 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t = add_command(subparsers, "tune",
                     "tune the v_t schedule, hysteresis and guard layout by differential "
                     "evolution", TUNE_EXAMPLES, _tune)
-    t.add_argument("--budget", type=int, help="candidate evaluations (default 128)")
+    t.add_argument("--budget", type=int, help="candidate evaluations (default 192)")
     t.add_argument("--seed", type=int, default=0, help="tuning seed (default 0)")
     t.add_argument("--runs", type=int, default=128,
                    help="training runs per noise condition per candidate, split across the "
@@ -76,11 +76,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--population", type=int, default=16, help="population size (default 16)")
     add_robot_option(t)
     add_engine_options(t)
-    t.add_argument("--held-out-runs", type=int, default=2000,
-                   help="runs per noise condition on the held-out seeds (default 2000)")
-    t.add_argument("--robustness-runs", type=int, default=1000,
+    t.add_argument("--held-out-runs", type=int, default=5000,
+                   help="runs per noise condition on the held-out seeds (default 5000)")
+    t.add_argument("--robustness-runs", type=int, default=2000,
                    help="runs per robustness case and per quadrant start; 0 skips them "
-                        "(default 1000)")
+                        "(default 2000)")
     t.add_argument("--verify", metavar="GRID",
                    help="run the planner verification on this grid (small, default, fine) "
                         "and store its summary in the controller's evidence")

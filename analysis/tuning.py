@@ -59,7 +59,7 @@ __all__ = [
 _LOG = logging.getLogger(__name__)
 
 #: Default number of candidate evaluations of :func:`tune`.
-DEFAULT_BUDGET: Final = 128
+DEFAULT_BUDGET: Final = 192
 #: Default search space of :func:`tune`.
 _SPACE: Final = SearchSpace()
 

@@ -14,9 +14,11 @@ the paper's controller (Table III layout, eq. 19 schedule, goal radius 0.25 R_mi
   few runs are timed; the cost per step is scaled to the campaign's run-steps (each
   run until it reaches or times out), and their final poses are checked against ours.
 
-Then the compiled engine alone at N = 1e3 … 1e6 (``--huge``: also 1e7), each N in a
-fresh process (peak resident memory, VmHWM, is a process high-water mark), and the
-first compiled call in a fresh process with an empty and with a warm numba cache.
+Then the compiled engine alone at N = 1e3 … 1e6 (``--huge``: also 1e7), streamed in
+chunks as the ``simulate`` command runs it, each N in a fresh process (peak resident
+memory, VmHWM, is a process high-water mark); and a user's first command after
+installing (empty numba cache: NumPy while the kernel compiles in the background), the
+next one, and the wait of ``engine="compiled"`` on an empty cache.
 
 Targets: compiled ≥ 40 M run-steps/s on 2 threads at N = 100 000; ≥ 1000× python-control.
 
@@ -41,10 +43,12 @@ import numpy as np
 
 from analysis.iosys import closed_loop, run_closed_loop
 from hybrid.controller import paper_controller
+from hybrid.kernel_run import COMPILE_VARIABLE
 from hybrid.noise import state_noise, stream_key
 from hybrid.results import SimulationResult
 from hybrid.robot import nominal_robot
 from hybrid.simulate import Campaign, simulate
+from hybrid.stream import simulate_streamed
 
 START = (0.0, 0.0, math.pi / 6)
 GOAL = (10.0, 0.0)
@@ -126,12 +130,18 @@ def throughput(sizes: list[int], reference_runs: int) -> None:
 
 
 def worker(n: int) -> None:
-    """One scaling point, in this fresh process: JSON on stdout."""
+    """One scaling point, in this fresh process, streamed in chunks as the ``simulate``
+    command runs it: JSON on stdout."""
     run(10, "compiled")
     base = _vm_hwm()
-    result, seconds = run(n, "compiled")
-    print(json.dumps({"seconds": seconds, "run_steps": int(steps_of(result).sum()),
-                      "base_kb": base, "peak_kb": _vm_hwm()}))
+    t0 = time.perf_counter()
+    summary = simulate_streamed(CTRL, ROBOT, Campaign(START, GOAL, runs=n, seed=SEED))
+    seconds = time.perf_counter() - t0
+    dt = CTRL.sample_time
+    limit = math.ceil(summary.first.config["time_limit"] / dt - 1e-9)
+    run_steps = round(summary.time_sum / dt) + (n - summary.reached) * limit
+    print(json.dumps({"seconds": seconds, "run_steps": run_steps, "base_kb": base,
+                      "peak_kb": _vm_hwm()}))
 
 
 def _vm_hwm() -> int:
@@ -158,18 +168,34 @@ def scaling(huge: bool) -> None:
 
 
 def compile_times() -> None:
-    code = ("import time; t = time.perf_counter(); "
+    """A user's first command after installing (empty numba cache) and the next ones."""
+    code = ("import sys, time; t = time.perf_counter(); "
+            "from hybrid import kernel_run; "
             "from hybrid.controller import paper_controller; "
             "from hybrid.simulate import Campaign, simulate; "
-            "simulate(paper_controller(), None, Campaign((0, 0, 0.5), (10, 0), runs=10), "
-            "engine='compiled'); print(time.perf_counter() - t)")
+            "simulate(paper_controller(), None, Campaign((0, 0, 0.5), (10, 0), runs=1000), "
+            "engine=sys.argv[1]); first = time.perf_counter() - t; "
+            "ready = kernel_run._STARTED[0].wait() == 0 if kernel_run._STARTED else False; "
+            "print(first, time.perf_counter() - t, ready)")
+    env = {k: v for k, v in os.environ.items() if k != COMPILE_VARIABLE}
     with tempfile.TemporaryDirectory() as cache:
-        env = {"NUMBA_CACHE_DIR": cache}
-        times = [float(subprocess.run([sys.executable, "-c", code], capture_output=True,
-                                      text=True, check=True, env={**os.environ, **env})
-                       .stdout) for _ in range(2)]
-    print(f"\nfirst compiled call in a fresh process (import + probe + kernel): empty cache "
-          f"{times[0]:.1f} s, warm cache {times[1]:.2f} s")
+        def fresh(engine: str) -> list[float]:
+            out = subprocess.run([sys.executable, "-c", code, engine], capture_output=True,
+                                 text=True, check=True, env={**env, "NUMBA_CACHE_DIR": cache})
+            return [float(w == "True") if w in ("True", "False") else float(w)
+                    for w in out.stdout.split()]
+        first, ready, started = fresh("auto")
+        again = fresh("auto")[0]
+    with tempfile.TemporaryDirectory() as cache:
+        env["NUMBA_CACHE_DIR"] = cache
+        waited = float(subprocess.run([sys.executable, "-c", code, "compiled"],
+                                      capture_output=True, text=True, check=True,
+                                      env=env).stdout.split()[0])
+    print(f"\nfirst command after install (empty numba cache, 1000 runs, engine auto): "
+          f"{first:.2f} s on NumPy while the kernel compiles in the background "
+          f"({'ready' if started else 'NOT started'} {ready:.1f} s after the start); the next "
+          f"command {again:.2f} s (kernel loaded from the cache); engine compiled, empty cache, "
+          f"waiting for the compilation: {waited:.1f} s")
 
 
 def main() -> None:
