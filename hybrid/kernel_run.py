@@ -28,6 +28,7 @@ import os
 import subprocess
 import sys
 import threading
+from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
@@ -167,8 +168,12 @@ def _prepare_in_background() -> None:
     process and ignores its terminal's Ctrl-C."""
     if _STARTED:
         return
+    # Run from the folder holding this hybrid package: "-m" imports from the working
+    # directory first, which may hold another copy (a source tree beside an install),
+    # whose kernel numba would cache apart from this one.
+    root = Path(__file__).resolve().parent.parent
     _STARTED.append(subprocess.Popen(
-        [sys.executable, "-m", "hybrid.kernel_prepare"], stdin=subprocess.DEVNULL,
+        [sys.executable, "-m", "hybrid.kernel_prepare"], cwd=root, stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
     log.info("compiling the simulation kernel in the background (once, about 20 s); the "
              "NumPy engine runs until it is ready")

@@ -24,17 +24,26 @@ print(started, code, loaded, misses, r.reach_rate)
 """
 
 
-def _first(cache) -> list[str]:
+def _first(tmp_path) -> list[str]:
+    """_FIRST run as a script (as the softdubins entry point runs) from a working directory
+    that holds another "hybrid" package, one that exits 3 when imported."""
+    script, decoy = tmp_path / "script", tmp_path / "cwd" / "hybrid"
+    for folder in (script, decoy):
+        folder.mkdir(parents=True, exist_ok=True)
+    (script / "first.py").write_text(_FIRST)
+    (decoy / "__init__.py").write_text("raise SystemExit(3)\n")
     env = {k: v for k, v in os.environ.items() if k != "SOFTDUBINS_KERNEL_COMPILE"}
-    out = subprocess.run([sys.executable, "-c", _FIRST], capture_output=True, text=True,
-                         env={**env, "NUMBA_CACHE_DIR": str(cache)}, timeout=900, check=True)
+    out = subprocess.run([sys.executable, str(script / "first.py")], capture_output=True,
+                         text=True, env={**env, "NUMBA_CACHE_DIR": str(tmp_path / "cache")},
+                         cwd=decoy.parent, timeout=900, check=True)
     return out.stdout.split()
 
 
 def test_first_use_runs_numpy_and_compiles_in_the_background(tmp_path) -> None:
     # An empty cache: the first process starts the preparer, runs NumPy (the kernel is
-    # neither loaded nor compiled in it) and the preparer exits 0; the next process
-    # loads the kernel from the cache (one overload, no compilation) and starts nothing.
+    # neither loaded nor compiled in it) and the preparer exits 0 (it compiled this
+    # hybrid package, not the working directory's); the next process loads the kernel
+    # from the cache (one overload, no compilation) and starts nothing.
     started, code, loaded, misses, rate = _first(tmp_path)
     assert (started, code, loaded, misses) == ("True", "0", "0", "0")
     again = _first(tmp_path)
