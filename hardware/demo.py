@@ -34,6 +34,7 @@ from typing import Any
 
 from hardware.demo_commands import Step, demo_steps
 from hardware.report import build_report, render_html, render_markdown
+from hybrid.kernel_run import prepared
 
 __all__ = ["DemoResult", "StepResult", "check_out_dir", "run_demo", "run_step"]
 
@@ -261,6 +262,7 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
     ctrl = out / "controller.toml"
     machine = {**_machine(), "quick": quick}
     steps = demo_steps(out, quick=quick)
+    prepared()  # after an install: the kernel compiles in the background from the start
     results: list[StepResult] = []
     t0 = time.perf_counter()
     interrupted = False
