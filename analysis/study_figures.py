@@ -18,6 +18,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from analysis.comparison import Comparison
+    from analysis.optimality import OptimalityStudy
     from analysis.stability import StabilityResult
     from analysis.trajectory_domain import TrajectoryDomain
     from analysis.verify import VerificationReport
@@ -26,6 +27,7 @@ if TYPE_CHECKING:
 __all__ = [
     "plot_before_after",
     "plot_closed_loop",
+    "plot_optimality",
     "plot_reach_rates",
     "plot_trajectory_domains",
     "plot_twin_runs",
@@ -324,4 +326,30 @@ def plot_twin_runs(runs: Sequence[dict[str, Any]], *, goal_radius_mm: float,
     if suptitle:
         fig.suptitle(suptitle)
     fig.tight_layout()
+    return fig
+
+
+def plot_optimality(study: OptimalityStudy, *, cap: float = 2.0) -> Figure:
+    """Closed-loop time over the optimal time at each start's (v, d): noise-free, and
+    under noise if the study has it (colour capped at ``cap``; x: never reached)."""
+    panels = [("noise-free", study.ratio)]
+    if study.noisy_ratio is not None:
+        panels.append((f"{study.config['noise']} {study.config['amplitude']:g}, mean of "
+                       f"{study.config['runs_per_start']} runs", study.noisy_ratio))
+    fig, axes = pyplot().subplots(1, len(panels), figsize=(6.0 * len(panels), 4.6),
+                                  squeeze=False, constrained_layout=True)
+    v = np.degrees(study.v)
+    for ax, (title, ratio) in zip(axes[0], panels, strict=True):
+        ok = np.isfinite(ratio)
+        dots = ax.scatter(v[ok], study.d[ok], c=np.minimum(ratio[ok], cap), cmap="viridis",
+                          vmin=1.0, vmax=cap, s=14)
+        ax.scatter(v[~ok], study.d[~ok], marker="x", color="red", s=18, label="not reached")
+        ax.set(xlabel="deviation v = heading - bearing, deg (v < 0: goal on the left)",
+               ylabel="start distance d, R_min", xlim=(-180, 180), title=title)
+        ax.set_xticks(range(-180, 181, 45))
+        if (~ok).any():
+            ax.legend(loc="upper right", fontsize=8)
+        fig.colorbar(dots, ax=ax, label=f"time / optimal time (capped at {cap:g})")
+    fig.suptitle(f"{study.config['controller']} (layout {study.config['layout']}): closed-loop "
+                 f"time over the fastest path into the goal disc")
     return fig

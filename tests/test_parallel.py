@@ -154,12 +154,22 @@ def test_stability_command_on_a_local_cluster_prints_the_serial_json(capsys):
     _closed_cluster(before)
 
 
+def test_optimality_command_on_a_local_cluster_prints_the_serial_json(capsys):
+    argv = ["optimality", "--layout", "rsminus", "--starts", "30", "--amplitude", "0.02",
+            "--runs", "4", "--json"]
+    code, serial, _ = _run([*argv, "--workers", "1"], capsys)
+    assert code == 0
+    code, remote, err = _run([*argv, "--cluster", "local:2"], capsys)
+    assert code == 0 and err == ""
+    assert json.loads(remote) == json.loads(serial)
+
+
 BAD_ENGINES = [["--cluster", "local:0"], ["--cluster", "foo"], ["--cluster", "local:"],
                ["--scheduler", "not an address"], ["--cluster", "local:2", "--workers", "2"],
                ["--scheduler", "tcp://127.0.0.1:8786", "--cluster", "local:2"]]
 
 
-@pytest.mark.parametrize("command", ["stability", "tune", "verify", "figures"])
+@pytest.mark.parametrize("command", ["stability", "tune", "verify", "figures", "optimality"])
 @pytest.mark.parametrize("flags", BAD_ENGINES, ids=" ".join)
 def test_bad_engine_values_are_one_line_usage_errors(command, flags, capsys):
     flags = ["--processes" if f == "--workers" and command == "verify" else f for f in flags]
