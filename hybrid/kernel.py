@@ -152,7 +152,8 @@ DT, RADIUS, HYST, FAR, NEAR, KNEE, EXPO = range(7)
 DONE, SAFE, KNOTS, PMODE, WIDTH, TABLE, SVML, NGOALS, PORT, VEC = range(10)
 # Group columns: gf (float) and gi (int).
 AMP, SCALE, DRIFT_X, DRIFT_Y = range(4)
-FIRST, LIMIT, LAT, EXACT, KIND, DRIFT_ON, KICK_LO, KICK_HI = range(8)
+(FIRST, LIMIT, LAT, EXACT, KIND, DRIFT_ON, KICK_LO, KICK_HI, REC_EVERY, REC_RUNS,
+ REC_ROW) = range(11)
 # Lane rows, one quantity of all LANES lanes each: lf (float) and li (int); the group's
 # values are copied into the lane with its run, so that the loops over lanes vectorise.
 (X, Y, T, S0, PATH, S, R, DY, DX, ATAN, BASE, POW, EXP, NX, NY, NT, U0, U1, U2, U3, IX, IY,
@@ -356,7 +357,7 @@ def _exact_move(px, py, pt, a, w, dt):
 @_jit
 def _chunk(first, last, cf, ci, goals, run_goals, starts, cells_f, cells_i, gcode, gofc, xp, fp,
            offsets, gf, gi, keys, u1, u2, kick_f, kick_k, table, ttr, path, switches, reached,
-           final):
+           final, traj, tcodes):
     """Runs first … last-1 to their ends; returns the last sample any of them saw."""
     n = LANES
     lf = np.zeros((44, n))
@@ -396,6 +397,14 @@ def _chunk(first, last, cf, ci, goals, run_goals, starts, cells_f, cells_i, gcod
                     li[PREV, ln] = -1
             if moving == 0:
                 break
+        for ln in range(n if traj.shape[0] else 0):  # the recorded runs (simulate._Recorder)
+            run = li[RUN, ln]
+            g, k = li[GRP, ln], li[K, ln]
+            local = run - offsets[g]
+            if run >= 0 and local < gi[g, REC_RUNS] and k % gi[g, REC_EVERY] == 0:
+                row, col = gi[g, REC_ROW] + local, k // gi[g, REC_EVERY]
+                traj[row, col, 0], traj[row, col, 1] = lf[X, ln], lf[Y, ln]
+                traj[row, col, 2], tcodes[row, col] = lf[T, ln], li[CODE, ln]
         noisy = 0
         _sin_cos_rows(lf, T, SIN_T, COS_T, vec)
         for ln in range(n):  # switches, ends (the lane takes the next run), latency, motion
@@ -505,15 +514,18 @@ def _chunk(first, last, cf, ci, goals, run_goals, starts, cells_f, cells_i, gcod
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def run_kernel(cf, ci, goals, run_goals, starts, cells_f, cells_i, gcode, gofc, xp, fp, offsets,
-               gf, gi, keys, u1, u2, kick_f, kick_k, table, ttr, path, switches, reached, final):
+               gf, gi, keys, u1, u2, kick_f, kick_k, table, ttr, path, switches, reached, final,
+               traj, tcodes):
     """Every run of a packed batch (see :mod:`hybrid.kernel_run`); returns the last
     sample any run saw.  Outputs (per run): ttr (NaN on entry), path, switches,
-    goals reached, final pose."""
+    goals reached, final pose; and the poses and codes of the recorded runs (traj, tcodes:
+    NaN and -1 on entry; one row per recorded run, one column per recorded sample)."""
     n = ttr.size
     chunks = (n + CHUNK - 1) // CHUNK
     steps = np.zeros(chunks, dtype=np.int64)
     for c in prange(chunks):
         steps[c] = _chunk(c * CHUNK, min(n, (c + 1) * CHUNK), cf, ci, goals, run_goals, starts,
                           cells_f, cells_i, gcode, gofc, xp, fp, offsets, gf, gi, keys, u1, u2,
-                          kick_f, kick_k, table, ttr, path, switches, reached, final)
+                          kick_f, kick_k, table, ttr, path, switches, reached, final, traj,
+                          tcodes)
     return steps.max()

@@ -1,8 +1,8 @@
 """The compiled engine of :func:`hybrid.simulate.simulate_batch`: can it run, and running it.
 
 :func:`unsupported` says why a batch needs the NumPy engine ("" if it does not): numba
-missing, a batch the kernel lacks (trajectory recording, an unknown schedule, a
-Controller or Automaton subclass), or elementary functions that would not round as
+missing, a batch the kernel lacks (an unknown schedule, a Controller or Automaton
+subclass), or elementary functions that would not round as
 NumPy's do on this machine — checked once per process on fixed probe values, for
 NumPy's SVML and for the C library (see :mod:`hybrid.kernel`).  :func:`run_compiled`
 packs a batch into the kernel's arrays and fills the batch's per-run outcomes.
@@ -200,8 +200,6 @@ def prepared(engine: str = "auto") -> bool:
 def unsupported(batch: _Batch, engine: str = "compiled") -> str:
     """Why the compiled engine cannot run ``batch`` (now, for ``engine``); "" when it can."""
     ctrl = batch.ctrl
-    if batch.recording:
-        return "it does not record trajectories (record_runs)"
     if type(ctrl) is not Controller or type(ctrl.automaton) is not Automaton:
         return "it runs the Controller and Automaton classes only, not subclasses"
     if type(ctrl.schedule) not in (PowerSchedule, KnotSchedule):
@@ -232,7 +230,32 @@ def run_compiled(batch: _Batch, engine: str = "compiled") -> bool:
         return False
     with _LOCK:
         batch.steps = int(kernel.run_kernel(*args))
+    _fill_recorders(batch, args[-2], args[-1])
     return True
+
+
+def _recorded(batch: _Batch) -> tuple[NDArray[np.float64], NDArray[np.int64], list[int]]:
+    """The kernel's empty recording arrays for ``batch`` (NaN poses, -1 codes; a row per
+    recorded run of every group) and the first row of each group."""
+    rows = [rec.poses.shape[0] for rec in batch.recorders]
+    cols = max([rec.poses.shape[1] for rec in batch.recorders if rec.on], default=1)
+    first = [0, *np.cumsum(rows).tolist()]
+    return (np.full((first[-1], cols, 3), np.nan), np.full((first[-1], cols), -1, np.int64),
+            first[:-1])
+
+
+def _fill_recorders(batch: _Batch, traj: NDArray[np.float64], codes: NDArray[np.int64]) -> None:
+    """Copy the kernel's recording into the batch's recorders, as the NumPy loop fills
+    them (a time for every recorded sample up to the batch's last)."""
+    row = 0
+    for rec in batch.recorders:
+        if not rec.on:
+            continue
+        n, cols = rec.poses.shape[:2]
+        rec.poses[:] = traj[row:row + n, :cols]
+        rec.codes[:] = codes[row:row + n, :cols]
+        rec.times = [k * batch.ctrl.sample_time for k in range(0, batch.steps + 1, rec.every)]
+        row += n
 
 
 def _types(args: tuple[Any, ...]) -> tuple[Any, ...]:
@@ -263,6 +286,7 @@ def _packed(batch: _Batch) -> tuple[Any, ...]:
     gi: list[list[int]] = []
     kick_f: list[list[float]] = []
     kick_k: list[int] = []
+    traj, codes, rows = _recorded(batch)
     for g, (robot, camp) in enumerate(zip(batch.robots, batch.campaigns, strict=True)):
         scale = batch.scale[g]
         drift = np.array(robot.disturbance.drift) * scale  # as _Batch._disturb
@@ -274,8 +298,10 @@ def _packed(batch: _Batch) -> tuple[Any, ...]:
             for k, kick in batch.kicks[g]:
                 kick_f.append([kick.dx * scale, kick.dy * scale, kick.dtheta])
                 kick_k.append(k)
+        rec = batch.recorders[g]
         gi.append([camp.first_run, int(batch.limit_steps[g]), int(batch.lat[g]),
-                   robot.integrator == "exact", batch.kind_of[g], on, lo, len(kick_k)])
+                   robot.integrator == "exact", batch.kind_of[g], on, lo, len(kick_k),
+                   rec.every, rec.poses.shape[0], rows[g]])
     table = batch.table if batch.table is not None else np.zeros((1, 1, 3))
     mission = batch.mission
     per_run = isinstance(mission, RunGoals)
@@ -286,4 +312,4 @@ def _packed(batch: _Batch) -> tuple[Any, ...]:
             _f64(gf), _i64(gi), np.array(batch.keys, dtype=np.uint64), _f64(batch.u1),
             _f64(batch.u2), _f64(kick_f).reshape(-1, 3), _i64(kick_k), _f64(table),
             batch.time_to_reach, batch.out_path, batch.out_switches, batch.out_goals,
-            batch.final_pose)
+            batch.final_pose, traj, codes)

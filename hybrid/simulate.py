@@ -257,17 +257,14 @@ def simulate_batch(controller: Controller, jobs: Sequence[tuple[Robot | None, Ca
         campaigns with the NumPy engine; the results are the same).
     engine : {"auto", "numpy", "compiled"}, optional
         ``"numpy"``: the vectorised loop of this module (the reference).  ``"compiled"``:
-        the numba kernel (:mod:`hybrid.kernel`; same results, run by run); RuntimeError
-        if numba is missing, if NumPy's float functions round in a way it cannot
-        reproduce here, or for what it lacks: trajectory recording (``record_runs``),
-        a schedule other than PowerSchedule/KnotSchedule, a Controller or Automaton
-        subclass.  ``"auto"``: compiled when it can, else NumPy (also while the kernel is
-        compiled in the background on its first use; see :mod:`hybrid.kernel_run`); the
-        recorded runs (``record_runs``) on NumPy and the others compiled.
+        the numba kernel (:mod:`hybrid.kernel`; same outcomes run by run, poses within
+        1e-9); RuntimeError if numba is missing, if NumPy's float functions round in a way
+        it cannot reproduce here, or for what it lacks: a schedule other than
+        PowerSchedule/KnotSchedule, a Controller or Automaton subclass.  ``"auto"``:
+        compiled when it can, else NumPy (also while the kernel is compiled in the
+        background on its first use; see :mod:`hybrid.kernel_run`).
     """
     check_choice("engine", engine, ENGINES)
-    if engine == "auto" and noise is None and any(c.record_runs for _, c in jobs):
-        return _recorded_apart(controller, jobs, engine)
     batch = _prepare(controller, jobs)
     if noise is not None:
         shape = (int(batch.limit_steps.max()), int(batch.offset[-1]), 3)
@@ -281,35 +278,6 @@ def simulate_batch(controller: Controller, jobs: Sequence[tuple[Robot | None, Ca
     if engine == "numpy" or reason or not run_compiled(batch, engine):
         batch.loop()
     return [batch.result(g) for g in range(len(batch.campaigns))]
-
-
-def _recorded_apart(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]],
-                    engine: str) -> list[SimulationResult]:
-    """:func:`simulate_batch` with the recorded runs (the first ``record_runs`` of each
-    campaign) on the NumPy engine, which records, and the others on ``engine``: the same
-    runs (each sees its own noise and the campaign's time limit), joined."""
-    heads, tails, cut = [], [], []
-    for robot, camp in jobs:
-        limit = camp.limit(controller)
-        n = min(camp.record_runs, camp.runs)
-        heads.append((robot, replace(camp.runs_from(0, n), time_limit=limit)))
-        if n < camp.runs:
-            tails.append((robot, replace(camp.runs_from(n, camp.runs - n), time_limit=limit,
-                                         record_runs=0)))
-        cut.append(n < camp.runs)
-    head = simulate_batch(controller, heads, engine="numpy")
-    tail = iter(simulate_batch(controller, tails, engine=engine) if tails else [])
-    out = []
-    for first, split in zip(head, cut, strict=True):
-        if not split:
-            out.append(first)
-            continue
-        rest = next(tail)
-        joined: dict[str, Any] = {f: np.concatenate([getattr(first, f), getattr(rest, f)])
-                  for f in ("reached", "time_to_reach", "path_length", "switches",
-                            "waypoints_reached", "final_pose")}
-        out.append(replace(first, **joined, steps=max(first.steps, rest.steps)))
-    return out
 
 
 def noise_table(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign]]
@@ -403,9 +371,10 @@ class _Batch:
         self.out_goals = np.zeros(n, dtype=np.int64)
         self.final_pose = np.zeros((n, 3))
         self.steps = 0
+        # Sized for the batch's longest run: each records a time at every recorded sample
+        # of the batch, also after its own runs ended.
         self.recorders = [_Recorder(c.record_every, min(c.record_runs, c.runs),
-                                    int(self.limit_steps[g]))
-                          for g, c in enumerate(campaigns)]
+                                    int(self.limit_steps.max())) for c in campaigns]
         self.recording = any(rec.on for rec in self.recorders)
 
     def _live(self) -> None:

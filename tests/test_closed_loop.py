@@ -77,7 +77,8 @@ def test_executor_and_simulator_choose_the_same_modes(tmp_path, latency):
     robot = nominal_robot(ctrl, noise="gauss", amplitude=0.01, integrator="exact",
                           latency_frames=latency)
     sim = simulate(ctrl, robot, Campaign(START, GOAL, waypoints=[WAYPOINT], seed=SEED,
-                                         time_limit=120.0, record_every=1, record_runs=1))
+                                         time_limit=120.0, record_every=1, record_runs=1),
+                   engine="numpy")  # the reference: the executor's arithmetic is NumPy's
     assert sim.reached[0] and sim.waypoints_reached[0] == 2
 
     plant = Plant(robot, START, ctrl.sample_time, seed=SEED)

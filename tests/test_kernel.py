@@ -203,9 +203,7 @@ def test_engine_choice() -> None:
     ctrl = paper_controller()
     recorded = Campaign(START, GOAL, runs=2, seed=1, time_limit=5.0, record_every=2,
                         record_runs=1)
-    with pytest.raises(RuntimeError, match="does not record trajectories"):
-        simulate(ctrl, None, recorded, engine="compiled")
-    assert simulate(ctrl, None, recorded).trajectory is not None  # auto: the NumPy engine
+    assert simulate(ctrl, None, recorded, engine="compiled").trajectory is not None
     with pytest.raises(ValueError, match="engine must be one of"):
         simulate(ctrl, None, recorded, engine="fast")
     with pytest.raises(ValueError, match="first_run"):
@@ -249,17 +247,19 @@ def test_per_run_starts_and_goals() -> None:
                 (robot, Campaign(starts[:50], (3.0, -2.0), runs=50, seed=6))])
 
 
-def test_recorded_runs_run_on_numpy_the_others_compiled() -> None:
-    # "auto" with record_runs: the recorded head on the NumPy engine, the rest compiled;
-    # the trajectories are the NumPy engine's bit for bit.
+def test_the_kernel_records_the_trajectories_of_the_numpy_engine() -> None:
+    # record_runs: the same recorded samples, modes and times; poses within 1e-9.
     ctrl = paper_controller()
     robot = nominal_robot(ctrl, noise="gauss", amplitude=0.02)
     jobs = [(robot, Campaign(START, GOAL, runs=300, seed=4, record_runs=40, record_every=3)),
-            (robot, Campaign((0.0, 0.0, 2.0), GOAL, runs=20, seed=5, record_runs=50,
-                                  record_every=1))]
-    auto = simulate_batch(ctrl, jobs, engine="auto")
-    for a, b in zip(simulate_batch(ctrl, jobs, engine="numpy"), auto, strict=True):
-        same(a, b)
-        assert np.array_equal(a.trajectory, b.trajectory, equal_nan=True)
+            (robot, Campaign((0.0, 0.0, 2.0), GOAL, runs=20, seed=5)),
+            (robot, Campaign((1.0, 0.0, 2.0), GOAL, runs=20, seed=6, record_runs=50,
+                             record_every=1))]
+    for a, b in zip(simulate_batch(ctrl, jobs, engine="numpy"), both(ctrl, jobs), strict=True):
+        assert (a.trajectory is None) == (b.trajectory is None)
+        if a.trajectory is None:
+            continue
+        assert np.array_equal(np.isnan(a.trajectory), np.isnan(b.trajectory))
+        np.testing.assert_allclose(b.trajectory, a.trajectory, rtol=0.0, atol=1e-9)
         assert np.array_equal(a.trajectory_modes, b.trajectory_modes)
         assert np.array_equal(a.trajectory_time, b.trajectory_time)

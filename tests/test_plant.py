@@ -59,7 +59,7 @@ def test_a_plant_follows_the_simulators_run_zero_under_the_same_drive():
     robot = nominal_robot(CTRL, noise="uniform", amplitude=0.02,
                           disturbance=Disturbance((Kick(2.0, dy=0.3),), (0.01, 0.0)))
     sim = simulate(CTRL, robot, Campaign((0, 0, 0.4), (6, 0), seed=4, record_every=1,
-                                         record_runs=1))
+                                         record_runs=1), engine="numpy")  # the reference
     plant = Plant(robot, (0, 0, 0.4), CTRL.sample_time, seed=4)
     freq = {n: m.frequency_hz for n, m in CTRL.modes.items()}
     modes = [m for m in sim.trajectory_modes[0] if m]
