@@ -63,9 +63,11 @@ def _budget(quick: bool) -> dict[str, list[str]]:
                 "simulate": ["--runs", "100"],
                 "sweep": ["--frequencies", "15,35,55,80", "--dwell", "10", "--max-runs", "1"],
                 "compare": ["--starts", "20", "--runs", "5"]}
-    return {"stability": ["--layout", "all", "--runs", "1000"],
+    # Sized by what the compiled kernel buys: the paper's 5000 runs per noise condition,
+    # 2000 held-out runs (a Wilson interval 0.9 % wide at a reach rate of 0.99).
+    return {"stability": ["--layout", "all", "--runs", "5000"],
             "tune": ["--budget", "40", "--population", "8", "--runs", "32",
-                     "--held-out-runs", "500", "--robustness-runs", "200"],
+                     "--held-out-runs", "2000", "--robustness-runs", "200"],
             "simulate": ["--runs", "1000"],
             "sweep": ["--frequencies", "5:95:5"],
             "compare": ["--starts", "100", "--runs", "20"]}
@@ -114,7 +116,7 @@ def demo_steps(out: str | Path, *, quick: bool = False,
     steps += lab_steps(o, quick=quick, controller=ctrl,
                        controller_step=None if controller else "tune")
     if not quick:
-        steps.append(Step("figures", ("figures", "--runs", "300", "--twin-logs",
+        steps.append(Step("figures", ("figures", "--runs", "1000", "--twin-logs",
                                       str(o / "twin"), "--out", str(o / "figures"), "--json"),
                           "the paper's figures (paper's controller; Fig. 10 from the twin "
                           "logs above)"))
