@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from test_cli_all import _run
+from cli_checks import run_cli
 
 from analysis.optimality import regions, run_optimality, sample_starts
 from hybrid.controller import paper_controller
@@ -69,7 +69,7 @@ def test_regions_and_starts() -> None:
 
 
 def test_the_command_prints_the_issue_json(tmp_path, capsys) -> None:
-    code, out, _ = _run(["optimality", "--layout", "rsminus", "--starts", "20", "--out",
+    code, out, _ = run_cli(["optimality", "--layout", "rsminus", "--starts", "20", "--out",
                          str(tmp_path), "--json", "--workers", "1"], capsys)
     assert code == 0
     result = json.loads(out)
@@ -86,7 +86,7 @@ def test_the_command_prints_the_issue_json(tmp_path, capsys) -> None:
     (["--layout", "nope"], "--layout must be one of"),
 ])
 def test_bad_arguments_are_one_line(argv, message, capsys) -> None:
-    code, out, err = _run(["optimality", *argv], capsys)
+    code, out, err = run_cli(["optimality", *argv], capsys)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and message in err, err
 

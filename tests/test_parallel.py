@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import psutil
 import pytest
+from cli_checks import run_cli
 from distributed import default_client
-from test_cli_all import _run
 
 from analysis.parallel import Engine, mapper
 from analysis.stability import PAPER_CONDITIONS, run_stability
@@ -145,10 +145,10 @@ def test_a_killed_worker_does_not_lose_the_study():
 
 def test_stability_command_on_a_local_cluster_prints_the_serial_json(capsys):
     argv = ["stability", "--layout", "rsminus", "--runs", "20", "--json"]
-    code, serial, _ = _run([*argv, "--workers", "1"], capsys)
+    code, serial, _ = run_cli([*argv, "--workers", "1"], capsys)
     assert code == 0
     before = _children()
-    code, remote, err = _run([*argv, "--cluster", "local:2"], capsys)
+    code, remote, err = run_cli([*argv, "--cluster", "local:2"], capsys)
     assert code == 0 and err == ""
     assert json.loads(remote) == json.loads(serial)
     _closed_cluster(before)
@@ -157,9 +157,9 @@ def test_stability_command_on_a_local_cluster_prints_the_serial_json(capsys):
 def test_optimality_command_on_a_local_cluster_prints_the_serial_json(capsys):
     argv = ["optimality", "--layout", "rsminus", "--starts", "30", "--amplitude", "0.02",
             "--runs", "4", "--json"]
-    code, serial, _ = _run([*argv, "--workers", "1"], capsys)
+    code, serial, _ = run_cli([*argv, "--workers", "1"], capsys)
     assert code == 0
-    code, remote, err = _run([*argv, "--cluster", "local:2"], capsys)
+    code, remote, err = run_cli([*argv, "--cluster", "local:2"], capsys)
     assert code == 0 and err == ""
     assert json.loads(remote) == json.loads(serial)
 
@@ -173,7 +173,7 @@ BAD_ENGINES = [["--cluster", "local:0"], ["--cluster", "foo"], ["--cluster", "lo
 @pytest.mark.parametrize("flags", BAD_ENGINES, ids=" ".join)
 def test_bad_engine_values_are_one_line_usage_errors(command, flags, capsys):
     flags = ["--processes" if f == "--workers" and command == "verify" else f for f in flags]
-    code, out, err = _run([command, *flags], capsys)
+    code, out, err = run_cli([command, *flags], capsys)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and err.startswith(f"softdubins {command}: error: "), err
 
@@ -183,7 +183,7 @@ def test_an_unreachable_scheduler_is_a_usage_error_naming_it(capsys):
         s.bind(("127.0.0.1", 0))
         address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
     start = time.monotonic()
-    code, out, err = _run(["stability", "--runs", "1", "--scheduler", address], capsys)
+    code, out, err = run_cli(["stability", "--runs", "1", "--scheduler", address], capsys)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and address in err and "does not answer" in err, err
     assert time.monotonic() - start < 30

@@ -81,11 +81,11 @@ def test_a_campaign_too_large_or_a_bad_chunk_is_refused(runs, chunk, match):
     (["tune", "--held-out-runs", "100000000000"], "--held-out-runs must be at most"),
 ])
 def test_a_campaign_beyond_the_machine_is_refused_in_one_line(argv, says, capsys):
-    from test_cli_all import _assert_one_line_error, _run
+    from cli_checks import assert_one_line_error, run_cli
 
-    code, out, err = _run(argv, capsys)
+    code, out, err = run_cli(argv, capsys)
     assert code == 2 and out == ""
-    _assert_one_line_error(err, argv[0])
+    assert_one_line_error(err, argv[0])
     assert says in err
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_cli_all import _assert_one_line_error, _run
+from cli_checks import assert_one_line_error, run_cli
 
 from hardware.bench import Bench
 from hardware.camera import SyntheticSource
@@ -311,7 +311,7 @@ def test_out_dir_must_be_new_or_empty_unless_forced(tmp_path):
 # ------------------------------------------------------------------ the command
 
 def _one_line_error(err: str) -> str:
-    _assert_one_line_error(err, "sweep")
+    assert_one_line_error(err, "sweep")
     return err
 
 
@@ -321,7 +321,7 @@ def _one_line_error(err: str) -> str:
     ("10:5:1", "below the start"), ("30e6", "2.5e+07"), ("10.0000001", "µHz"),
 ])
 def test_bad_frequency_lists_are_one_line_usage_errors(tmp_path, capsys, spec, words):
-    code, out, err = _run(["sweep", "--twin", str(tmp_path / "robot.toml"), "--frequencies",
+    code, out, err = run_cli(["sweep", "--twin", str(tmp_path / "robot.toml"), "--frequencies",
                            spec, "--out", str(tmp_path / "out")], capsys)
     assert code == 2 and out == ""
     assert f"--frequencies {spec}: " in _one_line_error(err) and words in err
@@ -337,16 +337,16 @@ def test_bad_frequency_lists_are_one_line_usage_errors(tmp_path, capsys, spec, w
     (["--max-runs", "0"], "--max-runs must be 1 to 20, got 0"),
 ])
 def test_bad_twin_options_are_one_line_usage_errors(tmp_path, capsys, extra, words):
-    code, _, err = _run(["sweep", "--twin", str(tmp_path / "robot.toml"), "--frequencies",
+    code, _, err = run_cli(["sweep", "--twin", str(tmp_path / "robot.toml"), "--frequencies",
                          "10,20", "--out", str(tmp_path / "out"), *extra], capsys)
     assert code == 2 and words in _one_line_error(err)
 
 
 def test_the_bench_needs_a_camera_and_its_files(tmp_path, capsys):
     argv = ["sweep", "--frequencies", "10,20", "--out", str(tmp_path / "out"), "--pause", "0"]
-    code, _, err = _run(argv, capsys)
+    code, _, err = run_cli(argv, capsys)
     assert code == 2 and "--camera is needed" in _one_line_error(err)
-    code, _, err = _run([*argv, "--camera", "0", "--bench", str(tmp_path / "none.toml")],
+    code, _, err = run_cli([*argv, "--camera", "0", "--bench", str(tmp_path / "none.toml")],
                         capsys)
     assert code == 2 and "bench file" in _one_line_error(err)
 
@@ -356,7 +356,7 @@ def test_twin_sweep_command_json_and_an_existing_folder(tmp_path, capsys):
     out = tmp_path / "out"
     argv = ["sweep", "--twin", str(robot), "--frequencies", "20", "--dwell", "0.5",
             "--out", str(out), "--arm", "--json"]
-    code, stdout, _ = _run(argv, capsys)
+    code, stdout, _ = run_cli(argv, capsys)
     reply = json.loads(stdout)
     assert code == 0, reply
     assert reply["interrupted"] is None
@@ -367,10 +367,10 @@ def test_twin_sweep_command_json_and_an_existing_folder(tmp_path, capsys):
     for run in reply["runs"]:  # the emulated DG822, each run watched by a guardian
         assert run["guardian"]["output_off"] and (out / run["guardian"]["record"]).is_file()
     before = (out / INDEX_NAME).read_text()
-    code, _, err = _run(argv, capsys)
+    code, _, err = run_cli(argv, capsys)
     assert code == 2 and "holds an earlier sweep" in _one_line_error(err)
     assert "--force" in err and (out / INDEX_NAME).read_text() == before
-    code, _, _ = _run([*argv, "--force", "--frequencies", "40"], capsys)
+    code, _, _ = run_cli([*argv, "--force", "--frequencies", "40"], capsys)
     assert code == 0
     assert json.loads((out / INDEX_NAME).read_text())["frequencies_hz"] == [40.0]
 
@@ -389,7 +389,7 @@ def test_bench_dry_run_sweep_on_the_simulated_generator(tmp_path, capsys):
     for k in range(20):
         cv2.imwrite(str(frames / f"f{k:02d}.png"), renderer.render([80.0, 60.0, 0.2], k))
     bench = save_bench(Bench(), tmp_path / "bench.toml")
-    code, stdout, _ = _run(["sweep", "--bench", str(bench), "--camera", str(frames),
+    code, stdout, _ = run_cli(["sweep", "--bench", str(bench), "--camera", str(frames),
                             "--calibration", str(tmp_path / "cal.toml"), "--frequencies",
                             "10,20", "--pause", "0", "--out", str(tmp_path / "out"),
                             "--json"], capsys)
