@@ -126,13 +126,14 @@ def _flags() -> tuple[bool, bool, bool] | str:
     calls = [c for c in ([True, False] if vecmath.LINKED and avx512 else [False])
              if same(c, False, slice(0, 5))]
     ports = [p for p in (True, False) if same(False, p, slice(5, 6))]
-    if not calls or not ports:
-        return "NumPy's float64 functions round here as neither SVML nor the C library"
+    svml, port = (calls or [False])[0], (ports or [False])[0]
     vec = (vecmath.MVEC_LINKED and "+avx2" in flags
            and os.environ.get(EXACT_VARIABLE, "0") in ("", "0")
-           and _within_ulps(kernel.probe(y, x, base, expo, calls[0], ports[0], True), expected,
+           and _within_ulps(kernel.probe(y, x, base, expo, svml, port, True), expected,
                             MVEC_ULPS))
-    return calls[0], ports[0], vec
+    if not vec and (not calls or not ports):
+        return "NumPy's float64 functions round here as neither SVML nor the C library"
+    return svml, port, vec
 
 
 def _from_cache(function: Any, signature: tuple[Any, ...]) -> bool:
