@@ -85,17 +85,36 @@ def _free_srs_chunk(alpha: NDArray[np.float64], d: NDArray[np.float64],
         fits = (signs[..., 0] * s1 >= -_ZERO_STRAIGHT) & (signs[..., 1] * s2 >= -_ZERO_STRAIGHT)
         return np.where(fits, w1 * np.abs(s1) + wr * phi + w2 * np.abs(s2), np.inf)
 
-    values = length(grid[None, None, :])
-    k = np.argmin(values, axis=-1)[..., None]
+    kernel = _compiled()  # the same bits, without the (4, n, grid) temporaries
+    sign_rows = np.ascontiguousarray(signs.reshape(4, 2))
+    alpha, d = np.array(alpha, dtype=np.float64), np.array(d, dtype=np.float64)  # writable
+    if kernel is None:
+        values = length(grid[None, None, :])
+        k = np.argmin(values, axis=-1)[..., None]
+        best = np.take_along_axis(values, k, axis=-1)
+    else:
+        k, best = (x[..., None] for x in kernel.grid_best(alpha, d, grid, sign_rows, weights,
+                                                          _PARALLEL, _ZERO_STRAIGHT))
     on_grid = grid[k]
-    phi = golden_section(length, grid[np.maximum(k - 1, 0)],
-                          grid[np.minimum(k + 1, grid.size - 1)])
+    lo, hi = grid[np.maximum(k - 1, 0)], grid[np.minimum(k + 1, grid.size - 1)]
+    phi = (golden_section(length, lo, hi) if kernel is None else kernel.golden_best(
+        alpha, d, lo[..., 0], hi[..., 0], sign_rows, weights, _FREE_TOL, _PARALLEL,
+        _ZERO_STRAIGHT)[..., None])
     # the refinement never loses the grid's best point (a bracket may be part infeasible)
-    phi = np.where(length(phi) <= np.take_along_axis(values, k, axis=-1), phi, on_grid)
+    phi = np.where(length(phi) <= best, phi, on_grid)
     s1, s2 = _signed_straights(a, phi, dd)
-    found = np.isfinite(np.take_along_axis(values, k, axis=-1))
+    found = np.isfinite(best)
     segments = np.where(found, np.concatenate([np.abs(s1), phi, np.abs(s2)], axis=-1), np.nan)
     return {w: segments[i] for i, w in enumerate(SRS_WORDS)}
+
+
+def _compiled() -> Any:
+    """:mod:`hybrid.free_srs_kernel`, or None where numba is not installed."""
+    try:
+        from hybrid import free_srs_kernel
+    except ImportError:  # pragma: no cover - numba missing
+        return None
+    return free_srs_kernel
 
 
 def _free_srs_scalars(alpha: NDArray[np.float64], d: NDArray[np.float64],

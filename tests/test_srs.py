@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -111,3 +112,20 @@ def test_free_heading_optimum_ends_as_transversality_requires() -> None:
         assert strict.sum() > 100
         _, phi, s2 = words[word].segments[strict].T
         np.testing.assert_allclose(s2, 2 * np.tan(phi / 2), rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("objective", ["length", "time"])
+def test_the_compiled_free_srs_search_gives_the_numpy_bits(objective, monkeypatch) -> None:
+    # hybrid.free_srs_kernel runs the grid and the golden section of the NumPy search
+    # with the same float operations: the same segments, bit for bit.
+    import hybrid.free_srs as free_srs
+    from hybrid.words import free_word_lengths
+
+    rng = np.random.default_rng(5)
+    alpha, d = rng.uniform(-7.0, 7.0, 600), rng.uniform(0.0, 20.0, 600)
+    alpha[:4], d[:4] = (0.0, np.pi, -np.pi / 2, 1e-9), (0.0, 1e-9, 2.0, 5.0)
+    compiled = free_word_lengths(alpha, d, objective=objective)
+    monkeypatch.setattr(free_srs, "_compiled", lambda: None)
+    reference = free_word_lengths(alpha, d, objective=objective)
+    for word, batch in reference.items():
+        assert np.array_equal(compiled[word].segments, batch.segments, equal_nan=True), word
