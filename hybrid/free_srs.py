@@ -14,6 +14,7 @@ to trust than its roots (docs/optimality.md, step 7).  Queries are searched in c
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from typing import Any, Final
 
@@ -109,12 +110,20 @@ def _free_srs_chunk(alpha: NDArray[np.float64], d: NDArray[np.float64],
 
 
 def _compiled() -> Any:
-    """:mod:`hybrid.free_srs_kernel`, or None where numba is not installed."""
+    """:mod:`hybrid.free_srs_kernel` when it is compiled (or may be compiled now: see
+    :mod:`hybrid.kernel_prepare`), else None: the NumPy search, which gives the same
+    bits, while it compiles in the background; None also where numba is not installed."""
     try:
         from hybrid import free_srs_kernel
     except ImportError:  # pragma: no cover - numba missing
         return None
-    return free_srs_kernel
+    from hybrid.kernel_prepare import COMPILE_VARIABLE, from_cache, prepare_in_background
+
+    if os.environ.get(COMPILE_VARIABLE) == "wait" or all(
+            from_cache(f, sig) for f, sig in free_srs_kernel.signatures()):
+        return free_srs_kernel
+    prepare_in_background()
+    return None
 
 
 def _free_srs_scalars(alpha: NDArray[np.float64], d: NDArray[np.float64],

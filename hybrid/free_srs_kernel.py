@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
-__all__ = ["grid_best"]
+__all__ = ["golden_best", "grid_best", "signatures"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -96,3 +96,11 @@ def golden_best(alpha, d, lo, hi, signs, weights, tol, parallel_tol,
                     f2[w, q] = _cost(alpha[q], sa[q], ca[q], d[q], x2[w, q], signs, weights, w,
                                      *tols)
     return (lo + hi) / 2.0
+
+
+def signatures() -> list[tuple[object, tuple[object, ...]]]:
+    """Each compiled function with the argument types :mod:`hybrid.free_srs` calls it with."""
+    vector, table = types.Array(types.float64, 1, "C"), types.Array(types.float64, 2, "C")
+    number = types.float64
+    return [(grid_best, (vector, vector, vector, table, table, number, number)),
+            (golden_best, (vector, vector, table, table, table, table, number, number, number))]

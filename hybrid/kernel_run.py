@@ -25,10 +25,8 @@ import functools
 import logging
 import math
 import os
-import subprocess
 import sys
 import threading
-from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
@@ -37,19 +35,18 @@ from numpy.typing import NDArray
 
 from hybrid.automaton import Automaton
 from hybrid.controller import Controller
+from hybrid.kernel_prepare import COMPILE_VARIABLE, from_cache, prepare_in_background
 from hybrid.loop import RunGoals
 from hybrid.schedules import KnotSchedule, PowerSchedule
 
 if TYPE_CHECKING:
     from hybrid.simulate import _Batch
 
-__all__ = ["COMPILE_VARIABLE", "EXACT_VARIABLE", "prepared", "run_compiled", "unsupported"]
+__all__ = ["EXACT_VARIABLE", "prepared", "run_compiled", "unsupported"]
 
 log = logging.getLogger(__name__)
 _LOCK = threading.Lock()
-#: "wait": the "auto" engine compiles the kernel in the foreground on first use, instead of
-#: running NumPy while :mod:`hybrid.kernel_prepare` compiles it in the background.
-COMPILE_VARIABLE = "SOFTDUBINS_KERNEL_COMPILE"
+
 _LAYERS = ("NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY")
 if "numba" not in sys.modules and not set(_LAYERS) & set(os.environ):
     os.environ[_LAYERS[1]] = "tbb workqueue omp"  # read when numba is imported
@@ -136,48 +133,10 @@ def _flags() -> tuple[bool, bool, bool] | str:
     return svml, port, vec
 
 
-def _from_cache(function: Any, signature: tuple[Any, ...]) -> bool:
-    """Whether ``function`` (a numba dispatcher with ``cache=True``) is compiled for
-    ``signature`` (argument types) in this process or in numba's cache; loads it from the
-    cache if so, as ``Dispatcher.compile`` does, so that calling it then compiles nothing."""
-    from numba.core.compiler_lock import global_compiler_lock
-
-    with global_compiler_lock:
-        if signature in function.overloads:
-            return True
-        cres = function._cache.load_overload(signature, function.targetctx)
-        if cres is None:
-            return False
-        if not cres.objectmode:
-            function.targetctx.insert_user_function(cres.entry_point, cres.fndesc,
-                                                    [cres.library])
-        function.add_overload(cres)
-        return True
-
-
 def _probe_signature() -> tuple[Any, ...]:
     from numba import typeof, types
 
     return (typeof(np.zeros(8)),) * 4 + (types.boolean,) * 3
-
-
-_STARTED: list[subprocess.Popen[bytes]] = []
-
-
-def _prepare_in_background() -> None:
-    """Start :mod:`hybrid.kernel_prepare` (once per process), detached: it outlives this
-    process and ignores its terminal's Ctrl-C."""
-    if _STARTED:
-        return
-    # Run from the folder holding this hybrid package: "-m" imports from the working
-    # directory first, which may hold another copy (a source tree beside an install),
-    # whose kernel numba would cache apart from this one.
-    root = Path(__file__).resolve().parent.parent
-    _STARTED.append(subprocess.Popen(
-        [sys.executable, "-m", "hybrid.kernel_prepare"], cwd=root, stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
-    log.info("compiling the simulation kernel in the background (once, about 20 s); the "
-             "NumPy engine runs until it is ready")
 
 
 def _waits(engine: str) -> bool:
@@ -192,9 +151,9 @@ def prepared(engine: str = "auto") -> bool:
     if _waits(engine):
         return True
     kernel = _kernel()
-    if isinstance(kernel, str) or _from_cache(kernel.probe, _probe_signature()):
+    if isinstance(kernel, str) or from_cache(kernel.probe, _probe_signature()):
         return True
-    _prepare_in_background()
+    prepare_in_background()
     return False
 
 
@@ -226,8 +185,8 @@ def run_compiled(batch: _Batch, engine: str = "compiled") -> bool:
     kernel = _kernel()
     assert not isinstance(kernel, str), "check unsupported() first"
     args = _packed(batch)
-    if not _waits(engine) and not _from_cache(kernel.run_kernel, _types(args)):
-        _prepare_in_background()
+    if not _waits(engine) and not from_cache(kernel.run_kernel, _types(args)):
+        prepare_in_background()
         return False
     with _LOCK:
         batch.steps = int(kernel.run_kernel(*args))

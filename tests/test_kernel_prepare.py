@@ -12,15 +12,16 @@ pytest.importorskip("numba")
 
 _FIRST = """
 import math
-from hybrid import kernel, kernel_run
+from hybrid import free_srs, kernel, kernel_prepare
 from hybrid.controller import paper_controller
 from hybrid.simulate import Campaign, simulate
 r = simulate(paper_controller(), None, Campaign((0, 0, math.pi / 6), (10, 0), runs=50, seed=1))
-started = bool(kernel_run._STARTED)
-code = kernel_run._STARTED[0].wait(timeout=600) if started else None
+started = bool(kernel_prepare._STARTED)
+planner = free_srs._compiled() is not None  # the planner's search: compiled yet?
+code = kernel_prepare._STARTED[0].wait(timeout=600) if started else None
 loaded = len(kernel.run_kernel.overloads)
 misses = sum(kernel.run_kernel.stats.cache_misses.values())
-print(started, code, loaded, misses, r.reach_rate)
+print(started, code, loaded, misses, r.reach_rate, planner)
 """
 
 
@@ -44,10 +45,11 @@ def test_first_use_runs_numpy_and_compiles_in_the_background(tmp_path) -> None:
     # neither loaded nor compiled in it) and the preparer exits 0 (it compiled this
     # hybrid package, not the working directory's); the next process loads the kernel
     # from the cache (one overload, no compilation) and starts nothing.
-    started, code, loaded, misses, rate = _first(tmp_path)
-    assert (started, code, loaded, misses) == ("True", "0", "0", "0")
+    # The planner's compiled search likewise: NumPy first, compiled once it is cached.
+    started, code, loaded, misses, rate, planner = _first(tmp_path)
+    assert (started, code, loaded, misses, planner) == ("True", "0", "0", "0", "False")
     again = _first(tmp_path)
-    assert again[:4] == ["False", "None", "1", "0"]
+    assert again[:4] == ["False", "None", "1", "0"] and again[5] == "True"
     assert again[4] == rate  # the same outcomes from both engines
 
 

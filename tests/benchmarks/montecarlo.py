@@ -43,7 +43,7 @@ import numpy as np
 
 from analysis.iosys import closed_loop, run_closed_loop
 from hybrid.controller import paper_controller
-from hybrid.kernel_run import COMPILE_VARIABLE
+from hybrid.kernel_prepare import COMPILE_VARIABLE
 from hybrid.noise import state_noise, stream_key
 from hybrid.results import SimulationResult
 from hybrid.robot import nominal_robot
@@ -170,12 +170,13 @@ def scaling(huge: bool) -> None:
 def compile_times() -> None:
     """A user's first command after installing (empty numba cache) and the next ones."""
     code = ("import sys, time; t = time.perf_counter(); "
-            "from hybrid import kernel_run; "
+            "from hybrid import kernel_prepare; "
             "from hybrid.controller import paper_controller; "
             "from hybrid.simulate import Campaign, simulate; "
             "simulate(paper_controller(), None, Campaign((0, 0, 0.5), (10, 0), runs=1000), "
             "engine=sys.argv[1]); first = time.perf_counter() - t; "
-            "ready = kernel_run._STARTED[0].wait() == 0 if kernel_run._STARTED else False; "
+            "ready = (kernel_prepare._STARTED[0].wait() == 0 if kernel_prepare._STARTED "
+            "else False); "
             "print(first, time.perf_counter() - t, ready)")
     env = {k: v for k, v in os.environ.items() if k != COMPILE_VARIABLE}
     with tempfile.TemporaryDirectory() as cache:
