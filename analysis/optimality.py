@@ -116,12 +116,13 @@ class OptimalityStudy:
                 row["noisy"] = _noisy(self.noisy_ratio[sel], self.noisy_reach[sel])
             out["by_region"][tag] = {"starts": int(sel.sum()), **row}
         for i in np.argsort(-np.where(reached, ratio, np.inf), kind="stable")[:worst]:
-            out["worst"].append(self._start(int(i)))
+            out["worst"].append(self.start_record(int(i)))
         if self.noisy_ratio is not None and self.noisy_reach is not None:
             out["noisy"] = _noisy(self.noisy_ratio, self.noisy_reach)
         return out
 
-    def _start(self, i: int) -> dict[str, Any]:
+    def start_record(self, i: int) -> dict[str, Any]:
+        """Start ``i`` as JSON-ready data, with the command that replays it."""
         v_deg = math.degrees(float(self.v[i]))
         return {"d": float(self.d[i]), "v_deg": v_deg, "region": str(regions(self.d, self.v)[i]),
                 "optimal_s": float(self.optimal[i]), "time_s": none_if_nan(float(self.time[i])),

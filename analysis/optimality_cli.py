@@ -78,7 +78,7 @@ def _write(out: Path, study: Any, result: dict[str, Any]) -> list[str]:
     from analysis.study_figures import plot_optimality
 
     out.mkdir(parents=True, exist_ok=True)
-    starts = [study._start(i) for i in range(study.d.size)]
+    starts = [study.start_record(i) for i in range(study.d.size)]
     path = out / "optimality.json"
     path.write_text(json.dumps({**result, "all_starts": starts}, allow_nan=False))
     return [str(path), str(save(plot_optimality(study), out / "optimality.png"))]

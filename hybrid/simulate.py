@@ -85,14 +85,17 @@ def _per_run(name: str, value: ArrayLike, width: int, what: str,
              runs: int) -> tuple[float, ...] | NDArray[np.float64]:
     """``value`` as one shared tuple of ``width`` entries, or as a read-only array of one
     row per run (runs, width)."""
-    arr = np.asarray(value, dtype=object if isinstance(value, str) else None)
-    if arr.ndim < 2 or arr.shape[0] == 1:
-        return tuple(check_vector(name, value, width, what).tolist())
-    if arr.ndim != 2 or arr.shape != (runs, width):
-        raise ValueError(f"{name} must be {what} or one {what} per run, shape ({runs}, {width}),"
-                         f" got shape {arr.shape}")
     try:
-        rows = np.array(arr, dtype=np.float64)
+        shape = np.shape(value)
+    except ValueError:  # ragged: check_vector names it
+        shape = ()
+    if len(shape) < 2 or shape[0] == 1:
+        return tuple(check_vector(name, value, width, what).tolist())
+    if shape != (runs, width):
+        raise ValueError(f"{name} must be {what} or one {what} per run, shape ({runs}, {width}),"
+                         f" got shape {shape}")
+    try:
+        rows = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be numbers, got {value!r}") from None
     bad = np.flatnonzero(~np.isfinite(rows).all(axis=1))

@@ -85,6 +85,8 @@ def test_a_batch_mixes_shared_and_per_run_goals() -> None:
     ({"start": np.zeros((2, 3)), "goal": np.array([[1e10, 0.0], [0.0, 0.0]]), "runs": 2},
      "goal coordinates must be within"),
     ({"start": np.zeros((2, 2)), "goal": (1.0, 1.0), "runs": 2}, r"shape \(2, 3\)"),
+    ({"start": [[0.0, 0.0, 0.0], [1.0, 2.0]], "goal": (1.0, 1.0), "runs": 2},
+     r"start must be \(x, y, theta\)"),
 ])
 def test_bad_per_run_input_is_named(kwargs, message) -> None:
     with pytest.raises(ValueError, match=message):
