@@ -138,12 +138,9 @@ def tuned_controller(result: TuningResult, comparison: Comparison | None = None,
                     "role": "quadrant", "start": list(q.start), "goal": list(q.goal),
                     "time_limit": q.limit, "integrator": robot.integrator}))
     evidence.append(verification or verification_evidence(None))
-    p = result.best.candidate.to_dict()
     return result.best.controller.replace(name="tuned", description=(
         f"Tuned by differential evolution ({result.evaluations} evaluations, seed "
-        f"{result.seed}): layout {p['layout']}, power schedule far={p['far']:.4f} "
-        f"near={p['near']:.4f} knee={p['knee']:.4f} exponent={p['exponent']:.4f}, "
-        f"hysteresis {p['hysteresis']:.4f} rad."), evidence=tuple(evidence))
+        f"{result.seed}): {result.best.candidate.describe()}."), evidence=tuple(evidence))
 
 
 def _starts_text(scenarios: Sequence[Scenario]) -> str:

@@ -101,10 +101,11 @@ class OptimalityStudy:
             return None
         return np.where(np.isfinite(self.noisy_time), self.noisy_time / self.optimal, np.inf)
 
-    def to_dict(self, worst: int = 10) -> dict[str, Any]:
+    def to_dict(self, worst: int = 10, law: str = "") -> dict[str, Any]:
         """``{"ratio", "reach_rate", "by_region", "worst", "noisy", "config"}`` (JSON-ready):
         ratio statistics over the starts that reach; the ``worst`` starts by ratio
-        (unreached first), each with the command that replays it."""
+        (unreached first), each with the command that replays it (``law``: the options
+        that choose the controller, e.g. ``"--layout rsminus"``)."""
         ratio, reached = self.ratio, np.isfinite(self.time)
         out: dict[str, Any] = {"starts": int(self.d.size), **_summary(ratio),
                                "by_region": {}, "worst": [], "config": self.config}
@@ -116,19 +117,20 @@ class OptimalityStudy:
                 row["noisy"] = _noisy(self.noisy_ratio[sel], self.noisy_reach[sel])
             out["by_region"][tag] = {"starts": int(sel.sum()), **row}
         for i in np.argsort(-np.where(reached, ratio, np.inf), kind="stable")[:worst]:
-            out["worst"].append(self.start_record(int(i)))
+            out["worst"].append(self.start_record(int(i), law))
         if self.noisy_ratio is not None and self.noisy_reach is not None:
             out["noisy"] = _noisy(self.noisy_ratio, self.noisy_reach)
         return out
 
-    def start_record(self, i: int) -> dict[str, Any]:
-        """Start ``i`` as JSON-ready data, with the command that replays it."""
+    def start_record(self, i: int, law: str = "") -> dict[str, Any]:
+        """Start ``i`` as JSON-ready data, with the command that replays it (``law``: the
+        options that choose the controller)."""
         v_deg = math.degrees(float(self.v[i]))
         return {"d": float(self.d[i]), "v_deg": v_deg, "region": str(regions(self.d, self.v)[i]),
                 "optimal_s": float(self.optimal[i]), "time_s": none_if_nan(float(self.time[i])),
                 "ratio": float(self.ratio[i]) if np.isfinite(self.ratio[i]) else None,
                 "replay": f"softdubins simulate --start 0,0,{v_deg:.6f} --deg --goal "
-                          f"{float(self.d[i]):.6f},0 --runs 1"}
+                          f"{float(self.d[i]):.6f},0 --runs 1{' ' + law if law else ''}"}
 
 
 def _summary(ratio: NDArray[np.float64]) -> dict[str, Any]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     EXAMPLES, _optimality)
     law = p.add_mutually_exclusive_group()
     law.add_argument("--controller", metavar="FILE", help="controller TOML file to study")
-    law.add_argument("--layout", help="guard layout with the paper's schedule: paper, rsminus, "
-                                      "forward (default: paper)")
+    law.add_argument("--layout", help="layout on the paper's modes: paper, rsminus, forward (the "
+                                      "paper's schedule) or synthesis (default: paper)")
     add_robot_option(p)
     p.add_argument("--starts", type=int, default=300,
                    help="random starts, goal 1.5-15 R_min away, heading uniform (default 300)")
@@ -50,9 +51,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _optimality(args: argparse.Namespace) -> CommandResult:
     from analysis.optimality import run_optimality
+    from hybrid.controller import LAYOUT_NAMES as LAYOUTS
     from hybrid.controller import paper_controller
     from hybrid.controller_file import load_controller
-    from hybrid.guards import LAYOUTS
 
     check_at_least(("--starts", args.starts, 1), ("--seed", args.seed, 0),
                    ("--runs", args.runs, 0), ("--worst", args.worst, 0))
@@ -67,18 +68,20 @@ def _optimality(args: argparse.Namespace) -> CommandResult:
         study = run_optimality(ctrl, starts=args.starts, seed=args.seed,
                                robot=robot_from_args(args), amplitude=args.amplitude,
                                runs=args.runs, workers=workers)
-    result = study.to_dict(worst=args.worst)
+    law = (f"--controller {shlex.quote(args.controller)}" if args.controller
+           else f"--layout {args.layout}" if args.layout else "")
+    result = study.to_dict(worst=args.worst, law=law)
     if args.out:
-        result["files"] = _write(Path(args.out), study, result)
+        result["files"] = _write(Path(args.out), study, result, law)
     return CommandResult(result, _text(result))
 
 
-def _write(out: Path, study: Any, result: dict[str, Any]) -> list[str]:
+def _write(out: Path, study: Any, result: dict[str, Any], law: str) -> list[str]:
     from analysis.figures import save
     from analysis.study_figures import plot_optimality
 
     out.mkdir(parents=True, exist_ok=True)
-    starts = [study.start_record(i) for i in range(study.d.size)]
+    starts = [study.start_record(i, law) for i in range(study.d.size)]
     path = out / "optimality.json"
     path.write_text(json.dumps({**result, "all_starts": starts}, allow_nan=False))
     return [str(path), str(save(plot_optimality(study), out / "optimality.png"))]

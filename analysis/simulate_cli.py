@@ -20,8 +20,8 @@ __all__ = ["JSON_KEYS", "LAYOUT_NAMES", "register"]
 JSON_KEYS = ("runs", "reach_rate", "reach_rate_ci", "mean_time", "mean_switches", "layout",
              "goal_radius", "time_limit", "robot")
 
-#: Built-in guard layouts (hybrid.guards.LAYOUTS; listed here to keep start-up light).
-LAYOUT_NAMES = ("paper", "rsminus", "forward")
+#: Built-in layouts (hybrid.controller.LAYOUT_NAMES; listed here to keep start-up light).
+LAYOUT_NAMES = ("paper", "rsminus", "forward", "synthesis")
 
 #: Runs whose trajectories are kept for ``--plot`` (the swept region).
 PLOT_RUNS = 400

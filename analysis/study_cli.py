@@ -39,6 +39,7 @@ softdubins tune
 softdubins tune --budget 32 --runs 64 --seed 3 --out tuned.toml --json
 softdubins tune --workers 2 --held-out-runs 5000 --report results/tune
 softdubins tune --robot identified.toml --out tuned.toml
+softdubins tune --layout synthesis --out synthesis.toml
 softdubins tune --scheduler tcp://10.0.0.5:8786 --budget 256 --held-out-runs 5000
 
 With --robot, the controller's modes (frequencies, velocities) and R_min are the robot
@@ -74,6 +75,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="training runs per noise condition per candidate, split across the "
                         "paper's start and the four quadrant starts (default 128)")
     t.add_argument("--population", type=int, default=16, help="population size (default 16)")
+    t.add_argument("--layout", choices=("threshold", "synthesis"), default="threshold",
+                   help="threshold: the v_t schedule, hysteresis and layout among paper, "
+                        "rsminus, forward; synthesis: the synthesis layout's heading spread, "
+                        "hysteresis and dwell (default threshold)")
     add_robot_option(t)
     add_engine_options(t)
     t.add_argument("--held-out-runs", type=int, default=5000,
@@ -93,9 +98,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _stability(args: argparse.Namespace) -> CommandResult:
     from analysis.stability import PAPER_SCENARIO, run_stability
+    from hybrid.controller import LAYOUT_NAMES as LAYOUTS
     from hybrid.controller import paper_controller
     from hybrid.controller_file import load_controller
-    from hybrid.guards import LAYOUTS
     from hybrid.simulate import MAX_RUNS
 
     check_at_least(("--runs", args.runs, 1), ("--seed", args.seed, 0))
@@ -207,10 +212,12 @@ def _tune_on(args: argparse.Namespace, budget: int, robot: Any, workers: Any,
     from analysis.evidence import export_controller, tuned_controller, verification_evidence
     from analysis.robustness import ROBUSTNESS_CASES
     from analysis.tuning import tune
-    from analysis.tuning_space import QUADRANT_SCENARIOS, paper_base
+    from analysis.tuning_space import QUADRANT_SCENARIOS, SearchSpace, SynthesisSpace, paper_base
     from hybrid.controller_file import load_controller
 
+    synthesis = args.layout == "synthesis"
     result = tune(budget=budget, seed=args.seed, runs=args.runs, population=args.population,
+                  space=SynthesisSpace() if synthesis else SearchSpace(),
                   robot=robot, workers=workers, progress=_progress_line(args.quiet))
     if not args.quiet:
         status("")
@@ -218,9 +225,10 @@ def _tune_on(args: argparse.Namespace, budget: int, robot: Any, workers: Any,
     # the schedule's.
     skip_robustness = args.robustness_runs == 0  # the noise study only (quick checks)
     paper = paper_base("paper", robot)
-    comparison = compare([("paper", paper),
-                          ("paper-rsminus", paper_base("rsminus", robot)),
-                          ("tuned", result.best.controller)],
+    laws = [("paper", paper), ("paper-rsminus", paper_base("rsminus", robot))]
+    if synthesis:
+        laws.append(("synthesis", paper_base("synthesis", robot)))
+    comparison = compare([*laws, ("tuned", result.best.controller)],
                          runs=args.held_out_runs, robustness_runs=max(1, args.robustness_runs),
                          seed=args.seed, robot=robot, workers=workers,
                          cases=() if skip_robustness else ROBUSTNESS_CASES,
@@ -228,6 +236,7 @@ def _tune_on(args: argparse.Namespace, budget: int, robot: Any, workers: Any,
     verification = verification_evidence(args.verify, workers) if args.verify else None
     source = (f"softdubins tune --budget {budget} --seed {args.seed} --runs {args.runs} "
               f"--held-out-runs {args.held_out_runs}"
+              + (" --layout synthesis" if synthesis else "")
               + (f" --robot {args.robot}" if robot is not None else ""))
     ctrl = tuned_controller(result, comparison, source=source, verification=verification)
     path, digest = export_controller(ctrl, args.out)
@@ -235,7 +244,8 @@ def _tune_on(args: argparse.Namespace, budget: int, robot: Any, workers: Any,
     if loaded.content_hash != digest:
         raise RuntimeError(f"{path}: reloaded controller differs from the exported one")
     seconds = time.perf_counter() - start
-    out = {"parameters": result.best.candidate.to_dict(), "controller": str(path),
+    out = {"parameters": result.best.candidate.to_dict(),
+           "parameters_text": result.best.candidate.describe(), "controller": str(path),
            "content_hash": digest, "table": comparison.table(),
            "held_out_objective": dict(zip(comparison.names, comparison.objectives,
                                           strict=True)),
@@ -294,9 +304,7 @@ def _write_tune_report(out: Path, result: Any, comparison: Any) -> list[str]:
 
 
 def _tune_text(out: dict[str, Any], comparison: Any) -> str:
-    p = out["parameters"]
-    lines = [f"tuned: layout {p['layout']}, far {p['far']:.4f}, near {p['near']:.4f}, knee "
-             f"{p['knee']:.4f}, exponent {p['exponent']:.4f}, hysteresis {p['hysteresis']:.4f} rad",
+    lines = [f"tuned: {out['parameters_text']}",
              f"{out['evaluations']} evaluations, tuning {out['tuning_seconds']:.0f} s, total "
              f"{out['total_seconds']:.0f} s on {out['workers']} worker(s)",
              f"controller {out['controller']} ({out['content_hash']})",

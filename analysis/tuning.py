@@ -40,11 +40,13 @@ from analysis.tuning_space import (
     EvaluationSpec,
     Score,
     SearchSpace,
+    SynthesisCandidate,
+    SynthesisSpace,
+    candidate_of,
     evaluate_controller,
     paper_base,
 )
 from hybrid.checks import check_int
-from hybrid.controller import paper_controller
 from hybrid.robot import Robot
 from hybrid.robot_modes import modes_from_robot
 
@@ -68,7 +70,7 @@ _SPACE: Final = SearchSpace()
 class _Objective:
     """Picklable J(x) for the optimiser: decode the vector, score the controller."""
 
-    space: SearchSpace
+    space: SearchSpace | SynthesisSpace
     spec: EvaluationSpec
 
     def __call__(self, x: Sequence[float]) -> float:
@@ -88,7 +90,7 @@ class TuningProgress:
         Best J so far.
     best_reach_rate : float
         Training reach rate (all runs) of the best candidate (exact, from J).
-    best : Candidate
+    best : Candidate or SynthesisCandidate
         The parameters of the best candidate so far.
     elapsed : float
         Seconds since the start.
@@ -99,7 +101,7 @@ class TuningProgress:
     budget: int
     best_objective: float
     best_reach_rate: float
-    best: Candidate
+    best: Candidate | SynthesisCandidate
     elapsed: float
 
     def to_dict(self) -> dict[str, Any]:
@@ -129,7 +131,7 @@ class TuningResult:
         when tuned on a robot: :func:`analysis.tuning_space.paper_base`).
     spec : EvaluationSpec
         The training spec (seeds included).
-    space : SearchSpace
+    space : SearchSpace or SynthesisSpace
         The search space.
     history : tuple of TuningProgress
         One entry per generation.
@@ -148,7 +150,7 @@ class TuningResult:
     best: Score
     paper: Score
     spec: EvaluationSpec
-    space: SearchSpace
+    space: SearchSpace | SynthesisSpace
     history: tuple[TuningProgress, ...]
     evaluations: int
     seconds: float
@@ -164,18 +166,6 @@ class TuningResult:
                 "seed": self.seed, "history": [h.to_dict() for h in self.history]}
 
 
-def _initial_population(space: SearchSpace, size: int, rng: np.random.Generator) -> np.ndarray:
-    from scipy.stats import qmc
-
-    lo, hi = np.array(space.bounds).T
-    sample = qmc.LatinHypercube(d=6, seed=rng).random(size)
-    pop = lo + sample * (hi - lo)
-    pop[:, 5] = np.floor(sample[:, 5] * len(space.layouts)).clip(0, len(space.layouts) - 1)
-    for i, name in enumerate(space.layouts[:size]):  # the paper's schedule under each layout
-        pop[i] = np.clip(space.encode(paper_controller(layout=name)), lo, hi)
-    return pop
-
-
 def runs_per_start(runs: int, starts: int) -> int:
     """Training runs per (start, condition) campaign: ``ceil(runs / starts)``, at least 1."""
     check_int("runs", runs, 1)
@@ -184,7 +174,7 @@ def runs_per_start(runs: int, starts: int) -> int:
 
 
 def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
-         space: SearchSpace = _SPACE,
+         space: SearchSpace | SynthesisSpace = _SPACE,
          scenarios: Scenario | Sequence[Scenario] = TRAINING_SCENARIOS,
          conditions: Sequence[NoiseCondition] = PAPER_CONDITIONS, population: int = 16,
          robot: Robot | None = None, workers: Workers = 1,
@@ -200,8 +190,9 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
     runs : int, optional
         Training runs per noise condition per candidate, split across the starts
         (:func:`runs_per_start` runs per start and condition).
-    space : SearchSpace, optional
-        Bounds and layouts (default ``SearchSpace()``).
+    space : SearchSpace or SynthesisSpace, optional
+        Bounds and layouts (default ``SearchSpace()``); a :class:`SynthesisSpace` tunes
+        the synthesis layout's spread, hysteresis and dwell instead.
     scenarios : Scenario or sequence of Scenario, optional
         Training starts (default :data:`analysis.tuning_space.TRAINING_SCENARIOS`: the
         paper's start and one start per quadrant); they must share goal and time limit.
@@ -240,7 +231,7 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
     spec = EvaluationSpec.make(seed, runs=runs_per_start(runs, max(len(scen), 1)), role=TRAIN,
                                scenarios=scen, conditions=conditions, robot=robot)
     rng = np.random.default_rng([seed, 7])
-    init = _initial_population(space, population, rng)
+    init = space.initial_population(population, rng)
     generations = budget // population - 1
     objective = _Objective(space, spec)
     history: list[TuningProgress] = []
@@ -248,7 +239,7 @@ def tune(*, budget: int = DEFAULT_BUDGET, seed: int = 0, runs: int = 128,
 
     def callback(intermediate_result: Any) -> None:
         intermediate = intermediate_result
-        best = Candidate.of(space.decode(intermediate.x))
+        best = candidate_of(space.decode(intermediate.x))
         step = TuningProgress(len(history) + 1, population * (len(history) + 2), budget,
                               float(intermediate.fun), _rate_from_objective(intermediate.fun, spec),
                               best, time.perf_counter() - start)

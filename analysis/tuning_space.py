@@ -51,6 +51,7 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
+from numpy.typing import NDArray
 
 from analysis.stability import (
     PAPER_CONDITIONS,
@@ -65,12 +66,14 @@ from analysis.stability import (
     with_noise,
 )
 from hybrid.checks import check_choice, check_int, check_vector, none_if_nan
-from hybrid.controller import Controller, paper_controller
+from hybrid.controller import LAYOUT_NAMES, Controller, paper_controller
 from hybrid.guards import LAYOUTS
 from hybrid.robot import Robot
 from hybrid.robot_modes import on_robot
 from hybrid.schedules import PowerSchedule
 from hybrid.simulate import Campaign, noise_table, simulate_batch
+from hybrid.synthesis import KIND as SYNTHESIS
+from hybrid.synthesis import SynthesisLayout
 
 __all__ = [
     "QUADRANT_SCENARIOS",
@@ -79,7 +82,10 @@ __all__ = [
     "EvaluationSpec",
     "Score",
     "SearchSpace",
+    "SynthesisCandidate",
+    "SynthesisSpace",
     "campaign_rows",
+    "candidate_of",
     "evaluate_controller",
     "objective_value",
     "paper_base",
@@ -121,7 +127,7 @@ def paper_base(layout: str = "paper", robot: Robot | None = None) -> Controller:
     ValueError
         For a robot without usable modes ``S+``, ``S-``, ``R``, naming its file and the mode.
     """
-    base = _paper_base(check_choice("layout", layout, sorted(LAYOUTS)))
+    base = _paper_base(check_choice("layout", layout, LAYOUT_NAMES))
     return base if robot is None else on_robot(base, robot)
 
 
@@ -165,6 +171,51 @@ class Candidate:
         return {"layout": self.layout, "far": s.far, "near": s.near, "knee": s.knee,
                 "exponent": s.exponent, "hysteresis": self.hysteresis}
 
+    def describe(self) -> str:
+        """The parameters in words, for a controller's description."""
+        s = self.schedule
+        return (f"layout {self.layout}, power schedule far={s.far:.4f} near={s.near:.4f} "
+                f"knee={s.knee:.4f} exponent={s.exponent:.4f}, hysteresis "
+                f"{self.hysteresis:.4f} rad")
+
+
+@dataclass(frozen=True)
+class SynthesisCandidate:
+    """The parameters of a synthesis controller (:class:`SynthesisSpace`).
+
+    Parameters
+    ----------
+    spread : float
+        Heading uncertainty of the look-ahead, rad.
+    hysteresis : float
+        Q margin for keeping the previous mode, s.
+    dwell : int
+        Minimum samples in a mode.
+    """
+
+    spread: float
+    hysteresis: float
+    dwell: int
+    layout: str = SYNTHESIS
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the parameters: layout, spread, hysteresis, dwell."""
+        return {"layout": self.layout, "spread": self.spread, "hysteresis": self.hysteresis,
+                "dwell": self.dwell}
+
+    def describe(self) -> str:
+        """The parameters in words, for a controller's description."""
+        return (f"layout synthesis, heading spread {self.spread:.4f} rad, hysteresis "
+                f"{self.hysteresis:.4f} s, dwell {self.dwell} samples")
+
+
+def candidate_of(controller: Controller) -> Candidate | SynthesisCandidate:
+    """The parameters of ``controller`` in its search space."""
+    layout = controller.layout
+    if isinstance(layout, SynthesisLayout):
+        return SynthesisCandidate(layout.spread, layout.hysteresis, layout.dwell)
+    return Candidate.of(controller)
+
 
 @dataclass(frozen=True)
 class SearchSpace:
@@ -198,6 +249,18 @@ class SearchSpace:
                 raise ValueError(f"{name} bounds must be finite with low <= high, got {(lo, hi)}")
         if not self.layouts or any(n not in LAYOUTS for n in self.layouts):
             raise ValueError(f"layouts must be names among {sorted(LAYOUTS)}, got {self.layouts}")
+
+    def initial_population(self, size: int, rng: np.random.Generator) -> NDArray[np.float64]:
+        """A Latin hypercube of ``size`` vectors, the paper's schedule under each layout first."""
+        from scipy.stats import qmc
+
+        lo, hi = np.array(self.bounds).T
+        sample = qmc.LatinHypercube(d=6, seed=rng).random(size)
+        pop = lo + sample * (hi - lo)
+        pop[:, 5] = np.floor(sample[:, 5] * len(self.layouts)).clip(0, len(self.layouts) - 1)
+        for i, name in enumerate(self.layouts[:size]):
+            pop[i] = np.clip(self.encode(paper_controller(layout=name)), lo, hi)
+        return np.asarray(pop)
 
     @property
     def bounds(self) -> list[tuple[float, float]]:
@@ -247,6 +310,77 @@ class SearchSpace:
                              f"{p['layout']!r}")
         return [p["far"], p["near"], p["knee"], p["exponent"], p["hysteresis"],
                 float(self.layouts.index(p["layout"]))]
+
+
+@dataclass(frozen=True)
+class SynthesisSpace:
+    """Box bounds of the synthesis layout's parameters (:mod:`hybrid.synthesis`): its
+    table stays the planner's; the search is over how the law uses it under noise.
+
+    Parameters
+    ----------
+    spread : tuple of float
+        Bounds of the look-ahead's heading uncertainty, rad.
+    hysteresis : tuple of float
+        Bounds of the Q margin, s.
+    dwell : tuple of int
+        Bounds of the minimum samples in a mode.
+    """
+
+    spread: tuple[float, float] = (0.0, 0.25)
+    hysteresis: tuple[float, float] = (0.0, 0.03)
+    dwell: tuple[int, int] = (0, 6)
+
+    def __post_init__(self) -> None:
+        for name, top in (("spread", math.pi / 2), ("hysteresis", 3600.0), ("dwell", 10_000)):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= top):
+                raise ValueError(f"{name} bounds must satisfy 0 <= low <= high <= {top:g}, got "
+                                 f"{(lo, hi)}")
+
+    @property
+    def layouts(self) -> tuple[str, ...]:
+        """The one layout searched."""
+        return (SYNTHESIS,)
+
+    @property
+    def bounds(self) -> list[tuple[float, float]]:
+        """Bounds of the vector (spread, hysteresis, dwell)."""
+        return [self.spread, self.hysteresis, (float(self.dwell[0]), float(self.dwell[1]))]
+
+    @property
+    def integrality(self) -> list[bool]:
+        """Which vector entries are integers (the dwell)."""
+        return [False, False, True]
+
+    def initial_population(self, size: int, rng: np.random.Generator) -> NDArray[np.float64]:
+        """A Latin hypercube of ``size`` vectors, the untuned synthesis first."""
+        from scipy.stats import qmc
+
+        lo, hi = np.array(self.bounds).T
+        sample = qmc.LatinHypercube(d=3, seed=rng).random(size)
+        pop = lo + sample * (hi - lo)
+        pop[:, 2] = np.floor(lo[2] + sample[:, 2] * (hi[2] - lo[2] + 1)).clip(lo[2], hi[2])
+        pop[0] = lo
+        return np.asarray(pop)
+
+    def decode(self, x: Sequence[float], *, name: str = "candidate",
+               robot: Robot | None = None) -> Controller:
+        """The synthesis controller of a vector (spread, hysteresis, dwell), clipped into
+        the bounds, on the paper's modes or on ``robot``'s (:func:`paper_base`)."""
+        vec = np.clip(check_vector("x", x, 3, "3 finite numbers"), *np.array(self.bounds).T)
+        base = paper_base(SYNTHESIS, robot)
+        layout = base.layout
+        assert isinstance(layout, SynthesisLayout)
+        return base.replace(name=name, layout=layout.replace(
+            spread=float(vec[0]), hysteresis=float(vec[1]), dwell=round(float(vec[2]))))
+
+    def encode(self, controller: Controller) -> list[float]:
+        """The vector of a synthesis controller."""
+        layout = controller.layout
+        if not isinstance(layout, SynthesisLayout):
+            raise ValueError(f"controller layout must be synthesis, got {layout.name!r}")
+        return [layout.spread, layout.hysteresis, float(layout.dwell)]
 
 
 @dataclass(frozen=True)
@@ -385,9 +519,9 @@ class Score:
     objective: float
 
     @property
-    def candidate(self) -> Candidate:
+    def candidate(self) -> Candidate | SynthesisCandidate:
         """The controller's parameters in the search space."""
-        return Candidate.of(self.controller)
+        return candidate_of(self.controller)
 
     @property
     def reach_rate(self) -> float:

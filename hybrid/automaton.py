@@ -14,6 +14,9 @@ Mode selection, highest priority first:
    most one holds; an observation held by none — impossible for a checked layout —
    gives SAFE).
 
+A :class:`~hybrid.synthesis.SynthesisLayout` replaces 3 and 4 by its own choice on
+(s, v): the best one-sample look-ahead, with its hysteresis (s) and dwell (samples).
+
 Internally modes are integer codes: 0 … M-1 the layout's modes in the controller's
 mode order, then ``M`` = DONE and ``M + 1`` = SAFE.
 """
@@ -32,6 +35,7 @@ from hybrid.geometry import check_finite
 from hybrid.guards import Layout, deviation_angle
 from hybrid.partition import check_partition
 from hybrid.schedules import Schedule
+from hybrid.synthesis import SynthesisLayout
 
 __all__ = ["DONE", "SAFE", "Automaton", "Observation", "observe"]
 
@@ -133,14 +137,21 @@ class Automaton:
     check : bool, optional
         Run :func:`hybrid.partition.check_partition` on construction (at every cell
         boundary and on a 101 × 721 grid; cached per layout and schedule).
+    velocities : tuple of (float, float), optional
+        (u1 1/s, u2 rad/s) of each mode in code order: what a synthesis layout looks
+        ahead with.
+    sample_time : float, optional
+        Its look-ahead, s.
     """
 
     mode_names: tuple[str, ...]
-    layout: Layout
+    layout: Layout | SynthesisLayout
     schedule: Schedule
     goal_radius: float
     hysteresis: float = 0.0
     check: bool = True
+    velocities: tuple[tuple[float, float], ...] = ()
+    sample_time: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode_names", tuple(self.mode_names))
@@ -158,8 +169,26 @@ class Automaton:
             raise ValueError(f"hysteresis must be in [0, pi/2) rad, got {self.hysteresis!r}")
         object.__setattr__(self, "goal_radius", radius)
         object.__setattr__(self, "hysteresis", h)
-        if self.check:
+        if isinstance(self.layout, SynthesisLayout):
+            self._check_synthesis(self.layout)
+        elif self.check:
             _check_once(self.layout, self.schedule)
+
+    def _check_synthesis(self, layout: SynthesisLayout) -> None:
+        if self.hysteresis:
+            raise ValueError(f"hysteresis (rad) widens threshold guards; the synthesis layout "
+                             f"has its own (layout.hysteresis, s): set it to 0, got "
+                             f"{self.hysteresis!r}")
+        if len(self.velocities) != len(self.mode_names) or not self.sample_time > 0.0:
+            raise ValueError("a synthesis layout needs the modes' velocities and the sample time")
+        if abs(layout.goal_radius - self.goal_radius) > 1e-12 * self.goal_radius:
+            raise ValueError(f"the synthesis table was computed for goal radius "
+                             f"{layout.goal_radius!r}, not {self.goal_radius!r}: rebuild it")
+        for name, speeds in layout.speeds.items():
+            mine = self.velocities[self.mode_names.index(name)]
+            if not np.allclose(mine, speeds, rtol=1e-12, atol=0.0):
+                raise ValueError(f"the synthesis table was computed for {name} at (u1, u2) = "
+                                 f"{list(speeds)}, not {list(mine)}: rebuild it")
 
     @property
     def done_code(self) -> int:
@@ -203,23 +232,38 @@ class Automaton:
         """
         return self.decide(obs, previous)[0]
 
-    def decide(self, obs: Observation, previous: NDArray[np.intp] | None = None
+    @functools.cached_property
+    def _guard_velocities(self) -> NDArray[np.float64]:
+        """(u1, u2) of each guard's mode, (n_guards, 2)."""
+        return np.asarray([self.velocities[c] for c in self._codes], dtype=float)
+
+    def decide(self, obs: Observation, previous: NDArray[np.intp] | None = None,
+               held: NDArray[np.int64] | None = None
                ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         """:meth:`select_codes` and the threshold v_t (rad) it used, in one evaluation.
 
-        The threshold is that of s/s0 where the observation is valid and v_t(0) elsewhere.
+        The threshold is that of s/s0 where the observation is valid and v_t(0) elsewhere
+        (0 for a synthesis layout, which has none).  ``held``: samples the previous
+        code has been selected in a row (for a synthesis layout's dwell).
         """
         shape = np.shape(obs.s)
         valid = np.asarray(obs.valid, dtype=bool)
         all_valid = bool(valid.all())
-        r = np.asarray(obs.s_ratio) if all_valid else np.where(valid, obs.s_ratio, 0.0)
         v = np.asarray(obs.v) if all_valid else np.where(valid, obs.v, 0.0)
-        vt = self.schedule(r)
         gcodes = self._codes
         prev_guard = None
-        if previous is not None and self.hysteresis > 0.0:
+        if previous is not None:
             prev_guard = self._guard_of_code[np.clip(np.asarray(previous), -1, self.safe_code)]
-        index = self.layout.guard_index(r, v, vt, prev_guard, self.hysteresis)
+        if isinstance(self.layout, SynthesisLayout):
+            s = np.asarray(obs.s) if all_valid else np.where(valid, obs.s, 1.0)
+            vt = np.zeros(np.shape(s))
+            index = self.layout.guard_index(s, v, self._guard_velocities, self.sample_time,
+                                            prev_guard, held)
+        else:
+            r = np.asarray(obs.s_ratio) if all_valid else np.where(valid, obs.s_ratio, 0.0)
+            vt = self.schedule(r)
+            index = self.layout.guard_index(r, v, vt, prev_guard if self.hysteresis > 0.0
+                                            else None, self.hysteresis)
         chosen = np.where(index >= 0, gcodes[index], self.safe_code).astype(np.intp)
         chosen[np.asarray(obs.s) <= self.goal_radius] = self.done_code
         if previous is not None:

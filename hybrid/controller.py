@@ -37,9 +37,11 @@ from hybrid.checks import (
     check_text,
 )
 from hybrid.guards import LAYOUTS, Layout
-from hybrid.modes import PAPER_MODES, Mode
+from hybrid.modes import PAPER_MODES, Mode, ModeSet
 from hybrid.partition import PartitionError
 from hybrid.schedules import PAPER_SCHEDULE, Schedule
+from hybrid.synthesis import KIND as SYNTHESIS
+from hybrid.synthesis import SynthesisLayout
 
 if TYPE_CHECKING:
     from hybrid.robot import Robot
@@ -49,11 +51,13 @@ __all__ = [
     "DEFAULT_GOAL_RADIUS",
     "DEFAULT_RMIN_MM",
     "DEFAULT_SAMPLE_TIME",
+    "LAYOUT_NAMES",
     "SCHEMA_VERSION",
     "Controller",
     "ModeSpec",
     "RobotRecord",
     "paper_controller",
+    "planner_modes",
 ]
 
 SCHEMA_VERSION: Final = 1
@@ -200,8 +204,10 @@ class Controller(HashedRecord):
     ----------
     modes : mapping of str to ModeSpec
         The actuated modes, in code order.
-    layout : Layout
-        Guard layout over (s/s0, v); checked to be a partition.
+    layout : Layout or SynthesisLayout
+        Guard layout over (s/s0, v), checked to be a partition; or the optimal
+        synthesis over (s, v) (:mod:`hybrid.synthesis`), whose table must have been
+        computed for these modes and this goal radius.
     schedule : Schedule
         Threshold v_t(s/s0), rad.
     goal_radius : float
@@ -221,7 +227,7 @@ class Controller(HashedRecord):
     """
 
     modes: Mapping[str, ModeSpec]
-    layout: Layout
+    layout: Layout | SynthesisLayout
     schedule: Schedule
     goal_radius: float = DEFAULT_GOAL_RADIUS
     sample_time: float = DEFAULT_SAMPLE_TIME
@@ -256,7 +262,9 @@ class Controller(HashedRecord):
             raise ValueError(f"robot must be a RobotRecord or None, got {self.robot!r}")
         try:
             automaton = Automaton(tuple(modes), self.layout, self.schedule, self.goal_radius,
-                                  self.hysteresis)
+                                  self.hysteresis, velocities=tuple(
+                                      (m.u1, m.u2) for m in modes.values()),
+                                  sample_time=self.sample_time)
         except PartitionError as exc:
             raise ValueError(f"layout: {exc}") from exc
         except ValueError as exc:
@@ -354,13 +362,32 @@ class Controller(HashedRecord):
         """A copy with some constructor fields changed (``layout`` may be a name)."""
         fields = {**self._fields(), **changes}
         if isinstance(fields["layout"], str):
-            fields["layout"] = _named_layout(fields["layout"])
+            fields["layout"] = _named_layout(fields["layout"], fields["modes"],
+                                             fields["goal_radius"])
         return Controller(**fields)
 
 
-def _named_layout(name: str) -> Layout:
+def planner_modes(modes: Mapping[str, ModeSpec]) -> ModeSet:
+    """The modes S+, S- and R as the planner's :class:`~hybrid.modes.ModeSet`."""
+    missing = [m for m in ("S+", "S-", "R") if m not in modes]
+    if missing:
+        raise ValueError(f"the synthesis layout needs the modes S+, S- and R; missing {missing}")
+    return ModeSet(*(modes[m].mode for m in ("S+", "S-", "R")))
+
+
+#: Every layout name a command accepts: the threshold layouts and the synthesis.
+LAYOUT_NAMES: Final = (*LAYOUTS, SYNTHESIS)
+
+
+def _named_layout(name: str, modes: Mapping[str, ModeSpec],
+                  goal_radius: float) -> Layout | SynthesisLayout:
+    """The layout called ``name``; the synthesis one for ``modes`` and ``goal_radius``."""
+    if name == SYNTHESIS:
+        from hybrid.synthesis_table import synthesis_layout
+
+        return synthesis_layout(planner_modes(modes), goal_radius)
     if name not in LAYOUTS:
-        raise ValueError(f"layout must be one of {sorted(LAYOUTS)}, got {name!r}")
+        raise ValueError(f"layout must be one of {list(LAYOUT_NAMES)}, got {name!r}")
     return LAYOUTS[name]
 
 
@@ -381,11 +408,15 @@ def paper_controller(**overrides: Any) -> Controller:
     freqs = dict(DEFAULT_FREQUENCIES_HZ)
     freqs.update(overrides.pop("frequencies", {}))
     layout = overrides.pop("layout", "paper")
-    if isinstance(layout, str):
-        layout = _named_layout(layout)
+    if layout == SYNTHESIS:
+        names: tuple[str, ...] = ("S+", "S-", "R")
+    else:
+        names = (_named_layout(layout, {}, 0.0) if isinstance(layout, str) else layout).mode_names
     modes = {m.name: ModeSpec(m.name, m.u1, m.u2, freqs[m.name])
              for m in (PAPER_MODES.forward, PAPER_MODES.backward, PAPER_MODES.right)
-             if m.name in layout.mode_names}
+             if m.name in names}
+    if isinstance(layout, str):
+        layout = _named_layout(layout, modes, overrides.get("goal_radius", DEFAULT_GOAL_RADIUS))
     fields: dict[str, Any] = {"modes": modes, "layout": layout, "schedule": PAPER_SCHEDULE,
                               "name": "paper" if layout.name == "paper" else f"paper-{layout.name}",
                               "description": layout.description}

@@ -48,10 +48,19 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Final
 
-from hybrid.checks import check_list, check_table, load_record, record_from_dict, write_record
+from hybrid.checks import (
+    check_list,
+    check_number,
+    check_table,
+    load_record,
+    record_from_dict,
+    write_record,
+)
 from hybrid.controller import SCHEMA_VERSION, Controller, ModeSpec, RobotRecord
-from hybrid.guards import layout_from_dict
+from hybrid.guards import Layout, layout_from_dict
 from hybrid.schedules import schedule_from_dict
+from hybrid.synthesis import KIND as SYNTHESIS
+from hybrid.synthesis import SynthesisLayout, synthesis_from_dict
 
 __all__ = ["controller_from_dict", "load_controller", "save_controller"]
 
@@ -90,7 +99,7 @@ def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -
                                     "sample_time", "goal_radius", "rmin_mm", "content_hash"))
     return record_from_dict(data, SCHEMA_VERSION, lambda: Controller(
         modes=_modes_from_dict(data["modes"]),
-        layout=layout_from_dict(data["layout"]),
+        layout=_layout(data),
         schedule=schedule_from_dict(check_table("schedule", data["schedule"])),
         goal_radius=data["goal_radius"],
         sample_time=data["sample_time"],
@@ -102,6 +111,15 @@ def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -
         robot=(RobotRecord(**check_table("robot", data["robot"], _ROBOT_FIELDS, _ROBOT_FIELDS))
                if "robot" in data else None),
     ), verify_hash)
+
+
+def _layout(data: Mapping[str, Any]) -> Layout | SynthesisLayout:
+    """A threshold layout, or the synthesis (``kind = "synthesis"``, its table for the
+    file's goal radius)."""
+    layout = check_table("layout", data["layout"])
+    if layout.get("kind") == SYNTHESIS:
+        return synthesis_from_dict(layout, check_number("goal_radius", data["goal_radius"]))
+    return layout_from_dict(layout)
 
 
 def _modes_from_dict(data: Any) -> dict[str, ModeSpec]:

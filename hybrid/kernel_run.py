@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from hybrid.automaton import Automaton
 from hybrid.controller import Controller
+from hybrid.guards import Layout
 from hybrid.kernel_prepare import COMPILE_VARIABLE, from_cache, prepare_in_background
 from hybrid.loop import RunGoals
 from hybrid.schedules import KnotSchedule, PowerSchedule
@@ -162,6 +163,8 @@ def unsupported(batch: _Batch, engine: str = "compiled") -> str:
     ctrl = batch.ctrl
     if type(ctrl) is not Controller or type(ctrl.automaton) is not Automaton:
         return "it runs the Controller and Automaton classes only, not subclasses"
+    if not isinstance(ctrl.layout, Layout):
+        return "it knows the threshold layouts' cells, not the synthesis table"
     if type(ctrl.schedule) not in (PowerSchedule, KnotSchedule):
         return f"it knows PowerSchedule and KnotSchedule, not {type(ctrl.schedule).__name__}"
     if not prepared(engine):
@@ -237,6 +240,7 @@ def _packed(batch: _Batch) -> tuple[Any, ...]:
     width = int(batch.lat.max()) + 1
     ci = _i64([aut.done_code, aut.safe_code, knots, 0 if knots else _FAST_POWER.get(power[3], 0),
                width, batch.table is not None, flags[0], batch.mission.size, flags[1], flags[2]])
+    assert isinstance(ctrl.layout, Layout), "check unsupported() first"
     t = ctrl.layout._table
     cells_f = _f64(np.hstack([t[k] for k in ("lo", "lo_vt", "hi", "hi_vt", "r_lo", "r_hi")]))
     cells_i = _i64(np.hstack([t[k] for k in ("lo_closed", "hi_closed", "r_open")]

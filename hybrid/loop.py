@@ -160,6 +160,9 @@ class LoopState:
         Changes between actuated modes so far.
     goals_reached : numpy.ndarray of int
         Goals reached so far, the destination included.
+    held : numpy.ndarray of int
+        Samples in a row that ``previous`` has been selected (0: none yet), for a
+        minimum dwell.
     """
 
     index: NDArray[np.intp]
@@ -168,6 +171,7 @@ class LoopState:
     last_actuated: NDArray[np.intp]
     switches: NDArray[np.int64]
     goals_reached: NDArray[np.int64]
+    held: NDArray[np.int64]
 
     @classmethod
     def start(cls, mission: Mission | RunGoals, pose: NDArray[np.float64]) -> LoopState:
@@ -177,11 +181,13 @@ class LoopState:
         return cls(index=index, s0=mission.distance(pose, index),
                    previous=np.full(n, -1, dtype=np.intp),
                    last_actuated=np.full(n, -1, dtype=np.intp),
-                   switches=np.zeros(n, dtype=np.int64), goals_reached=np.zeros(n, dtype=np.int64))
+                   switches=np.zeros(n, dtype=np.int64), goals_reached=np.zeros(n, dtype=np.int64),
+                   held=np.zeros(n, dtype=np.int64))
 
     def keep(self, mask: NDArray[np.bool_]) -> None:
         """Drop the runs where ``mask`` is False."""
-        for name in ("index", "s0", "previous", "last_actuated", "switches", "goals_reached"):
+        for name in ("index", "s0", "previous", "last_actuated", "switches", "goals_reached",
+                     "held"):
             setattr(self, name, getattr(self, name)[mask])
 
 
@@ -226,7 +232,7 @@ def control_step(controller: Any, mission: Mission | RunGoals, state: LoopState,
     automaton = controller.automaton
     done = automaton.done_code
     obs = controller.observe(pose, mission.goal_of(state.index), state.s0)
-    code, vt = automaton.decide(obs, state.previous)
+    code, vt = automaton.decide(obs, state.previous, state.held)
     for _ in range(mission.size - 1):  # a pose may sit inside several consecutive goal radii
         moving = (code == done) & ~mission.is_final(state.index)
         if not moving.any():
@@ -235,8 +241,9 @@ def control_step(controller: Any, mission: Mission | RunGoals, state: LoopState,
         state.index = np.where(moving, state.index + 1, state.index).astype(np.intp)
         state.s0 = np.where(moving, mission.distance(pose, state.index), state.s0)
         state.previous = np.where(moving, -1, state.previous)
+        state.held = np.where(moving, 0, state.held)
         obs_next = controller.observe(pose, mission.goal_of(state.index), state.s0)
-        code_next, vt_next = automaton.decide(obs_next, state.previous)
+        code_next, vt_next = automaton.decide(obs_next, state.previous, state.held)
         code = np.where(moving, code_next, code)
         vt = np.where(moving, vt_next, vt)
         obs = Observation(*(np.where(moving, getattr(obs_next, f), getattr(obs, f))
@@ -246,5 +253,6 @@ def control_step(controller: Any, mission: Mission | RunGoals, state: LoopState,
     actuated = code < done
     state.switches += actuated & (state.last_actuated >= 0) & (code != state.last_actuated)
     state.last_actuated = np.where(actuated, code, state.last_actuated)
+    state.held = np.where(code == state.previous, state.held + 1, 1)
     state.previous = code
     return Decision(code=code, finished=finished, observation=obs, threshold=vt)

@@ -13,8 +13,9 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any, Final
 
-from hybrid.controller import Controller, ModeSpec, RobotRecord
+from hybrid.controller import Controller, ModeSpec, RobotRecord, planner_modes
 from hybrid.robot import Robot
+from hybrid.synthesis import SynthesisLayout
 
 __all__ = ["modes_from_robot", "on_robot"]
 
@@ -85,5 +86,14 @@ def on_robot(ctrl: Controller, robot: Robot, **changes: Any) -> Controller:
     if unknown:
         raise ValueError(f"controller {ctrl.name!r} has modes {unknown} that a robot file "
                          f"does not give (only {', '.join(modes)})")
-    return ctrl.replace(modes={n: modes[n] for n in ctrl.modes}, rmin_mm=robot.rmin_mm,
-                        robot=RobotRecord.of(robot), **changes)
+    mine = {n: modes[n] for n in ctrl.modes}
+    if isinstance(ctrl.layout, SynthesisLayout) and "layout" not in changes:
+        from hybrid.synthesis_table import synthesis_layout
+
+        # its table is the planner's on the robot's mode speeds (computed once, cached)
+        changes["layout"] = synthesis_layout(
+            planner_modes(mine), changes.get("goal_radius", ctrl.goal_radius), ctrl.layout.grid,
+            hysteresis=ctrl.layout.hysteresis, spread=ctrl.layout.spread,
+            dwell=ctrl.layout.dwell)
+    return ctrl.replace(modes=mine, rmin_mm=robot.rmin_mm, robot=RobotRecord.of(robot),
+                        **changes)

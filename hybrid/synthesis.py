@@ -1,0 +1,288 @@
+"""The ``synthesis`` guard layout: each sample takes the first mode of the fastest path.
+
+The optimal paths partition the observation space by their first mode; this layout is
+that partition.  Relative to a point goal the closed loop depends only on the distance
+s (R_min units) and the deviation v (rad, (−π, π], v > 0: goal to the right), so the law
+is a function of (s, v) — not of s/s0: the schedule and its s0 play no part.
+
+**The rule.**  With T*(s, v) the time of the fastest path into the goal disc
+(:func:`hybrid.disc_goals.time_to_disc`, the planner's complete time-optimal family at
+the controller's mode speeds), mode m is worth
+
+    Q_m(s, v) = Δ + T*(successor of (s, v) after holding m for one sample Δ),
+
+the sampled-data Bellman look-ahead.  Where the optimal path's first segment lasts
+longer than Δ, argmin Q_m is that segment's mode; where it is shorter, the look-ahead
+picks what is best for a law that holds its mode for a whole sample.
+
+**The table** (the form the law runs in: a bench computer needs no planner).  T* is
+stored at the nodes of a grid in (log s, v) — ``n_d`` distances from the goal radius ρ
+(where T* = 0) to ``d_max``, ``n_v`` deviations — and interpolated bilinearly (periodic
+in v); beyond ``d_max`` the law acts as at ``d_max``.  The table values are the
+planner's values at the nodes (tested at random nodes); the choice of the table and
+the exact rule agree except within about a cell of a boundary where T* jumps (tested).
+
+**Robustness to noise.**  The fastest paths are fragile: T* jumps where the goal
+leaves the forward cone on the left (the robot cannot turn left), and a noisy heading
+crosses that edge.  With ``spread`` σ > 0 rad, each Q is the expectation over a
+deviation v + ε, ε ~ N(0, σ²) (3-point Gauss–Hermite: v, v ± √3 σ, weights 2/3, 1/6,
+1/6), which keeps the law away from the edge.  The previous mode is kept while its Q
+is within ``hysteresis`` seconds of the best — two modes' Q differ by at most about
+2Δt, so useful values are a fraction of Δt — and for at least ``dwell`` samples after
+a switch, so that noise near a boundary does not chatter.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hybrid.checks import check_choice, check_int, check_number, check_table, check_text
+from hybrid.geometry import TWO_PI, wrap_pi
+from hybrid.modes import propagate
+
+__all__ = ["KIND", "SynthesisGrid", "SynthesisLayout", "successors", "synthesis_from_dict"]
+
+#: The ``kind`` of a synthesis layout in a controller file.
+KIND: Final = "synthesis"
+#: The modes of the planner's family, in guard order.
+SYNTHESIS_MODES: Final = ("S+", "S-", "R")
+_FIELDS: Final = ("kind", "name", "description", "family", "objective", "hysteresis", "spread",
+                  "dwell", "speeds", "grid", "values")
+_GRID_FIELDS: Final = ("n_d", "n_v", "d_max")
+
+
+@dataclass(frozen=True)
+class SynthesisGrid:
+    """The nodes of the value table.
+
+    Parameters
+    ----------
+    n_d : int
+        Distances, from the goal radius to ``d_max``, geometric (≥ 2).
+    n_v : int
+        Deviations, uniform on [−π, π) (≥ 8).
+    d_max : float
+        Largest distance of the table, R_min units.
+    """
+
+    n_d: int = 48
+    n_v: int = 180
+    d_max: float = 32.0
+
+    def __post_init__(self) -> None:
+        check_int("grid.n_d", self.n_d, 2, 4096)
+        check_int("grid.n_v", self.n_v, 8, 8192)
+        object.__setattr__(self, "d_max", check_number("grid.d_max", self.d_max, (1e-3, 1e6)))
+
+    def distances(self, goal_radius: float) -> NDArray[np.float64]:
+        """Node distances, R_min units: ``goal_radius`` · (d_max/goal_radius)^(k/(n_d−1))."""
+        if not self.d_max > goal_radius:
+            raise ValueError(f"grid.d_max must exceed the goal radius {goal_radius!r}, got "
+                             f"{self.d_max!r}")
+        return np.asarray(goal_radius * (self.d_max / goal_radius)
+                          ** np.linspace(0.0, 1.0, self.n_d))
+
+    def deviations(self) -> NDArray[np.float64]:
+        """Node deviations, rad, uniform on [−π, π)."""
+        return np.asarray(-math.pi + np.arange(self.n_v) * (TWO_PI / self.n_v))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return ``{"n_d", "n_v", "d_max"}``."""
+        return {"n_d": self.n_d, "n_v": self.n_v, "d_max": self.d_max}
+
+
+def successors(s: NDArray[np.float64], v: NDArray[np.float64], u1: float, u2: float,
+               dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(s, v) after holding velocities (u1 1/s, u2 rad/s) for ``dt`` s from (s, v): the
+    exact arc from (0, 0, v) with the goal at (s, 0)."""
+    pose = np.stack([np.zeros_like(s), np.zeros_like(s), v], axis=-1)
+    moved = propagate(pose, u1, u2, dt)
+    dx, dy = s - moved[..., 0], -moved[..., 1]
+    return np.hypot(dx, dy), wrap_pi(moved[..., 2] - np.arctan2(dy, dx))
+
+
+@dataclass(frozen=True, eq=False)
+class SynthesisLayout:
+    """The optimal synthesis as a guard layout (see the module docstring).
+
+    Parameters
+    ----------
+    values : array_like, shape (n_d, n_v)
+        T* at the grid's nodes, s (row 0, at the goal radius, is 0).
+    goal_radius : float
+        The goal radius the values were computed for, R_min units.
+    speeds : mapping of str to (float, float)
+        (u1 1/s, u2 rad/s) of S+, S- and R the values were computed for; a controller
+        whose modes differ refuses the layout.
+    grid : SynthesisGrid
+        The nodes.
+    hysteresis : float, optional
+        Keep the previous mode while its Q is within this many seconds of the best, s.
+    spread : float, optional
+        Standard deviation of the heading error each Q is averaged over, rad (0: the
+        noise-free look-ahead).
+    dwell : int, optional
+        Keep a mode for at least this many samples after switching to it.
+    family, objective : str, optional
+        The planner's family (``"complete"``) and objective (``"time"``) of T*.
+    name, description : str, optional
+        Identification.
+    """
+
+    values: NDArray[np.float64]
+    goal_radius: float
+    speeds: Mapping[str, tuple[float, float]]
+    grid: SynthesisGrid = SynthesisGrid()
+    hysteresis: float = 0.0
+    spread: float = 0.0
+    dwell: int = 0
+    family: str = "complete"
+    objective: str = "time"
+    name: str = KIND
+    description: str = ("The first mode of the fastest path to the goal disc: a one-sample "
+                        "look-ahead on the planner's optimal time, from a table.")
+
+    def __post_init__(self) -> None:
+        values = np.array(self.values, dtype=float)
+        shape = (self.grid.n_d, self.grid.n_v)
+        if values.shape != shape:
+            raise ValueError(f"layout.values must have shape {shape} (grid.n_d, grid.n_v), got "
+                             f"{values.shape}")
+        if not np.isfinite(values).all() or (values < 0).any():
+            bad = np.argwhere(~(np.isfinite(values) & (values >= 0)))[0]
+            raise ValueError(f"layout.values must be finite and >= 0 s, got "
+                             f"{values[tuple(bad)]!r} at row {bad[0]}, column {bad[1]}")
+        values.setflags(write=False)
+        object.__setattr__(self, "values", values)
+        object.__setattr__(self, "goal_radius", check_number(
+            "layout.goal_radius", self.goal_radius, (1e-6, 100.0), low_open=True))
+        self.grid.distances(self.goal_radius)  # d_max > goal radius
+        speeds = check_table("layout.speeds", self.speeds, SYNTHESIS_MODES, SYNTHESIS_MODES)
+        object.__setattr__(self, "speeds", dict({
+            m: tuple(check_number(f"layout.speeds.{m}", x) for x in _pair(m, speeds[m]))
+            for m in SYNTHESIS_MODES}))
+        object.__setattr__(self, "hysteresis", check_number(
+            "layout.hysteresis", self.hysteresis, (0.0, 3600.0)))
+        object.__setattr__(self, "spread", check_number(
+            "layout.spread", self.spread, (0.0, math.pi / 2)))
+        check_int("layout.dwell", self.dwell, 0, 10_000)
+        check_choice("layout.family", self.family, ("complete",))
+        check_choice("layout.objective", self.objective, ("time",))
+        check_text("layout.name", self.name)
+        check_text("layout.description", self.description, empty=True)
+        log_d = np.log(self.grid.distances(self.goal_radius))
+        object.__setattr__(self, "_log_d", log_d)
+
+    @property
+    def mode_names(self) -> tuple[str, ...]:
+        """The modes it chooses among, in guard order."""
+        return SYNTHESIS_MODES
+
+    def replace(self, **changes: Any) -> SynthesisLayout:
+        """A copy with some fields changed (for instance ``hysteresis`` or ``dwell``)."""
+        fields = {k: getattr(self, k) for k in ("values", "goal_radius", "speeds", "grid",
+                                                "hysteresis", "spread",
+                                                "dwell", "family", "objective", "name",
+                                                "description")}
+        return SynthesisLayout(**{**fields, **changes})
+
+    def optimal_time(self, s: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
+        """T*(s, v) interpolated from the table, s (0 inside the goal radius)."""
+        log_d: NDArray[np.float64] = self._log_d  # type: ignore[attr-defined]
+        ls = np.log(np.maximum(np.asarray(s, dtype=float), self.goal_radius))
+        ls = np.minimum(ls, log_d[-1])
+        i = np.clip(np.searchsorted(log_d, ls, side="right") - 1, 0, log_d.size - 2)
+        fu = (ls - log_d[i]) / (log_d[i + 1] - log_d[i])
+        x = (np.asarray(v, dtype=float) + math.pi) * (self.grid.n_v / TWO_PI)
+        j = np.floor(x)
+        fv = x - j
+        j = j.astype(np.intp) % self.grid.n_v
+        j1 = (j + 1) % self.grid.n_v
+        t = self.values
+        low = (1.0 - fv) * t[i, j] + fv * t[i, j1]
+        high = (1.0 - fv) * t[i + 1, j] + fv * t[i + 1, j1]
+        return np.asarray((1.0 - fu) * low + fu * high)
+
+    def q_values(self, s: ArrayLike, v: ArrayLike, velocities: NDArray[np.float64],
+                 dt: float) -> NDArray[np.float64]:
+        """Q of each mode (rows, guard order) at observations (s, v), s.
+
+        Parameters
+        ----------
+        s, v : array_like
+            Distance to the goal (R_min units) and deviation (rad).
+        velocities : numpy.ndarray, (n_guards, 2)
+            (u1 1/s, u2 rad/s) of each guard's mode, as the controller believes them.
+        dt : float
+            Sample time, s.
+        """
+        ss, vv = np.asarray(s, dtype=float), np.asarray(v, dtype=float)
+
+        def look_ahead(dev: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.stack([dt + self.optimal_time(*successors(ss, dev, u1, u2, dt))
+                             for u1, u2 in velocities])
+
+        if self.spread == 0.0:
+            return look_ahead(vv)
+        side = math.sqrt(3.0) * self.spread
+        return np.asarray((look_ahead(vv - side) + 4.0 * look_ahead(vv) + look_ahead(vv + side))
+                          / 6.0)
+
+    def guard_index(self, s: ArrayLike, v: ArrayLike, velocities: NDArray[np.float64],
+                    dt: float, previous: ArrayLike | None = None,
+                    held: ArrayLike | None = None) -> NDArray[np.intp]:
+        """The guard of each observation: argmin Q, or the previous guard (−1: none)
+        while its Q is within :attr:`hysteresis` of the best or it has been held fewer
+        than :attr:`dwell` samples (``held``)."""
+        q = self.q_values(s, v, velocities, dt)
+        best = np.argmin(q, axis=0)
+        if previous is None:
+            return np.asarray(best, dtype=np.intp)
+        prev = np.broadcast_to(np.asarray(previous, dtype=np.intp), best.shape)
+        has = prev >= 0
+        keep = np.zeros(best.shape, dtype=bool)
+        if self.hysteresis > 0.0:
+            q_prev = np.take_along_axis(q, np.clip(prev, 0, None)[None, ...], axis=0)[0]
+            keep |= q_prev <= q.min(axis=0) + self.hysteresis
+        if self.dwell > 0 and held is not None:
+            keep |= np.asarray(held) < self.dwell
+        return np.asarray(np.where(has & keep, prev, best), dtype=np.intp)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The file form: parameters and the value table (rows of s)."""
+        return {"kind": KIND, "name": self.name, "description": self.description,
+                "family": self.family, "objective": self.objective,
+                "hysteresis": self.hysteresis, "spread": self.spread, "dwell": self.dwell,
+                "speeds": {m: list(u) for m, u in self.speeds.items()},
+                "grid": self.grid.to_dict(), "values": self.values.tolist()}
+
+
+def synthesis_from_dict(data: Mapping[str, Any], goal_radius: float) -> SynthesisLayout:
+    """Build a synthesis layout from :meth:`SynthesisLayout.to_dict` output (the
+    controller's ``goal_radius``, R_min units); raises naming the bad field."""
+    check_table("layout", data, _FIELDS, ("kind", "speeds", "grid", "values"))
+    grid_data = check_table("layout.grid", data["grid"], _GRID_FIELDS, _GRID_FIELDS)
+    values = data["values"]
+    if not (isinstance(values, list) and all(isinstance(row, list) for row in values)
+            and all(isinstance(x, int | float) and not isinstance(x, bool)
+                    for row in values for x in row)):
+        raise ValueError("layout.values must be an array of arrays of numbers (seconds)")
+    rows = {len(row) for row in values}
+    if len(rows) > 1:
+        raise ValueError(f"layout.values rows must have equal lengths, got {sorted(rows)}")
+    keys = ("name", "description", "family", "objective", "hysteresis", "spread", "dwell")
+    return SynthesisLayout(np.asarray(values, dtype=float), goal_radius, data["speeds"],
+                           SynthesisGrid(**grid_data),
+                           **{k: data[k] for k in keys if k in data})
+
+
+def _pair(mode: str, value: Any) -> tuple[Any, Any]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise ValueError(f"layout.speeds.{mode} must be [u1, u2], got {value!r}")
+    return value[0], value[1]

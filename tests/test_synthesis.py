@@ -1,0 +1,145 @@
+"""The synthesis layout (hybrid.synthesis, hybrid.synthesis_table): table, rule, law, file."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from analysis.optimality import run_optimality
+from hybrid.controller import paper_controller
+from hybrid.controller_file import controller_from_dict, load_controller, save_controller
+from hybrid.disc_goals import time_to_disc
+from hybrid.modes import PAPER_MODES
+from hybrid.robot import nominal_robot
+from hybrid.simulate import Campaign, simulate
+from hybrid.synthesis import SynthesisGrid, SynthesisLayout, successors
+from hybrid.synthesis_table import build_values, rule_q_values, synthesis_layout
+
+SYNTHESIS = paper_controller(layout="synthesis")
+LAYOUT = SYNTHESIS.layout
+DT = SYNTHESIS.sample_time
+RHO = SYNTHESIS.goal_radius
+
+
+def test_the_table_holds_the_planners_times_at_its_nodes() -> None:
+    # The shipped table is a cache of the planner: recompute 16 nodes drawn at random.
+    rng = np.random.default_rng(4)
+    i = rng.integers(1, LAYOUT.grid.n_d, 16)
+    j = rng.integers(0, LAYOUT.grid.n_v, 16)
+    d, v = LAYOUT.grid.distances(RHO)[i], LAYOUT.grid.deviations()[j]
+    np.testing.assert_allclose(LAYOUT.values[i, j], time_to_disc(v, d, RHO), rtol=1e-9)
+    assert np.all(LAYOUT.values[0] == 0.0)  # the goal radius: already there
+
+
+def test_a_small_table_is_built_from_the_planner() -> None:
+    grid = SynthesisGrid(n_d=3, n_v=8, d_max=4.0)
+    values = build_values(PAPER_MODES, RHO, grid)
+    d, v = np.meshgrid(grid.distances(RHO)[1:], grid.deviations(), indexing="ij")
+    np.testing.assert_allclose(values[1:], time_to_disc(v, d, RHO), rtol=1e-9)
+    layout = SynthesisLayout(values, RHO, {m: (PAPER_MODES[m].u1, PAPER_MODES[m].u2)
+                                           for m in ("S+", "S-", "R")}, grid)
+    # at the nodes the interpolation returns the nodes' values
+    np.testing.assert_allclose(layout.optimal_time(d, v), values[1:], rtol=1e-12)
+
+
+def test_the_table_chooses_as_the_rule_does() -> None:
+    # The rule (the planner at the exact successors) against the table's interpolation,
+    # at 60 observations drawn at random: the same mode, or one the rule values within
+    # 0.02 s (a third of a sample) of its best.
+    rng = np.random.default_rng(11)
+    s, v = rng.uniform(0.5, 15.0, 60), rng.uniform(-math.pi, math.pi, 60)
+    velocities = np.array([[m.u1, m.u2] for m in PAPER_MODES])
+    table = np.argmin(LAYOUT.q_values(s, v, velocities, DT), axis=0)
+    rule = rule_q_values(s, v, PAPER_MODES, RHO, DT)
+    regret = rule[table, np.arange(s.size)] - rule.min(axis=0)
+    assert np.mean(table == np.argmin(rule, axis=0)) >= 0.9
+    assert regret.max() <= 0.02
+
+
+def test_successors_follow_the_modes() -> None:
+    # Forward from v = 0 shortens the distance by u1·Δt; R from the goal ahead turns it right.
+    s1, v1 = successors(np.array([5.0]), np.array([0.0]), 0.37, 0.0, DT)
+    assert s1[0] == pytest.approx(5.0 - 0.37 * DT) and v1[0] == pytest.approx(0.0, abs=1e-15)
+    _, v2 = successors(np.array([5.0]), np.array([0.0]), 0.37, -0.37, DT)
+    assert v2[0] < 0.0
+
+
+def test_noise_free_it_reaches_from_every_start_near_the_optimum() -> None:
+    study = run_optimality(SYNTHESIS, starts=60, seed=5)
+    assert np.all(np.isfinite(study.time))
+    assert np.median(study.ratio) <= 1.02 and study.ratio.max() <= 1.2
+    assert study.ratio.min() >= 0.99
+
+
+def test_dwell_holds_every_mode_for_its_samples() -> None:
+    ctrl = SYNTHESIS.replace(layout=LAYOUT.replace(dwell=6))
+    robot = nominal_robot(ctrl, noise="gauss", amplitude=0.03)
+    res = simulate(ctrl, robot, Campaign((0.0, 0.0, 2.0), (6.0, 0.0), runs=8, seed=2,
+                                         record_runs=8, record_every=1))
+    assert res.reached.all()
+    for modes in res.trajectory_modes:
+        actuated = [len(list(g)) for m, g in itertools.groupby(modes) if m not in ("", "DONE")]
+        assert len(actuated) > 1 and min(actuated[:-1]) >= 6  # the last one DONE may cut
+
+
+def test_hysteresis_and_spread_cut_the_switches_under_noise() -> None:
+    robot = nominal_robot(SYNTHESIS, noise="gauss", amplitude=0.02)
+    campaign = Campaign((0.0, 0.0, -2.5), (8.0, 0.0), runs=200, seed=9)
+    plain = simulate(SYNTHESIS, robot, campaign)
+    damped = SYNTHESIS.replace(layout=LAYOUT.replace(hysteresis=0.01, spread=0.1))
+    calm = simulate(damped, robot, campaign)
+    assert calm.reach_rate == 1.0 and plain.reach_rate == 1.0
+    assert calm.mean_switches < 0.7 * plain.mean_switches
+
+
+def test_the_file_holds_the_whole_law(tmp_path) -> None:
+    ctrl = SYNTHESIS.replace(layout=LAYOUT.replace(hysteresis=0.01, spread=0.1, dwell=2))
+    back = load_controller(save_controller(ctrl, tmp_path / "syn.toml"))
+    assert back.content_hash == ctrl.content_hash
+    assert back.layout.to_dict() == ctrl.layout.to_dict()
+    assert ctrl.content_hash not in (SYNTHESIS.content_hash,
+                                     SYNTHESIS.replace(layout=LAYOUT.replace(dwell=3)).content_hash)
+    pose = np.array([[0.0, 0.0, 2.9], [1.0, 2.0, -1.0]])
+    goal, s0 = np.array([6.0, 0.0]), np.array([6.0, 5.0])
+    assert (back.select(back.observe(pose, goal, s0)).tolist()
+            == ctrl.select(ctrl.observe(pose, goal, s0)).tolist())
+
+
+def test_a_table_for_other_modes_or_radius_is_refused() -> None:
+    data = SYNTHESIS.to_dict()
+    data["modes"]["S-"]["u1"] = -0.5
+    with pytest.raises(ValueError, match=r"computed for S- at \(u1, u2\)"):
+        controller_from_dict(data, verify_hash=False)
+    with pytest.raises(ValueError, match=r"computed for goal radius 0\.25"):
+        SYNTHESIS.replace(goal_radius=0.3)
+    data = SYNTHESIS.to_dict()
+    data["layout"]["values"] = data["layout"]["values"][:-1]
+    with pytest.raises(ValueError, match=r"layout.values must have shape \(48, 180\)"):
+        controller_from_dict(data, verify_hash=False)
+    data["layout"]["values"] = [[-1.0] * 180] * 48
+    with pytest.raises(ValueError, match=r"layout\.values must be finite and >= 0"):
+        controller_from_dict(data, verify_hash=False)
+
+
+def test_threshold_hysteresis_is_refused_with_the_synthesis() -> None:
+    with pytest.raises(ValueError, match=r"layout.hysteresis, s"):
+        SYNTHESIS.replace(hysteresis=0.1)
+
+
+def test_the_compiled_engine_says_why_it_cannot_run_it() -> None:
+    campaign = Campaign((0.0, 0.0, 0.5), (5.0, 0.0), runs=4, seed=0)
+    with pytest.raises(RuntimeError, match="not the synthesis table"):
+        simulate(SYNTHESIS, None, campaign, engine="compiled")
+    assert simulate(SYNTHESIS, None, campaign).reach_rate == 1.0  # auto: NumPy
+
+
+def test_a_table_is_computed_once_and_cached(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    grid = SynthesisGrid(n_d=2, n_v=8, d_max=2.0)
+    first = synthesis_layout(PAPER_MODES, RHO, grid)
+    assert len(list((tmp_path / "softdubins" / "synthesis").glob("*.npy"))) == 1
+    monkeypatch.setattr("hybrid.synthesis_table.build_values", pytest.fail)
+    np.testing.assert_array_equal(synthesis_layout(PAPER_MODES, RHO, grid).values, first.values)
