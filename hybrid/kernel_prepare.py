@@ -1,8 +1,9 @@
 """Compiled code on its first use: ``python -m hybrid.kernel_prepare`` fills numba's cache.
 
-Two numba modules are compiled once and cached: the simulation kernel
-(:mod:`hybrid.kernel`, about 24 s) and the planner's free-heading search
-(:mod:`hybrid.free_srs_kernel`, about 3 s).  Until they are in the cache, their users run
+Three numba modules are compiled once and cached: the simulation kernel
+(:mod:`hybrid.kernel`, about 24 s), the planner's free-heading search
+(:mod:`hybrid.free_srs_kernel`, about 3 s) and the synthesis layout's choice
+(:mod:`hybrid.synthesis_kernel`, about 2 s).  Until they are in the cache, their users run
 NumPy (the same outcomes; for the planner the same bits) and call
 :func:`prepare_in_background`, which starts this module in a detached process; run it by
 hand to compile in the foreground, for instance after installing on a bench computer.
@@ -127,6 +128,8 @@ def prepare() -> float | None:
         with _waiting():
             # enough queries for the chunked search, the compiled one
             free_word_lengths(np.linspace(0.0, 3.0, 16), np.full(16, 2.0))
+            synthesis = paper_controller(layout="synthesis")  # the synthesis layout's choice
+            synthesis.select(synthesis.observe(np.array([[0.0, 0.0, 1.0]]), (3.0, 0.0), 3.0))
         ctrl = paper_controller()
         batch = _prepare(ctrl, [(None, Campaign((0.0, 0.0, math.pi / 6), (10.0, 0.0),
                                                time_limit=1.0))])

@@ -16,9 +16,13 @@ longer than Δ, argmin Q_m is that segment's mode; where it is shorter, the look
 picks what is best for a law that holds its mode for a whole sample.
 
 **The table** (the form the law runs in: a bench computer needs no planner).  T* is
-stored at the nodes of a grid in (log s, v) — ``n_d`` distances from the goal radius ρ
-(where T* = 0) to ``d_max``, ``n_v`` deviations — and interpolated bilinearly (periodic
-in v); beyond ``d_max`` the law acts as at ``d_max``.  The table values are the
+stored at the nodes of a grid in (log s, v) — ``n_d`` distances from just outside the
+goal radius ρ to ``d_max``, ``n_v`` deviations — and interpolated bilinearly (periodic
+in v); T* = 0 inside the disc, and beyond ``d_max`` the law acts as at ``d_max``.  The
+first row is at ρ(1 + 10⁻⁶), not at ρ: just outside the rim T* jumps from 0 to the
+time of a turn where the goal is to the side, and interpolating from the rim's 0
+would make a robot beside the disc believe it has arrived (it then chatters S+/S−
+along the rim).  The table values are the
 planner's values at the nodes (tested at random nodes); the choice of the table and
 the exact rule agree except within about a cell of a boundary where T* jumps (tested).
 
@@ -35,6 +39,7 @@ a switch, so that noise near a boundary does not chatter.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Final
@@ -55,6 +60,10 @@ SYNTHESIS_MODES: Final = ("S+", "S-", "R")
 _FIELDS: Final = ("kind", "name", "description", "family", "objective", "hysteresis", "spread",
                   "dwell", "speeds", "grid", "values")
 _GRID_FIELDS: Final = ("n_d", "n_v", "d_max")
+#: ``SOFTDUBINS_SYNTHESIS=numpy``: the NumPy choice even where the compiled one is ready.
+ENGINE_VARIABLE: Final = "SOFTDUBINS_SYNTHESIS"
+#: The first row of the table lies this fraction outside the goal radius.
+RIM: Final = 1e-6
 
 
 @dataclass(frozen=True)
@@ -81,12 +90,12 @@ class SynthesisGrid:
         object.__setattr__(self, "d_max", check_number("grid.d_max", self.d_max, (1e-3, 1e6)))
 
     def distances(self, goal_radius: float) -> NDArray[np.float64]:
-        """Node distances, R_min units: ``goal_radius`` · (d_max/goal_radius)^(k/(n_d−1))."""
-        if not self.d_max > goal_radius:
+        """Node distances, R_min units: r · (d_max/r)^(k/(n_d−1)) from r = ρ(1 + :data:`RIM`)."""
+        rim = goal_radius * (1.0 + RIM)
+        if not self.d_max > rim:
             raise ValueError(f"grid.d_max must exceed the goal radius {goal_radius!r}, got "
                              f"{self.d_max!r}")
-        return np.asarray(goal_radius * (self.d_max / goal_radius)
-                          ** np.linspace(0.0, 1.0, self.n_d))
+        return np.asarray(rim * (self.d_max / rim) ** np.linspace(0.0, 1.0, self.n_d))
 
     def deviations(self) -> NDArray[np.float64]:
         """Node deviations, rad, uniform on [−π, π)."""
@@ -114,7 +123,7 @@ class SynthesisLayout:
     Parameters
     ----------
     values : array_like, shape (n_d, n_v)
-        T* at the grid's nodes, s (row 0, at the goal radius, is 0).
+        T* at the grid's nodes, s.
     goal_radius : float
         The goal radius the values were computed for, R_min units.
     speeds : mapping of str to (float, float)
@@ -195,7 +204,8 @@ class SynthesisLayout:
     def optimal_time(self, s: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
         """T*(s, v) interpolated from the table, s (0 inside the goal radius)."""
         log_d: NDArray[np.float64] = self._log_d  # type: ignore[attr-defined]
-        ls = np.log(np.maximum(np.asarray(s, dtype=float), self.goal_radius))
+        ss = np.asarray(s, dtype=float)
+        ls = np.log(np.maximum(ss, self.goal_radius))
         ls = np.minimum(ls, log_d[-1])
         i = np.clip(np.searchsorted(log_d, ls, side="right") - 1, 0, log_d.size - 2)
         fu = (ls - log_d[i]) / (log_d[i + 1] - log_d[i])
@@ -207,7 +217,8 @@ class SynthesisLayout:
         t = self.values
         low = (1.0 - fv) * t[i, j] + fv * t[i, j1]
         high = (1.0 - fv) * t[i + 1, j] + fv * t[i + 1, j1]
-        return np.asarray((1.0 - fu) * low + fu * high)
+        return np.asarray(np.where(ss <= self.goal_radius, 0.0,
+                                   (1.0 - np.maximum(fu, 0.0)) * low + np.maximum(fu, 0.0) * high))
 
     def q_values(self, s: ArrayLike, v: ArrayLike, velocities: NDArray[np.float64],
                  dt: float) -> NDArray[np.float64]:
@@ -239,20 +250,35 @@ class SynthesisLayout:
                     held: ArrayLike | None = None) -> NDArray[np.intp]:
         """The guard of each observation: argmin Q, or the previous guard (−1: none)
         while its Q is within :attr:`hysteresis` of the best or it has been held fewer
-        than :attr:`dwell` samples (``held``)."""
-        q = self.q_values(s, v, velocities, dt)
+        than :attr:`dwell` samples (``held``).  Compiled (:mod:`hybrid.synthesis_kernel`)
+        once it is in numba's cache, NumPy until then."""
+        ss, vv = np.asarray(s, dtype=float), np.asarray(v, dtype=float)
+        shape = np.broadcast_shapes(ss.shape, vv.shape)
+        prev = np.broadcast_to(np.asarray(-1 if previous is None else previous, dtype=np.int64),
+                               shape)
+        kept = np.broadcast_to(np.asarray(0 if held is None else held, dtype=np.int64), shape)
+        kernel = _compiled()
+        if kernel is not None:
+            out = np.empty(int(np.prod(shape)), dtype=np.int64)
+
+            def flat(x: NDArray[Any], dtype: Any) -> NDArray[Any]:  # writable C copies
+                return np.array(np.broadcast_to(x, shape).ravel(), dtype=dtype)
+
+            kernel.choose(flat(ss, np.float64), flat(vv, np.float64), flat(prev, np.int64),
+                          flat(kept, np.int64), self.values,
+                          self._log_d,  # type: ignore[attr-defined]
+                          np.array(velocities, dtype=np.float64), float(dt),
+                          self.goal_radius, self.spread, self.hysteresis, self.dwell, out)
+            return out.reshape(shape).astype(np.intp)
+        q = self.q_values(ss, vv, velocities, dt)
         best = np.argmin(q, axis=0)
-        if previous is None:
-            return np.asarray(best, dtype=np.intp)
-        prev = np.broadcast_to(np.asarray(previous, dtype=np.intp), best.shape)
-        has = prev >= 0
         keep = np.zeros(best.shape, dtype=bool)
         if self.hysteresis > 0.0:
             q_prev = np.take_along_axis(q, np.clip(prev, 0, None)[None, ...], axis=0)[0]
             keep |= q_prev <= q.min(axis=0) + self.hysteresis
-        if self.dwell > 0 and held is not None:
-            keep |= np.asarray(held) < self.dwell
-        return np.asarray(np.where(has & keep, prev, best), dtype=np.intp)
+        if self.dwell > 0:
+            keep |= kept < self.dwell
+        return np.asarray(np.where((prev >= 0) & keep, prev, best), dtype=np.intp)
 
     def to_dict(self) -> dict[str, Any]:
         """The file form: parameters and the value table (rows of s)."""
@@ -286,3 +312,22 @@ def _pair(mode: str, value: Any) -> tuple[Any, Any]:
     if not isinstance(value, list | tuple) or len(value) != 2:
         raise ValueError(f"layout.speeds.{mode} must be [u1, u2], got {value!r}")
     return value[0], value[1]
+
+
+def _compiled() -> Any:
+    """:mod:`hybrid.synthesis_kernel` when it is compiled (or may be compiled now: see
+    :mod:`hybrid.kernel_prepare`), else None (NumPy, while it compiles in the
+    background; also where numba is not installed, or with ``SOFTDUBINS_SYNTHESIS=numpy``)."""
+    if os.environ.get(ENGINE_VARIABLE) == "numpy":
+        return None
+    try:
+        from hybrid import synthesis_kernel
+    except ImportError:  # pragma: no cover - numba missing
+        return None
+    from hybrid.kernel_prepare import COMPILE_VARIABLE, from_cache, prepare_in_background
+
+    if os.environ.get(COMPILE_VARIABLE) == "wait" or all(
+            from_cache(f, sig) for f, sig in synthesis_kernel.signatures()):
+        return synthesis_kernel
+    prepare_in_background()
+    return None

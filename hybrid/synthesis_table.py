@@ -31,7 +31,7 @@ log = logging.getLogger(__name__)
 #: Where the package's own tables are.
 SHIPPED: Final = Path(__file__).with_name("data")
 #: Bump when the planner's values change: a cached table of another version is not used.
-PLANNER_VERSION: Final = 1
+PLANNER_VERSION: Final = 2
 #: Nodes per planner call.
 _CHUNK: Final = 90
 
@@ -67,7 +67,7 @@ def _node_times(item: tuple[NDArray[np.float64], NDArray[np.float64], float, Mod
 
 def build_values(modes: ModeSet, goal_radius: float, grid: SynthesisGrid,
                  mapper: Mapper = map) -> NDArray[np.float64]:
-    """T* at every node, s, shape (n_d, n_v): the planner at each node (row 0 is 0).
+    """T* at every node, s, shape (n_d, n_v): the planner at each node.
 
     Parameters
     ----------
@@ -83,7 +83,7 @@ def build_values(modes: ModeSet, goal_radius: float, grid: SynthesisGrid,
     if abs(modes.rmin - 1.0) > 1e-9:
         raise ValueError(f"the synthesis needs R to turn with radius 1 R_min, got "
                          f"u1/|u2| = {modes.rmin!r}")
-    d = grid.distances(goal_radius)[1:]
+    d = grid.distances(goal_radius)
     v = grid.deviations()
     dd, vv = (x.ravel() for x in np.meshgrid(d, v, indexing="ij"))
     items = [(vv[i:i + _CHUNK], dd[i:i + _CHUNK], goal_radius, modes)
@@ -93,8 +93,7 @@ def build_values(modes: ModeSet, goal_radius: float, grid: SynthesisGrid,
         parts.append(part)
         if k % 10 == 9:
             log.info("synthesis table: %d of %d nodes", min((k + 1) * _CHUNK, dd.size), dd.size)
-    values = np.concatenate(parts).reshape(d.size, v.size)
-    return np.vstack([np.zeros((1, v.size)), values])
+    return np.concatenate(parts).reshape(d.size, v.size)
 
 
 def synthesis_layout(modes: ModeSet, goal_radius: float, grid: SynthesisGrid | None = None,

@@ -27,22 +27,22 @@ RHO = SYNTHESIS.goal_radius
 def test_the_table_holds_the_planners_times_at_its_nodes() -> None:
     # The shipped table is a cache of the planner: recompute 16 nodes drawn at random.
     rng = np.random.default_rng(4)
-    i = rng.integers(1, LAYOUT.grid.n_d, 16)
+    i = rng.integers(0, LAYOUT.grid.n_d, 16)
     j = rng.integers(0, LAYOUT.grid.n_v, 16)
     d, v = LAYOUT.grid.distances(RHO)[i], LAYOUT.grid.deviations()[j]
     np.testing.assert_allclose(LAYOUT.values[i, j], time_to_disc(v, d, RHO), rtol=1e-9)
-    assert np.all(LAYOUT.values[0] == 0.0)  # the goal radius: already there
+    assert np.all(LAYOUT.optimal_time(np.full(5, RHO), np.linspace(-3, 3, 5)) == 0.0)
 
 
 def test_a_small_table_is_built_from_the_planner() -> None:
     grid = SynthesisGrid(n_d=3, n_v=8, d_max=4.0)
     values = build_values(PAPER_MODES, RHO, grid)
-    d, v = np.meshgrid(grid.distances(RHO)[1:], grid.deviations(), indexing="ij")
-    np.testing.assert_allclose(values[1:], time_to_disc(v, d, RHO), rtol=1e-9)
+    d, v = np.meshgrid(grid.distances(RHO), grid.deviations(), indexing="ij")
+    np.testing.assert_allclose(values, time_to_disc(v, d, RHO), rtol=1e-9)
     layout = SynthesisLayout(values, RHO, {m: (PAPER_MODES[m].u1, PAPER_MODES[m].u2)
                                            for m in ("S+", "S-", "R")}, grid)
     # at the nodes the interpolation returns the nodes' values
-    np.testing.assert_allclose(layout.optimal_time(d, v), values[1:], rtol=1e-12)
+    np.testing.assert_allclose(layout.optimal_time(d, v), values, rtol=1e-12)
 
 
 def test_the_table_chooses_as_the_rule_does() -> None:
@@ -143,3 +143,24 @@ def test_a_table_is_computed_once_and_cached(tmp_path, monkeypatch) -> None:
     assert len(list((tmp_path / "softdubins" / "synthesis").glob("*.npy"))) == 1
     monkeypatch.setattr("hybrid.synthesis_table.build_values", pytest.fail)
     np.testing.assert_array_equal(synthesis_layout(PAPER_MODES, RHO, grid).values, first.values)
+
+
+def test_the_compiled_choice_is_the_numpy_choice(monkeypatch) -> None:
+    # 4000 observations (near the rim too), previous modes and dwell counts at random,
+    # every parameter on: the same guard wherever the NumPy Q values do not tie.
+    rng = np.random.default_rng(8)
+    n = 4000
+    s = np.concatenate([rng.uniform(0.2, 40.0, n // 2), RHO + rng.exponential(0.05, n // 2)])
+    v = rng.uniform(-math.pi, math.pi, n)
+    prev, held = rng.integers(-1, 3, n), rng.integers(0, 5, n)
+    velocities = np.array([[m.u1, m.u2] for m in PAPER_MODES])
+    layout = LAYOUT.replace(spread=0.12, hysteresis=0.004, dwell=2)
+    compiled = layout.guard_index(s, v, velocities, DT, prev, held)
+    monkeypatch.setenv("SOFTDUBINS_SYNTHESIS", "numpy")
+    reference = layout.guard_index(s, v, velocities, DT, prev, held)
+    q = layout.q_values(s, v, velocities, DT)
+    low = np.sort(q, axis=0)
+    margin = q[np.clip(prev, 0, None), np.arange(n)] - low[0] - layout.hysteresis
+    tie = (low[1] - low[0] < 1e-9) | (np.abs(margin) < 1e-9)
+    assert np.mean(compiled == reference) > 0.99
+    assert np.all((compiled == reference) | tie)

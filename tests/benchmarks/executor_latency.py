@@ -6,7 +6,8 @@ filtering, controller.observe/select and the VISA exchange with the simulated DG
 It is compared with the tracker alone on the same frames (the baseline).  A real
 USB-TMC DG822 adds its own round trips (a frequency change is 1 write + 2 queries).
 
-Run:  python tests/benchmarks/executor_latency.py [--full-resolution]
+Run:  python tests/benchmarks/executor_latency.py [--layout NAME | --controller FILE]
+      [--full-resolution]
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from hardware.tracker import Tracker
 from hardware.twin import run_twin, twin_calibration
 from hardware.twin_scenarios import SCENARIOS, TwinScenario
 from hybrid.controller import paper_controller
+from hybrid.controller_file import load_controller
 
 
 def main() -> None:
@@ -29,8 +31,13 @@ def main() -> None:
     parser.add_argument("--full-resolution", action="store_true",
                         help="also run a short scenario at 2448x2048")
     parser.add_argument("--out", default="/tmp/softdubins-latency")
+    parser.add_argument("--layout", default="rsminus",
+                        help="layout on the paper's modes (default rsminus; synthesis too)")
+    parser.add_argument("--controller", metavar="FILE", help="a controller file instead")
     args = parser.parse_args()
-    ctrl = paper_controller(layout="rsminus")
+    ctrl = (load_controller(args.controller) if args.controller
+            else paper_controller(layout=args.layout))
+    print(f"controller {ctrl.name} (layout {ctrl.layout.name})")
     cases = [("wind, 960x720", SCENARIOS["wind"], (960, 720))]
     if args.full_resolution:
         short = TwinScenario("short", starts=((0.0, 0.0, 2.5),), goals=((3.0, 0.0),))
@@ -39,8 +46,9 @@ def main() -> None:
         path = f"{args.out}-{size[0]}.csv"
         run = run_twin(ctrl, scenario, log_path=path, image_size=size)
         df = pd.read_csv(path)
-        lat = df["latency_ms"].to_numpy()
-        cmd = df["command"].fillna("").str.len().to_numpy() > 0
+        timed = df["latency_ms"].notna()  # frames without a decision (e.g. the last) have none
+        lat = df.loc[timed, "latency_ms"].to_numpy()
+        cmd = df.loc[timed, "command"].fillna("").str.len().to_numpy() > 0
         # baseline: the tracker alone, on frames rendered like the twin's
         cal = twin_calibration(scenario, ctrl.rmin_mm, size)
         renderer = RobotRenderer(cal)
