@@ -61,6 +61,7 @@ def _budget(quick: bool) -> dict[str, list[str]]:
                 "tune": ["--budget", "16", "--population", "8", "--runs", "4",
                          "--held-out-runs", "40", "--robustness-runs", "0"],
                 "simulate": ["--runs", "100"],
+                "optimality": ["--starts", "30", "--seed", "0"],
                 "sweep": ["--frequencies", "15,35,55,80", "--dwell", "10", "--max-runs", "1"],
                 "compare": ["--starts", "20", "--runs", "5"]}
     # Sized by what the compiled kernel buys: the paper's 5000 runs per noise condition,
@@ -69,6 +70,7 @@ def _budget(quick: bool) -> dict[str, list[str]]:
             "tune": ["--budget", "40", "--population", "8", "--runs", "32",
                      "--held-out-runs", "2000", "--robustness-runs", "200"],
             "simulate": ["--runs", "1000"],
+            "optimality": ["--starts", "300", "--seed", "0"],
             "sweep": ["--frequencies", "5:95:5"],
             "compare": ["--starts", "100", "--runs", "20"]}
 
@@ -109,6 +111,14 @@ def demo_steps(out: str | Path, *, quick: bool = False,
                         str(o / "export" / "closed_loop.png"), "--json"),
              "the exported file loads (hash checked) and drives the simulator"),
     ]
+    steps += [Step(f"optimality-{name}", ("optimality", *law, *b["optimality"], "--out",
+                                          str(o / "optimality" / name), "--json"),
+                   f"closed-loop time over the fastest path's, {what}", needs=needs)
+              for name, law, what, needs in (
+                  ("paper", ("--layout", "paper"), "the paper's law", ()),
+                  ("tuned", ("--controller", ctrl), "the tuned threshold law",
+                   ((ctrl, "tune"),) if controller is None else ()),
+                  ("synthesis", ("--layout", "synthesis"), "the synthesis layout", ()))]
     steps += [Step(f"twin-{s}", ("twin", "--scenario", s, "--controller", ctrl, "--out",
                                  str(o / "twin"), "--json"),
                    f"executor on the digital twin, scenario {s!r} (paper §V)")

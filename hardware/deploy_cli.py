@@ -20,7 +20,11 @@ from hybrid.cli import (
 )
 from hybrid.robot_cli import add_robot_option, robot_from_args
 
-__all__ = ["register", "run_exit"]
+__all__ = ["TWIN_LAYOUTS", "register", "run_exit"]
+
+#: Layouts ``twin --layout`` takes (hybrid.controller.LAYOUT_NAMES; listed here to keep
+#: start-up light).
+TWIN_LAYOUTS = ("paper", "rsminus", "forward", "synthesis")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -53,9 +57,12 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
                            "waypoints, wind gusts; bench faults: a camera that freezes "
                            "mid-run, frames cropped 60 px, a larger red object beside the "
                            "path)")
-    twin.add_argument("--controller", metavar="FILE",
-                      help="controller file (default: the paper's modes and threshold schedule "
-                           "with the 'rsminus' guard layout)")
+    law = twin.add_mutually_exclusive_group()
+    law.add_argument("--controller", metavar="FILE",
+                     help="controller file (default: the paper's modes and threshold schedule "
+                          "with the 'rsminus' guard layout)")
+    law.add_argument("--layout", choices=TWIN_LAYOUTS,
+                     help="a layout on the paper's modes instead: %(choices)s")
     twin.add_argument("--out", metavar="DIR", help="write the run logs and a trajectory plot here")
     twin.add_argument("--seed", type=int, default=0, help="seed of the motion and image noise")
     add_robot_option(twin)
@@ -271,7 +278,7 @@ def _twin(args: argparse.Namespace) -> CommandResult:
     from hardware.twin_scenarios import ALL_SCENARIOS
     from hybrid.controller import paper_controller
 
-    ctrl = (paper_controller(layout="rsminus") if args.controller is None
+    ctrl = (paper_controller(layout=args.layout or "rsminus") if args.controller is None
             else load_checked_controller(args.controller))
     robot = robot_from_args(args)
     _check_tuned_robot(ctrl, args.controller, robot, any_robot=args.any_robot, needed=False)

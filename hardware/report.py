@@ -301,6 +301,28 @@ def _lab(by_name: dict[str, dict[str, Any]], out: Path, links: _Links) -> list[B
                                   *_twin(twin, out / "lab" / "twin", links)], links)]
 
 
+def _optimality(steps: Sequence[dict[str, Any]], links: _Links) -> list[Block]:
+    """One row per law: reach and the ratio's median, p90 and max; the first worst start."""
+    rows, images = [], []
+    for s in steps:
+        r = s["result"]
+        if s["status"] != "ok" or r is None:
+            rows.append([s["name"].removeprefix("optimality-"), s["status"], "", "", "", ""])
+            continue
+        q, worst = r["ratio"], (r["worst"] or [{}])[0]
+        rows.append([f"{r['config']['controller']} ({r['config']['layout']})",
+                     f"{r['reach_rate']:.3f}", _num(q["median"]), _num(q["p90"]), _num(q["max"]),
+                     f"`{worst['replay']}`" if worst else ""])
+        images += [f for f in r.get("files", []) if f.endswith(".png")][:1]
+    blocks: list[Block] = [
+        ("p", "Noise-free, from random starts (the goal 1.5–15 R_min away, any heading): the "
+              "closed loop's time to the goal disc over the fastest path's."),
+        ("table", ["law", "reach", "median", "p90", "max", "worst start (replay)"], rows)]
+    for f in images:
+        blocks += links.image(f, Path(f).parent.name)
+    return blocks
+
+
 def _figures(r: dict[str, Any], links: _Links) -> list[Block]:
     items = [f"{links.link(f['path'], Path(f['path']).name)}: {f['paper']}" for f in r["files"]]
     blocks: list[Block] = [("p", "Each PNG prints the assumptions it used under its axes."),
@@ -386,6 +408,10 @@ def build_report(summary: dict[str, Any], out: Path) -> list[Block]:
                         ("stability", "Stability (paper §IV-C, Figs. 8-9)"),
                         ("tune", "Tune and export"), ("export", "Exported controller")]:
         blocks += step_section(name, title)
+    laws = [s for s in steps if s["name"].startswith("optimality-")]
+    if laws:
+        blocks += [("h2", "How far from the fastest path"),
+                   *_section("optimality", lambda: _optimality(laws, links), laws[0], links)]
     twins = [s for s in steps if s["name"].startswith("twin")]
     blocks += [("h2", "Digital twin (paper §V, Fig. 10)"),
                ("p", "The unchanged executor runs on a simulated robot, a rendered camera and a "

@@ -123,6 +123,7 @@ def test_failed_step_is_marked_and_the_demo_goes_on(tmp_path):
     result = run_demo(out, quick=True, progress=None, dispatcher=_dispatcher(calls,
                                                                               fail=("verify",)))
     assert [c[0] for c in calls] == ["plan", "verify", "stability", "tune", "simulate",
+                                     "optimality", "optimality", "optimality",
                                      "twin", "twin", "twin", "robot", "sweep", "identify",
                                      "tune", "compare", "twin"]
     status = {s.step.name: s.status for s in result.steps}
