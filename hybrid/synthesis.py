@@ -29,8 +29,12 @@ the exact rule agree except within about a cell of a boundary where T* jumps (te
 **Robustness to noise.**  The fastest paths are fragile: T* jumps where the goal
 leaves the forward cone on the left (the robot cannot turn left), and a noisy heading
 crosses that edge.  With ``spread`` σ > 0 rad, each Q is the expectation over a
-deviation v + ε, ε ~ N(0, σ²) (3-point Gauss–Hermite: v, v ± √3 σ, weights 2/3, 1/6,
-1/6), which keeps the law away from the edge.  The previous mode is kept while its Q
+deviation v + ε, ε ~ N(0, σ(s)²) (3-point Gauss–Hermite: v, v ± √3 σ(s), weights 2/3,
+1/6, 1/6), which keeps the law away from the edge.  σ(s) = σ·(1 − ρ/s) fades out at
+the rim: the average treats the heading error as drawn afresh at every sample, and
+beside the disc that makes "S+ then S−, each with a chance to enter" look better than
+the turn that really gets there (a noise-free robot then chatters along the rim,
+never entering).  The previous mode is kept while its Q
 is within ``hysteresis`` seconds of the best — two modes' Q differ by at most about
 2Δt, so useful values are a fraction of Δt — and for at least ``dwell`` samples after
 a switch, so that noise near a boundary does not chatter.
@@ -134,8 +138,8 @@ class SynthesisLayout:
     hysteresis : float, optional
         Keep the previous mode while its Q is within this many seconds of the best, s.
     spread : float, optional
-        Standard deviation of the heading error each Q is averaged over, rad (0: the
-        noise-free look-ahead).
+        Standard deviation of the heading error each Q is averaged over far from the
+        goal, rad (0: the noise-free look-ahead); it fades as 1 − ρ/s.
     dwell : int, optional
         Keep a mode for at least this many samples after switching to it.
     family, objective : str, optional
@@ -241,7 +245,7 @@ class SynthesisLayout:
 
         if self.spread == 0.0:
             return look_ahead(vv)
-        side = math.sqrt(3.0) * self.spread
+        side = math.sqrt(3.0) * self.spread * np.maximum(1.0 - self.goal_radius / ss, 0.0)
         return np.asarray((look_ahead(vv - side) + 4.0 * look_ahead(vv) + look_ahead(vv + side))
                           / 6.0)
 

@@ -1,10 +1,10 @@
 """The synthesis layout's choice (:meth:`hybrid.synthesis.SynthesisLayout.guard_index`)
 compiled with numba: one pass per observation instead of nine NumPy look-aheads.
 
-The same look-ahead as the NumPy path, with the trigonometry of the successor by angle
-addition (the sine and cosine of the observed heading once per observation) and the
-heading-spread average summed in another order: Q values agree to about 1e-12 s, so
-the two choose differently only where two modes' Q tie to that precision (tested).
+The same look-ahead as the NumPy path, the chord factor sin(h)/h computed directly
+(NumPy's ``sinc`` goes through π) and the heading-spread average summed in another
+order: Q values agree to about 1e-12 s, so the two choose differently only where two
+modes' Q tie to that precision (tested).
 """
 
 from __future__ import annotations
@@ -49,30 +49,27 @@ def choose(s, v, previous, held, values, log_d, velocities, dt, rho, spread, hys
            dwell, out):  # pragma: no cover - compiled
     """Guard index of each observation (s R_min, v rad) into ``out``; ``previous`` (−1:
     none) and ``held`` for hysteresis (s) and dwell (samples); ``velocities`` (G, 2)."""
-    side = math.sqrt(3.0) * spread
-    offsets = np.array([-side, 0.0, side]) if spread > 0.0 else np.zeros(1)
+    n_g, n_k = velocities.shape[0], (3 if spread > 0.0 else 1)
     weights = np.array([1.0, 4.0, 1.0]) / 6.0 if spread > 0.0 else np.ones(1)
-    n_g, n_k = velocities.shape[0], offsets.size
-    # per (mode, offset): the chord and the turn of one held sample, and the rotation
-    # from the observed heading to the chord's mean heading (angle addition below)
-    chord, turn = np.empty(n_g), np.empty((n_g, n_k))
-    rot_c, rot_s = np.empty((n_g, n_k)), np.empty((n_g, n_k))
+    chord, half = np.empty(n_g), np.empty(n_g)
     for g in range(n_g):
-        half = 0.5 * velocities[g, 1] * dt
-        chord[g] = velocities[g, 0] * dt * (math.sin(half) / half if half != 0.0 else 1.0)
-        for k in range(n_k):
-            turn[g, k] = offsets[k] + 2.0 * half
-            rot_c[g, k], rot_s[g, k] = math.cos(offsets[k] + half), math.sin(offsets[k] + half)
+        half[g] = 0.5 * velocities[g, 1] * dt
+        chord[g] = velocities[g, 0] * dt * (math.sin(half[g]) / half[g]
+                                            if half[g] != 0.0 else 1.0)
+    offsets = np.zeros(n_k)
     for q in range(s.size):
+        if n_k == 3:  # the heading spread, fading at the rim as 1 - rho/s
+            side = math.sqrt(3.0) * spread * max(1.0 - rho / s[q], 0.0)
+            offsets[0], offsets[2] = -side, side
         best, index, q_prev = np.inf, 0, np.inf
-        cv, sv = math.cos(v[q]), math.sin(v[q])
         for g in range(n_g):
             total = 0.0
             for k in range(n_k):
-                x = chord[g] * (cv * rot_c[g, k] - sv * rot_s[g, k])
-                y = chord[g] * (sv * rot_c[g, k] + cv * rot_s[g, k])
+                dev = v[q] + offsets[k]
+                mean = dev + half[g]
+                x, y = chord[g] * math.cos(mean), chord[g] * math.sin(mean)
                 dx, dy = s[q] - x, -y
-                v1 = _wrap_pi(v[q] + turn[g, k] - math.atan2(dy, dx))
+                v1 = _wrap_pi(dev + 2.0 * half[g] - math.atan2(dy, dx))
                 total += weights[k] * (dt + _optimal_time(math.hypot(dx, dy), v1, values,
                                                           log_d, rho))
             if total < best:

@@ -23,6 +23,7 @@ from analysis.tuning_space import (
     Candidate,
     EvaluationSpec,
     SearchSpace,
+    SynthesisSpace,
     evaluate_controller,
     objective_value,
 )
@@ -30,6 +31,7 @@ from hybrid.cli import main
 from hybrid.controller import paper_controller
 from hybrid.controller_file import load_controller
 from hybrid.schedules import PAPER_SCHEDULE
+from hybrid.synthesis import SynthesisLayout
 
 #: A cheap objective: the ends of the paper's noise range.
 CONDITIONS = (NoiseCondition("gauss", 0.01), NoiseCondition("gauss", 0.05),
@@ -298,3 +300,21 @@ def test_tune_command_end_to_end(tmp_path):
     assert load_controller(target).content_hash == data["content_hash"]
     assert {"paper", "tuned"} <= set(data["table"][0])
     assert (tmp_path / "rep" / "before_after.md").exists()
+
+
+def test_synthesis_tuning_stays_in_its_space_and_beats_the_untuned_law():
+    # The population starts with the untuned synthesis, so the winner scores no worse
+    # on the same training seeds; its parameters lie in the bounds.
+    space = SynthesisSpace(dwell=(0, 3))
+    result = tune(budget=10, population=5, runs=10, seed=2, conditions=CONDITIONS, space=space)
+    layout = result.best.controller.layout
+    assert isinstance(layout, SynthesisLayout)
+    assert space.spread[0] <= layout.spread <= space.spread[1]
+    assert space.hysteresis[0] <= layout.hysteresis <= space.hysteresis[1]
+    assert layout.dwell in range(0, 4)
+    untuned = evaluate_controller(space.decode([0.0, 0.0, 0.0]), result.spec)
+    assert result.best.objective <= untuned.objective
+    assert result.best.candidate.to_dict()["layout"] == "synthesis"
+    comparison = compare([("tuned", result.best.controller)], runs=4, robustness_runs=1,
+                         seed=3, cases=(), conditions=CONDITIONS)
+    assert "heading spread" in tuned_controller(result, comparison).description
