@@ -164,3 +164,22 @@ def test_the_compiled_choice_is_the_numpy_choice(monkeypatch) -> None:
     tie = (low[1] - low[0] < 1e-9) | (np.abs(margin) < 1e-9)
     assert np.mean(compiled == reference) > 0.99
     assert np.all((compiled == reference) | tie)
+
+
+def test_on_a_robot_the_table_is_the_planners_for_its_speeds(tmp_path, monkeypatch) -> None:
+    from hybrid.controller import ModeSpec, planner_modes
+    from hybrid.robot_modes import on_robot
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    grid = SynthesisGrid(n_d=3, n_v=8, d_max=3.0)
+    small = SYNTHESIS.replace(layout=synthesis_layout(PAPER_MODES, RHO, grid, dwell=2))
+    faster = {n: ModeSpec(n, 1.2 * m.u1, 1.2 * m.u2, m.frequency_hz)
+              for n, m in SYNTHESIS.modes.items()}
+    robot = nominal_robot(SYNTHESIS.replace(layout="rsminus", modes=faster))
+    ctrl = on_robot(small, robot)
+    assert ctrl.layout.dwell == 2 and ctrl.layout.grid == grid
+    assert ctrl.layout.speeds["S-"] == pytest.approx((1.2 * -0.41, 0.0))
+    d, v = np.meshgrid(grid.distances(RHO), grid.deviations(), indexing="ij")
+    np.testing.assert_allclose(ctrl.layout.values, time_to_disc(
+        v, d, RHO, modes=planner_modes(faster)),
+        rtol=1e-9)
