@@ -72,13 +72,17 @@ class OptimalityStudy:
     d, v : numpy.ndarray
         Start distance (R_min) and deviation (rad) of each start.
     optimal : numpy.ndarray
-        Time of the fastest path into the goal disc, s.
+        Time of the fastest path into the goal disc, s; for pose goals, to the goal
+        point at its heading exactly (:func:`hybrid.disc_goals.time_to_pose`).
     time : numpy.ndarray
         Noise-free closed-loop time to reach, s (NaN: not reached in the time limit).
     noisy_time, noisy_reach : numpy.ndarray or None
         Under noise: mean time of the runs that reach (NaN if none), s, and their share.
     config : dict
         Controller, layout, goal radius, Δt, robot, noise, runs, seed.
+    phi : numpy.ndarray or None
+        Goal heading of each start, rad, world frame (the goal bearing is 0); None: point
+        goals.
     """
 
     d: NDArray[np.float64]
@@ -88,6 +92,7 @@ class OptimalityStudy:
     noisy_time: NDArray[np.float64] | None
     noisy_reach: NDArray[np.float64] | None
     config: dict[str, Any]
+    phi: NDArray[np.float64] | None = None
 
     @property
     def ratio(self) -> NDArray[np.float64]:
@@ -126,11 +131,15 @@ class OptimalityStudy:
         """Start ``i`` as JSON-ready data, with the command that replays it (``law``: the
         options that choose the controller)."""
         v_deg = math.degrees(float(self.v[i]))
-        return {"d": float(self.d[i]), "v_deg": v_deg, "region": str(regions(self.d, self.v)[i]),
+        heading = {} if self.phi is None else {"phi_deg": math.degrees(float(self.phi[i]))}
+        goal = f"{float(self.d[i]):.6f},0" + ("" if self.phi is None
+                                               else f",{heading['phi_deg']:.6f}")
+        return {"d": float(self.d[i]), "v_deg": v_deg, **heading,
+                "region": str(regions(self.d, self.v)[i]),
                 "optimal_s": float(self.optimal[i]), "time_s": none_if_nan(float(self.time[i])),
                 "ratio": float(self.ratio[i]) if np.isfinite(self.ratio[i]) else None,
-                "replay": f"softdubins simulate --start 0,0,{v_deg:.6f} --deg --goal "
-                          f"{float(self.d[i]):.6f},0 --runs 1{' ' + law if law else ''}"}
+                "replay": f"softdubins simulate --start 0,0,{v_deg:.6f} --deg --goal {goal} "
+                          f"--runs 1{' ' + law if law else ''}"}
 
 
 def _summary(ratio: NDArray[np.float64]) -> dict[str, Any]:
@@ -173,16 +182,21 @@ class _Item:
     first: int
     runs: int
     seed: int
+    phi: NDArray[np.float64] | None = None
 
 
 def _evaluate(item: _Item) -> tuple[NDArray[np.float64], ...]:
     """(optimal, noise-free time, noisy mean time, noisy reach rate) of the item's starts."""
-    from hybrid.disc_goals import time_to_disc
+    from hybrid.disc_goals import time_to_disc, time_to_pose
 
     ctrl, n = item.controller, item.d.size
     starts = np.column_stack([np.zeros((n, 2)), item.v])
     goals = np.column_stack([item.d, np.zeros(n)])
-    optimal = time_to_disc(item.v, item.d, ctrl.goal_radius, modes=mode_set(ctrl))
+    if item.phi is None:
+        optimal = time_to_disc(item.v, item.d, ctrl.goal_radius, modes=mode_set(ctrl))
+    else:  # the planning frame's bearing is 0: beta = phi
+        optimal = time_to_pose(item.v, item.phi, item.d, modes=mode_set(ctrl))
+        goals = np.column_stack([goals, item.phi])
     clean = simulate(ctrl, item.robot.replace(noise="none", amplitude=0.0),
                      Campaign(starts, goals, runs=n, time_limit=_limit(ctrl)))
     if not item.runs:
@@ -209,7 +223,7 @@ def _limit(controller: Controller) -> float:
 
 def run_optimality(controller: Controller, *, starts: int = 300, seed: int = 0,
                    robot: Robot | None = None, amplitude: float = 0.0, runs: int = 0,
-                   workers: Workers = 1) -> OptimalityStudy:
+                   pose: bool = False, workers: Workers = 1) -> OptimalityStudy:
     """Closed-loop time over the optimal time from ``starts`` random starts.
 
     Parameters
@@ -227,6 +241,10 @@ def run_optimality(controller: Controller, *, starts: int = 300, seed: int = 0,
         Noise amplitude of the noisy study (R_min and rad per sample); 0: none.
     runs : int, optional
         Noisy runs per start (0: noise-free only).
+    pose : bool, optional
+        Goals with a heading, uniform on [−π, π) (the synthesis layout only): reached
+        within the controller's heading tolerance; the optimum is the fastest path to
+        the exact pose.
     workers : int, Engine or Map, optional
         Where the starts run, :data:`_CHUNK` per work item (:data:`analysis.parallel.Workers`).
     """
@@ -240,7 +258,10 @@ def run_optimality(controller: Controller, *, starts: int = 300, seed: int = 0,
     noisy = base.replace(noise=base.noise if base.noise != "none" else "gauss",
                          amplitude=amplitude) if runs else base
     d, v = sample_starts(starts, seed)
-    items = [_Item(controller, noisy, d[i:i + _CHUNK], v[i:i + _CHUNK], i, runs, seed)
+    phi = np.random.default_rng([seed, 16]).uniform(-math.pi, math.pi, starts) if pose else None
+    controller.check_goal_heading(phi)
+    items = [_Item(controller, noisy, d[i:i + _CHUNK], v[i:i + _CHUNK], i, runs, seed,
+                   None if phi is None else phi[i:i + _CHUNK])
              for i in range(0, starts, _CHUNK)]
     with mapper(workers, size=len(items)) as pmap:
         parts = pmap(_evaluate, items)
@@ -250,6 +271,7 @@ def run_optimality(controller: Controller, *, starts: int = 300, seed: int = 0,
               "dt": controller.sample_time, "robot": base.record(), "seed": seed,
               "distances": list(DISTANCES), "noise": noisy.noise if runs else "none",
               "amplitude": amplitude, "runs_per_start": runs,
-              "time_limit": _limit(controller)}
+              "time_limit": _limit(controller), "pose": pose,
+              **({"heading_tolerance": controller.heading_tolerance} if pose else {})}
     return OptimalityStudy(d, v, optimal, time, mean if runs else None,
-                           reach if runs else None, config)
+                           reach if runs else None, config, phi)

@@ -44,6 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "robot's noise kind, else Gaussian); with --runs")
     p.add_argument("--runs", type=int, default=0, help="noisy runs per start (default 0: none)")
     p.add_argument("--worst", type=int, default=10, help="worst starts listed (default 10)")
+    p.add_argument("--pose", action="store_true",
+                   help="goals with a heading too, uniform (the synthesis layout): reached "
+                        "within the controller's heading tolerance, against the fastest path "
+                        "to the exact pose")
     add_engine_options(p)
     p.add_argument("--out", metavar="DIR",
                    help="write optimality.json (every start) and optimality.png here")
@@ -64,10 +68,13 @@ def _optimality(args: argparse.Namespace) -> CommandResult:
         raise UsageError(f"--layout must be one of {', '.join(LAYOUTS)}, got {args.layout!r}")
     ctrl = (load_controller(args.controller) if args.controller
             else paper_controller(layout=args.layout or "paper"))
+    if args.pose and not ctrl.steers_headings:
+        raise UsageError(f"--pose: layout {ctrl.layout.name!r} steers to points, not headings "
+                         f"(the synthesis layout does)")
     with open_engine(engine_from_args(args)) as workers:
         study = run_optimality(ctrl, starts=args.starts, seed=args.seed,
                                robot=robot_from_args(args), amplitude=args.amplitude,
-                               runs=args.runs, workers=workers)
+                               runs=args.runs, pose=args.pose, workers=workers)
     law = (f"--controller {shlex.quote(args.controller)}" if args.controller
            else f"--layout {args.layout}" if args.layout else "")
     result = study.to_dict(worst=args.worst, law=law)

@@ -33,6 +33,7 @@ softdubins simulate --start 0,0,-45 --deg --goal 10,0 --layout rsminus --plot fi
 softdubins simulate --start 0,0,0 --goal 10,0 --waypoints "3,3;6,-3" --noise uniform
 softdubins simulate --start 0,0,0.5236 --goal 10,0 --controller ctrl.toml --seed 7
 softdubins simulate --start 0,0,30 --deg --goal 10,0 --robot slow.toml --runs 2000 --json
+softdubins simulate --start 0,0,120 --deg --goal 6,2,-90 --layout synthesis
 """
 
 
@@ -43,7 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     _simulate)
     p.add_argument("--start", required=True, metavar="X,Y,THETA",
                    help="start pose, R_min units, heading CCW from +x (rad, or deg with --deg)")
-    p.add_argument("--goal", required=True, metavar="X,Y", help="goal position, R_min units")
+    p.add_argument("--goal", required=True, metavar="X,Y[,PHI]",
+                   help="goal position, R_min units; PHI: a goal heading (rad, or deg with "
+                        "--deg) to arrive at within the controller's heading tolerance (the "
+                        "synthesis layout)")
     p.add_argument("--waypoints", metavar="X,Y;X,Y...",
                    help="intermediate goals visited first, in order (s0 reset at each)")
     p.add_argument("--layout", choices=LAYOUT_NAMES,
@@ -65,7 +69,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="seconds (default 4 x (mission length / slowest speed + one full turn))")
     p.add_argument("--integrator", choices=["euler", "exact"],
                    help="eq. (20) Euler step or exact arcs (default: the robot's; euler)")
-    p.add_argument("--deg", action="store_true", help="start heading in degrees")
+    p.add_argument("--deg", action="store_true", help="start and goal headings in degrees")
     p.add_argument("--plot", metavar="FILE",
                    help="draw nominal, typical noisy and swept region (paper Fig. 8)")
 
@@ -144,10 +148,10 @@ def _simulate(args: argparse.Namespace) -> CommandResult:
 
     _check(args)
     start = parse_floats(args.start, name="--start", counts=(3,), degrees=args.deg)
-    goal = parse_floats(args.goal, name="--goal", counts=(2,))
+    goal = parse_floats(args.goal, name="--goal", counts=(2, 3), degrees=args.deg)
     waypoints = _waypoints(args.waypoints)
     ctrl = _controller(args)
-    _check_scale(args, ctrl, {"--start": start[:2], "--goal": goal,
+    _check_scale(args, ctrl, {"--start": start[:2], "--goal": goal[:2],
                               **{"--waypoints": [v for w in waypoints or [] for v in w]}})
     robot = _robot(args, ctrl)
     common: dict[str, Any] = {"waypoints": waypoints, "time_limit": args.time_limit}
@@ -165,7 +169,7 @@ def _simulate(args: argparse.Namespace) -> CommandResult:
         calm = robot.replace(noise="none", amplitude=0.0)
         nominal = simulate(ctrl, calm, Campaign(start, goal, record_every=1, record_runs=1,
                                                 **common))
-        path = save(plot_closed_loop(nominal, result.first, goal=goal, waypoints=waypoints),
+        path = save(plot_closed_loop(nominal, result.first, goal=goal[:2], waypoints=waypoints),
                     args.plot)
         lines.append(f"plot          {path}")
     return CommandResult(out, "\n".join(lines))

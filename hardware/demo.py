@@ -272,7 +272,8 @@ def run_demo(out_dir: str | Path, *, quick: bool = False,
             continue
         by_name = {r.step.name: r for r in results}
         tune = by_name.get("tune")
-        if step.name.startswith("twin") and (tune is None or not tune.ok or not ctrl.exists()):
+        if (step.name.startswith("twin") and "--controller" in step.argv
+                and (tune is None or not tune.ok or not ctrl.exists())):
             step = _fallback_twin(step)
         missing = _missing_input(step, by_name)
         if step.name == "export" and not ctrl.exists():

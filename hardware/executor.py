@@ -77,6 +77,9 @@ class Executor(ExecutorCore, _ControllerField):
         if cfg.expected_hash is not None and ctrl.content_hash != cfg.expected_hash:
             self._check_failed(f"controller hash {ctrl.content_hash} != expected "
                                f"{cfg.expected_hash}")
+        if cfg.goal_heading is not None and not ctrl.steers_headings:
+            self._check_failed(f"a goal heading needs the synthesis layout; layout "
+                               f"{ctrl.layout.name!r} steers to points")
         wanted = sorted(ctrl.modes[m].frequency_hz for m in ctrl.mode_names)
         allowed = sorted(self.generator.config.frequencies_hz)
         if len(wanted) != len(allowed) or not np.allclose(wanted, allowed, rtol=1e-12, atol=0):
@@ -95,7 +98,9 @@ class Executor(ExecutorCore, _ControllerField):
     @functools.cached_property
     def _mission(self) -> Mission:
         """The goals in the controller's normalised frame (R_min units)."""
-        return Mission(np.asarray(self.config.goals_mm) / self.controller.rmin_mm)
+        heading = self.config.goal_heading
+        return Mission(np.asarray(self.config.goals_mm) / self.controller.rmin_mm,
+                       math.nan if heading is None else heading)
 
     @functools.cached_property
     def _modes(self) -> tuple[ModeSpec, ...]:

@@ -377,7 +377,8 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
                 on_frame(row)
 
         config = ExecutorConfig(goals_mm=tuple((x * r, y * r) for x, y in scenario.goals),
-                                arm=arm, max_run_time_s=scenario.max_run_time_s,
+                                goal_heading=scenario.goal_heading, arm=arm,
+                                max_run_time_s=scenario.max_run_time_s,
                                 lost_timeout_s=lost_timeout_s, frame_timeout_s=frame_timeout_s)
         executor = Executor(controller, camera, generator, cal, config, log_path=log_path,
                             on_frame=record, guardian=guardian)

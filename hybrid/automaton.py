@@ -5,7 +5,8 @@ Mode selection, highest priority first:
 1. ``SAFE`` — the observation is not valid (NaN/inf pose or goal, bad s0).  Output
    off.  Not absorbing: selection resumes when observations are valid again (the
    bench executor may choose to abort instead).
-2. ``DONE`` — s ≤ goal radius.  Output off.  Absorbing: once ``previous`` is DONE
+2. ``DONE`` — s ≤ goal radius (and, for a goal with a heading, |θ − φ| ≤ the heading
+   tolerance).  Output off.  Absorbing: once ``previous`` is DONE
    the automaton stays DONE (:func:`hybrid.loop.control_step` resets ``previous``
    when it moves on to the next waypoint).
 3. Hysteresis (optional, margin h rad): if the previous mode's guard, widened by h
@@ -31,7 +32,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hybrid.geometry import check_finite
+from hybrid.geometry import check_finite, wrap_pi
 from hybrid.guards import Layout, deviation_angle
 from hybrid.partition import check_partition
 from hybrid.schedules import Schedule
@@ -59,20 +60,27 @@ class Observation:
         Deviation angle, rad in (-π, π] (v > 0: goal to the right).
     valid : numpy.ndarray of bool
         False where the pose, goal or s0 is NaN/inf, or s0 < 0.
+    heading_error : numpy.ndarray or None
+        wrap(θ − φ), rad in (−π, π], for goals with a heading φ (NaN where the goal has
+        none); None when no goal has one.
     """
 
     s: NDArray[np.float64]
     s_ratio: NDArray[np.float64]
     v: NDArray[np.float64]
     valid: NDArray[np.bool_]
+    heading_error: NDArray[np.float64] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the fields as lists."""
-        return {k: np.asarray(getattr(self, k)).tolist() for k in ("s", "s_ratio", "v", "valid")}
+        """Return the fields as lists (``heading_error`` when there is one)."""
+        keys = ("s", "s_ratio", "v", "valid") + (() if self.heading_error is None
+                                                 else ("heading_error",))
+        return {k: np.asarray(getattr(self, k)).tolist() for k in keys}
 
 
-def observe(pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike) -> Observation:
-    """Compute the observation (s, s/s0, v, valid) from poses.
+def observe(pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike,
+            goal_heading: ArrayLike | None = None) -> Observation:
+    """Compute the observation (s, s/s0, v, valid; the heading error) from poses.
 
     Parameters
     ----------
@@ -82,6 +90,8 @@ def observe(pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike) -> Observation:
         Goal position, world frame, normalised; broadcast against ``pose``.
     s0 : array_like, shape (...)
         Distance to the goal when it was set, normalised, ≥ 0.
+    goal_heading : array_like, shape (...), optional
+        Goal heading φ, world frame, rad (NaN: none).
 
     Returns
     -------
@@ -105,11 +115,13 @@ def observe(pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike) -> Observation:
                          np.where(s == 0.0, 0.0, np.inf))
         v = deviation_angle(p, g)
     valid = np.asarray(valid)
+    error = None if goal_heading is None else wrap_pi(p[..., 2] - np.asarray(goal_heading))
     if valid.all():
-        return Observation(np.asarray(s), np.asarray(ratio), np.asarray(v), valid)
+        return Observation(np.asarray(s), np.asarray(ratio), np.asarray(v), valid, error)
     nan = np.nan
     return Observation(np.where(valid, s, nan), np.where(valid, ratio, nan),
-                       np.where(valid, v, nan), valid)
+                       np.where(valid, v, nan), valid,
+                       None if error is None else np.where(valid, error, nan))
 
 
 @functools.lru_cache(maxsize=256)
@@ -142,6 +154,8 @@ class Automaton:
         ahead with.
     sample_time : float, optional
         Its look-ahead, s.
+    heading_tolerance : float, optional
+        Largest |θ − φ| at which a goal with a heading φ counts as reached, rad.
     """
 
     mode_names: tuple[str, ...]
@@ -152,6 +166,7 @@ class Automaton:
     check: bool = True
     velocities: tuple[tuple[float, float], ...] = ()
     sample_time: float = 0.0
+    heading_tolerance: float = math.radians(5.0)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode_names", tuple(self.mode_names))
@@ -169,6 +184,11 @@ class Automaton:
             raise ValueError(f"hysteresis must be in [0, pi/2) rad, got {self.hysteresis!r}")
         object.__setattr__(self, "goal_radius", radius)
         object.__setattr__(self, "hysteresis", h)
+        tol = float(check_finite("heading_tolerance", self.heading_tolerance))
+        if not 0.0 < tol <= math.pi:
+            raise ValueError(f"heading_tolerance must be in (0, pi] rad, got "
+                             f"{self.heading_tolerance!r}")
+        object.__setattr__(self, "heading_tolerance", tol)
         if isinstance(self.layout, SynthesisLayout):
             self._check_synthesis(self.layout)
         elif self.check:
@@ -254,18 +274,27 @@ class Automaton:
         prev_guard = None
         if previous is not None:
             prev_guard = self._guard_of_code[np.clip(np.asarray(previous), -1, self.safe_code)]
+        error = obs.heading_error
+        if error is not None and not all_valid:
+            error = np.where(valid, error, np.nan)
         if isinstance(self.layout, SynthesisLayout):
             s = np.asarray(obs.s) if all_valid else np.where(valid, obs.s, 1.0)
             vt = np.zeros(np.shape(s))
             index = self.layout.guard_index(s, v, self._guard_velocities, self.sample_time,
-                                            prev_guard, held)
+                                            prev_guard, held, error, self.heading_tolerance)
         else:
+            if error is not None and np.isfinite(error).any():
+                raise ValueError(f"layout {self.layout.name!r} steers to points: a goal with "
+                                 f"a heading needs the synthesis layout")
             r = np.asarray(obs.s_ratio) if all_valid else np.where(valid, obs.s_ratio, 0.0)
             vt = self.schedule(r)
             index = self.layout.guard_index(r, v, vt, prev_guard if self.hysteresis > 0.0
                                             else None, self.hysteresis)
         chosen = np.where(index >= 0, gcodes[index], self.safe_code).astype(np.intp)
-        chosen[np.asarray(obs.s) <= self.goal_radius] = self.done_code
+        arrived = np.asarray(obs.s) <= self.goal_radius
+        if error is not None:  # a goal heading must be met too (NaN: the goal has none)
+            arrived &= ~(np.abs(error) > self.heading_tolerance)
+        chosen[arrived] = self.done_code
         if previous is not None:
             prev = np.broadcast_to(np.asarray(previous), shape)
             chosen[prev == self.done_code] = self.done_code

@@ -49,6 +49,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DEFAULT_FREQUENCIES_HZ",
     "DEFAULT_GOAL_RADIUS",
+    "DEFAULT_HEADING_TOLERANCE",
     "DEFAULT_RMIN_MM",
     "DEFAULT_SAMPLE_TIME",
     "LAYOUT_NAMES",
@@ -66,6 +67,8 @@ DEFAULT_SAMPLE_TIME: Final = 1.0 / 15.0
 #: Reach radius in R_min units (the paper does not state one; 1/4 of R_min is about
 #: ten times the largest step per sample, 0.027).
 DEFAULT_GOAL_RADIUS: Final = 0.25
+#: Heading tolerance of a pose goal, rad (5°).
+DEFAULT_HEADING_TOLERANCE: Final = math.radians(5.0)
 #: Placeholder R_min in mm (the paper does not give it).
 DEFAULT_RMIN_MM: Final = 30.0
 #: Placeholder drive frequencies in Hz (the paper does not give them).
@@ -218,6 +221,9 @@ class Controller(HashedRecord):
         R_min in mm (length unit of the normalised frame at the bench).
     hysteresis : float, optional
         Guard widening for the previous mode, rad (0: none, as in the paper).
+    heading_tolerance : float, optional
+        For a goal with a heading (a pose; the synthesis layout only): the largest
+        |θ − φ| at which it counts as reached, rad (default 5°).
     name, description : str, optional
         Identification.
     evidence : sequence of dict, optional
@@ -233,6 +239,7 @@ class Controller(HashedRecord):
     sample_time: float = DEFAULT_SAMPLE_TIME
     rmin_mm: float = DEFAULT_RMIN_MM
     hysteresis: float = 0.0
+    heading_tolerance: float = DEFAULT_HEADING_TOLERANCE
     name: str = "controller"
     description: str = ""
     evidence: tuple[Mapping[str, Any], ...] = ()
@@ -254,6 +261,9 @@ class Controller(HashedRecord):
         object.__setattr__(self, "hysteresis",
                            check_number("hysteresis", self.hysteresis, (0.0, math.pi / 2),
                                         high_open=True))
+        object.__setattr__(self, "heading_tolerance",
+                           check_number("heading_tolerance", self.heading_tolerance,
+                                        (0.0, math.pi), low_open=True))
         check_text("name", self.name)
         check_text("description", self.description, empty=True)
         object.__setattr__(self, "evidence",
@@ -264,7 +274,8 @@ class Controller(HashedRecord):
             automaton = Automaton(tuple(modes), self.layout, self.schedule, self.goal_radius,
                                   self.hysteresis, velocities=tuple(
                                       (m.u1, m.u2) for m in modes.values()),
-                                  sample_time=self.sample_time)
+                                  sample_time=self.sample_time,
+                                  heading_tolerance=self.heading_tolerance)
         except PartitionError as exc:
             raise ValueError(f"layout: {exc}") from exc
         except ValueError as exc:
@@ -276,8 +287,10 @@ class Controller(HashedRecord):
         """Actuated mode names, in code order."""
         return tuple(self.modes)
 
-    def observe(self, pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike) -> Observation:
-        """Observation (s, s/s0, v, valid) of poses; see :func:`hybrid.automaton.observe`.
+    def observe(self, pose: ArrayLike, goal_xy: ArrayLike, s0: ArrayLike,
+                goal_heading: ArrayLike | None = None) -> Observation:
+        """Observation (s, s/s0, v, valid; the heading error) of poses; see
+        :func:`hybrid.automaton.observe`.
 
         Parameters
         ----------
@@ -287,8 +300,23 @@ class Controller(HashedRecord):
             Goal positions, world frame, normalised.
         s0 : array_like, shape (...)
             Distance to the goal when it was set, normalised.
+        goal_heading : array_like, shape (...), optional
+            Goal headings φ, world frame, rad (NaN: none).
         """
-        return observe(pose, goal_xy, s0)
+        return observe(pose, goal_xy, s0, goal_heading)
+
+    @property
+    def steers_headings(self) -> bool:
+        """Whether its layout can steer to a goal heading (the synthesis layout)."""
+        return isinstance(self.layout, SynthesisLayout)
+
+    def check_goal_heading(self, heading: ArrayLike | None) -> None:
+        """Refuse a goal heading (finite entries of ``heading``, rad) a threshold layout
+        cannot steer to, naming the layout."""
+        if (heading is not None and np.isfinite(np.asarray(heading, dtype=float)).any()
+                and not self.steers_headings):
+            raise ValueError(f"layout {self.layout.name!r} steers to points, not headings: a "
+                             f"goal heading needs the synthesis layout")
 
     def threshold(self, s_ratio: ArrayLike) -> NDArray[np.float64]:
         """Threshold v_t in rad at normalised distances ``s_ratio`` = s/s0."""
@@ -340,7 +368,8 @@ class Controller(HashedRecord):
 
     def content(self) -> dict[str, Any]:
         """Every field except the hash, as plain TOML-compatible data (``robot`` only
-        when set, so that a controller for no robot keeps the hash it always had)."""
+        when set and ``heading_tolerance`` only when not the default, so that a controller
+        keeps the hash it had before these fields existed)."""
         content: dict[str, Any] = {
             "schema_version": SCHEMA_VERSION,
             "name": self.name,
@@ -356,6 +385,8 @@ class Controller(HashedRecord):
         }
         if self.robot is not None:
             content["robot"] = self.robot.to_dict()
+        if self.heading_tolerance != DEFAULT_HEADING_TOLERANCE:
+            content["heading_tolerance"] = self.heading_tolerance
         return content
 
     def replace(self, **changes: Any) -> Controller:

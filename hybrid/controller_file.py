@@ -9,6 +9,7 @@ File format (schema version 1)::
     goal_radius = 0.25             # R_min units
     rmin_mm = 30.0                 # mm, converts normalised lengths at the bench
     hysteresis = 0.0               # rad
+    heading_tolerance = 0.0873     # rad, optional (default 5°): pose goals only
     content_hash = "sha256:..."    # of every other field, canonical JSON
 
     [modes."S+"]                   # in code order
@@ -56,7 +57,13 @@ from hybrid.checks import (
     record_from_dict,
     write_record,
 )
-from hybrid.controller import SCHEMA_VERSION, Controller, ModeSpec, RobotRecord
+from hybrid.controller import (
+    DEFAULT_HEADING_TOLERANCE,
+    SCHEMA_VERSION,
+    Controller,
+    ModeSpec,
+    RobotRecord,
+)
 from hybrid.guards import Layout, layout_from_dict
 from hybrid.schedules import schedule_from_dict
 from hybrid.synthesis import KIND as SYNTHESIS
@@ -65,8 +72,8 @@ from hybrid.synthesis import SynthesisLayout, synthesis_from_dict
 __all__ = ["controller_from_dict", "load_controller", "save_controller"]
 
 _TOP_FIELDS: Final = ("schema_version", "name", "description", "sample_time", "goal_radius",
-                      "rmin_mm", "hysteresis", "modes", "schedule", "layout", "robot",
-                      "evidence", "content_hash")
+                      "rmin_mm", "hysteresis", "heading_tolerance", "modes", "schedule",
+                      "layout", "robot", "evidence", "content_hash")
 _MODE_FIELDS: Final = ("u1", "u2", "frequency_hz")
 _ROBOT_FIELDS: Final = ("content_hash", "name")
 
@@ -105,6 +112,7 @@ def controller_from_dict(data: Mapping[str, Any], *, verify_hash: bool = True) -
         sample_time=data["sample_time"],
         rmin_mm=data["rmin_mm"],
         hysteresis=data.get("hysteresis", 0.0),
+        heading_tolerance=data.get("heading_tolerance", DEFAULT_HEADING_TOLERANCE),
         name=data.get("name", "controller"),
         description=data.get("description", ""),
         evidence=tuple(check_list("evidence", data.get("evidence", []))),

@@ -33,7 +33,7 @@ from hybrid.words import (
     word_cost,
 )
 
-__all__ = ["DISC_POINTS", "DiscPath", "best_to_disc", "time_to_disc"]
+__all__ = ["DISC_POINTS", "DiscPath", "best_to_disc", "time_to_disc", "time_to_pose"]
 
 #: Boundary points of the first grid over ϑ.
 DISC_POINTS: Final = 256
@@ -135,3 +135,27 @@ def time_to_disc(alpha: ArrayLike, d: ArrayLike, radius: ArrayLike, *,
                  modes: ModeSet = PAPER_MODES) -> NDArray[np.float64]:
     """Time of the fastest path into the goal disc, s (see :func:`best_to_disc`)."""
     return best_to_disc(alpha, d, radius, objective="time", modes=modes).cost
+
+
+def time_to_pose(alpha: ArrayLike, beta: ArrayLike, d: ArrayLike, *,
+                 modes: ModeSet = PAPER_MODES) -> NDArray[np.float64]:
+    """Time of the fastest path from (0, 0, α) to the pose (d, 0, β), s: the least time
+    over the complete prescribed-heading family at the speeds of ``modes`` (closed forms,
+    vectorised; 0 where the start is the pose).
+
+    Parameters
+    ----------
+    alpha, beta : array_like
+        Start and goal headings in the planning frame, rad.
+    d : array_like
+        Normalised distance to the goal, ≥ 0.
+    modes : ModeSet, optional
+        Mode speeds.
+    """
+    from hybrid.words import word_lengths
+
+    words = word_lengths(alpha, beta, d, objective="time", modes=modes)
+    rates = cost_rates("time", modes)
+    costs = np.stack([np.where(b.feasible, word_cost(w, np.nan_to_num(b.segments), rates), np.inf)
+                      for w, b in words.items()])
+    return np.asarray(costs.min(axis=0))

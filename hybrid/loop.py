@@ -25,6 +25,7 @@ Semantics, fixed once:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,9 +47,12 @@ class Mission:
     goals : array_like, shape (K, 2)
         Waypoints in visiting order, the last being the destination; world frame,
         normalised lengths.
+    heading : float, optional
+        The destination's heading φ, world frame, rad; NaN (default): any heading.
     """
 
     goals: NDArray[np.float64]
+    heading: float = math.nan
 
     def __post_init__(self) -> None:
         goals = check_finite("goals", self.goals)
@@ -57,13 +61,18 @@ class Mission:
         goals = goals.copy()
         goals.setflags(write=False)
         object.__setattr__(self, "goals", goals)
+        if not math.isnan(self.heading):
+            object.__setattr__(self, "heading", float(check_finite("heading", self.heading)))
 
     @classmethod
     def of(cls, goal: ArrayLike, waypoints: ArrayLike | None = None) -> Mission:
-        """The mission ``waypoints`` (K, 2) then ``goal`` (2,), checked by name."""
+        """The mission ``waypoints`` (K, 2) then ``goal`` (x, y) or (x, y, φ rad), checked
+        by name."""
         g = check_finite("goal", goal).reshape(-1)
+        if g.shape == (3,):
+            return cls(cls.of(g[:2], waypoints).goals, float(g[2]))
         if g.shape != (2,):
-            raise ValueError(f"goal must be (x, y), got {goal!r}")
+            raise ValueError(f"goal must be (x, y) or (x, y, heading), got {goal!r}")
         wp = np.zeros((0, 2)) if waypoints is None else check_finite("waypoints", waypoints)
         if wp.size and (wp.ndim > 2 or wp.size % 2):
             raise ValueError(f"waypoints must be (x, y) pairs, got {waypoints!r}")
@@ -86,6 +95,13 @@ class Mission:
         """Whether each index is the destination."""
         return np.asarray(index) >= self.size - 1
 
+    def heading_of(self, index: ArrayLike) -> NDArray[np.float64] | None:
+        """Goal headings for goal indices (NaN: a waypoint, or a destination without one);
+        None when the destination has no heading."""
+        if math.isnan(self.heading):
+            return None
+        return np.where(self.is_final(index), self.heading, np.nan)
+
     def length(self, start_xy: ArrayLike) -> float:
         """Polyline length start → waypoints → goal, normalised."""
         pts = np.vstack([np.asarray(start_xy, dtype=float).reshape(1, 2), self.goals])
@@ -103,8 +119,9 @@ class Mission:
         return np.hypot(goal[..., 0] - pose[:, 0], goal[..., 1] - pose[:, 1])
 
     def to_dict(self) -> dict[str, Any]:
-        """Return ``{"goals": [[x, y], ...]}``."""
-        return {"goals": self.goals.tolist()}
+        """Return ``{"goals": [[x, y], ...]}`` (and ``"heading"`` when there is one)."""
+        heading = {} if math.isnan(self.heading) else {"heading": self.heading}
+        return {"goals": self.goals.tolist(), **heading}
 
 
 @dataclass(frozen=True)
@@ -116,9 +133,12 @@ class RunGoals:
     ----------
     goals : numpy.ndarray, shape (N, 2)
         The destination of each run, world frame, normalised lengths.
+    headings : numpy.ndarray, shape (N,), optional
+        Their headings φ, world frame, rad (NaN: any heading); None: none has one.
     """
 
     goals: NDArray[np.float64]
+    headings: NDArray[np.float64] | None = None
 
     @property
     def size(self) -> int:
@@ -133,13 +153,17 @@ class RunGoals:
         """True for every run."""
         return np.ones(np.shape(index), dtype=bool)
 
+    def heading_of(self, index: ArrayLike) -> NDArray[np.float64] | None:
+        """The runs' goal headings (N,), or None."""
+        return self.headings
+
     def distance(self, pose: NDArray[np.float64], index: ArrayLike) -> NDArray[np.float64]:
         """Distance from poses (N, 3) to their goals, normalised."""
         return np.hypot(self.goals[:, 0] - pose[:, 0], self.goals[:, 1] - pose[:, 1])
 
     def keep(self, mask: NDArray[np.bool_]) -> RunGoals:
         """The goals of the runs where ``mask`` is True."""
-        return RunGoals(self.goals[mask])
+        return RunGoals(self.goals[mask], None if self.headings is None else self.headings[mask])
 
 
 @dataclass
@@ -231,7 +255,8 @@ def control_step(controller: Any, mission: Mission | RunGoals, state: LoopState,
     """
     automaton = controller.automaton
     done = automaton.done_code
-    obs = controller.observe(pose, mission.goal_of(state.index), state.s0)
+    obs = controller.observe(pose, mission.goal_of(state.index), state.s0,
+                             mission.heading_of(state.index))
     code, vt = automaton.decide(obs, state.previous, state.held)
     for _ in range(mission.size - 1):  # a pose may sit inside several consecutive goal radii
         moving = (code == done) & ~mission.is_final(state.index)
@@ -242,12 +267,16 @@ def control_step(controller: Any, mission: Mission | RunGoals, state: LoopState,
         state.s0 = np.where(moving, mission.distance(pose, state.index), state.s0)
         state.previous = np.where(moving, -1, state.previous)
         state.held = np.where(moving, 0, state.held)
-        obs_next = controller.observe(pose, mission.goal_of(state.index), state.s0)
+        obs_next = controller.observe(pose, mission.goal_of(state.index), state.s0,
+                                      mission.heading_of(state.index))
         code_next, vt_next = automaton.decide(obs_next, state.previous, state.held)
         code = np.where(moving, code_next, code)
         vt = np.where(moving, vt_next, vt)
-        obs = Observation(*(np.where(moving, getattr(obs_next, f), getattr(obs, f))
-                            for f in ("s", "s_ratio", "v", "valid")))
+        merged = {f: np.where(moving, getattr(obs_next, f), getattr(obs, f))
+                  for f in ("s", "s_ratio", "v", "valid")}
+        error, before = obs_next.heading_error, obs.heading_error  # the destination's only
+        obs = Observation(**merged, heading_error=None if error is None else np.where(
+            moving, error, np.nan if before is None else before))
     finished = code == done
     state.goals_reached += finished
     actuated = code < done

@@ -114,9 +114,11 @@ class Campaign:
     start : array_like, (3,) or (runs, 3)
         Start pose ``[x, y, theta]``, world frame, R_min units (of the controller), rad;
         or one start per run.
-    goal : array_like, (2,) or (runs, 2)
+    goal : array_like, (2,) or (runs, 2); (3,) or (runs, 3) with a heading
         Destination, world frame, R_min units; or one destination per run (then no
-        waypoints).
+        waypoints).  A third entry is the goal heading φ, rad (world frame): the run
+        must arrive within the controller's heading tolerance of it (the synthesis
+        layout only).
     runs : int, optional
         Number of runs N ≥ 1.
     seed : int or numpy.random.Generator, optional
@@ -146,12 +148,28 @@ class Campaign:
     record_every: int | None = None
     record_runs: int = 0
     first_run: int = 0
+    goal_heading: float | NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         check_int("runs", self.runs, 1)
         object.__setattr__(self, "start", _per_run("start", self.start, 3, "(x, y, theta)",
                                                    self.runs))
-        goal = _per_run("goal", self.goal, 2, "(x, y)", self.runs)
+        with_heading = np.shape(self.goal)[-1:] == (3,)
+        goal = _per_run("goal", self.goal, 3 if with_heading else 2,
+                        "(x, y, heading)" if with_heading else "(x, y)", self.runs)
+        if self.goal_heading is not None and not with_heading:
+            object.__setattr__(self, "goal_heading", check_number(
+                "goal_heading", self.goal_heading) if np.ndim(self.goal_heading) == 0
+                else np.asarray(_per_run("goal_heading", np.reshape(self.goal_heading, (-1, 1)),
+                                         1, "(heading)", self.runs))[:, 0])
+        if with_heading and isinstance(goal, tuple):  # kept apart: goal (x, y), goal_heading
+            object.__setattr__(self, "goal_heading", goal[2])
+            goal = goal[:2]
+        elif with_heading and isinstance(goal, np.ndarray):
+            headings, goal = goal[:, 2].copy(), goal[:, :2].copy()
+            headings.setflags(write=False)
+            goal.setflags(write=False)
+            object.__setattr__(self, "goal_heading", headings)
         if isinstance(goal, np.ndarray) and self.waypoints is not None and np.size(self.waypoints):
             raise ValueError("waypoints need one shared goal, got one goal per run")
         mission = Mission.of(goal if isinstance(goal, tuple) else (0.0, 0.0), self.waypoints)
@@ -188,11 +206,18 @@ class Campaign:
         return self.goal if isinstance(self.goal, np.ndarray) else None
 
     @property
+    def headings(self) -> NDArray[np.float64]:
+        """The goal heading of every run, (runs,), rad (NaN: any heading)."""
+        heading = math.nan if self.goal_heading is None else self.goal_heading
+        return np.broadcast_to(np.asarray(heading, dtype=np.float64), (self.runs,))
+
+    @property
     def mission(self) -> Mission:
         """The goals: waypoints, then the destination (a shared one)."""
-        if isinstance(self.goal, np.ndarray):
+        if isinstance(self.goal, np.ndarray) or isinstance(self.goal_heading, np.ndarray):
             raise ValueError("this campaign has one goal per run, not one mission")
-        return Mission(np.array([*(self.waypoints or ()), self.goal], dtype=np.float64))
+        return Mission(np.array([*(self.waypoints or ()), self.goal], dtype=np.float64),
+                       math.nan if self.goal_heading is None else float(self.goal_heading))
 
     def runs_from(self, first: int, size: int) -> Campaign:
         """Runs first … first+size-1 as a campaign of their own: their starts and goals, and
@@ -201,7 +226,7 @@ class Campaign:
         def rows(value: Any) -> Any:
             return value[first:first + size] if isinstance(value, np.ndarray) else value
         return replace(self, start=rows(self.start), goal=rows(self.goal), runs=size,
-                       first_run=self.first_run + first)
+                       first_run=self.first_run + first, goal_heading=rows(self.goal_heading))
 
     def limit(self, controller: Controller) -> float:
         """The time limit, s (the default of :func:`default_time_limit` when unset, for the
@@ -309,6 +334,8 @@ def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign
         if not isinstance(r, Robot):
             raise TypeError(f"robot must be a Robot or None, got {type(r).__name__}")
     campaigns = [c for _, c in jobs]
+    for c in campaigns:
+        controller.check_goal_heading(c.goal_heading)
     runs = sum(c.runs for c in campaigns)
     if runs > MAX_RUNS:
         raise ValueError(f"runs must be at most {MAX_RUNS} in one batch (use "
@@ -319,17 +346,20 @@ def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign
 def _goals_of(campaigns: list[Campaign]) -> Mission | RunGoals:
     """The batch's shared mission, or the goal of every run when some campaign has one
     per run (none may have waypoints then)."""
-    if all(c.goals is None for c in campaigns):
+    if all(c.goals is None and not isinstance(c.goal_heading, np.ndarray) for c in campaigns):
         mission = campaigns[0].mission
         for c in campaigns[1:]:
-            if not np.array_equal(c.mission.goals, mission.goals):
+            if not (np.array_equal(c.mission.goals, mission.goals)
+                    and np.array_equal(c.mission.heading, mission.heading, equal_nan=True)):
                 raise ValueError("campaigns of one batch must share their goals and waypoints "
                                  "(or have one goal per run)")
         return mission
     if any(c.waypoints for c in campaigns):
         raise ValueError("a batch with one goal per run cannot have waypoints")
+    headings = np.concatenate([c.headings for c in campaigns])
     return RunGoals(np.concatenate([np.broadcast_to(np.asarray(c.goal, dtype=np.float64),
-                                                    (c.runs, 2)) for c in campaigns]))
+                                                    (c.runs, 2)) for c in campaigns]),
+                    headings if np.isfinite(headings).any() else None)
 
 
 class _Batch:
@@ -540,6 +570,8 @@ class _Batch:
             "seed": camp.seed if isinstance(camp.seed, int) else None, "noise_key": self.keys[g],
             "start": "per run" if isinstance(camp.start, np.ndarray) else list(camp.start),
             "goals": "per run" if camp.goals is not None else self.mission.goals.tolist(),
+            "goal_heading": ("per run" if isinstance(camp.goal_heading, np.ndarray)
+                             else camp.goal_heading),
             "kicks": [k.to_dict() for k in dist.kicks], "drift": list(dist.drift),
         }
         if camp.first_run:  # only then: the configs of whole campaigns stay as they were

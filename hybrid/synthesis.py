@@ -64,6 +64,8 @@ SYNTHESIS_MODES: Final = ("S+", "S-", "R")
 _FIELDS: Final = ("kind", "name", "description", "family", "objective", "hysteresis", "spread",
                   "dwell", "speeds", "grid", "values")
 _GRID_FIELDS: Final = ("n_d", "n_v", "d_max")
+#: Goal headings a pose look-ahead aims at, in heading tolerances from the goal's.
+POSE_HEADINGS: Final = (-1.0, -0.5, 0.0, 0.5, 1.0)
 #: ``SOFTDUBINS_SYNTHESIS=numpy``: the NumPy choice even where the compiled one is ready.
 ENGINE_VARIABLE: Final = "SOFTDUBINS_SYNTHESIS"
 #: The first row of the table lies this fraction outside the goal radius.
@@ -225,7 +227,8 @@ class SynthesisLayout:
                                    (1.0 - np.maximum(fu, 0.0)) * low + np.maximum(fu, 0.0) * high))
 
     def q_values(self, s: ArrayLike, v: ArrayLike, velocities: NDArray[np.float64],
-                 dt: float) -> NDArray[np.float64]:
+                 dt: float, heading_error: ArrayLike | None = None,
+                 heading_tolerance: float = math.radians(5.0)) -> NDArray[np.float64]:
         """Q of each mode (rows, guard order) at observations (s, v), s.
 
         Parameters
@@ -236,32 +239,79 @@ class SynthesisLayout:
             (u1 1/s, u2 rad/s) of each guard's mode, as the controller believes them.
         dt : float
             Sample time, s.
+        heading_error : array_like, optional
+            wrap(θ − φ), rad, where the goal has a heading φ (NaN where it has none): there
+            T* is the planner's time to the pose (:func:`hybrid.disc_goals.time_to_pose`,
+            closed forms, evaluated online), 0 once within the goal radius and
+            ``heading_tolerance`` (rad).
         """
         ss, vv = np.asarray(s, dtype=float), np.asarray(v, dtype=float)
+        error = None if heading_error is None else np.asarray(heading_error, dtype=float)
+        pose = None if error is None else np.broadcast_to(np.isfinite(error), ss.shape)
 
-        def look_ahead(dev: NDArray[np.float64]) -> NDArray[np.float64]:
-            return np.stack([dt + self.optimal_time(*successors(ss, dev, u1, u2, dt))
-                             for u1, u2 in velocities])
+        def look_ahead(eps: NDArray[np.float64] | float) -> NDArray[np.float64]:
+            rows = []
+            for u1, u2 in velocities:
+                s1, v1 = successors(ss, vv + eps, u1, u2, dt)
+                t = self.optimal_time(s1, v1)
+                if pose is not None and pose.any():
+                    e1 = np.broadcast_to(error + eps + u2 * dt, ss.shape)  # type: ignore[operator]
+                    t = np.where(pose, 0.0, t)
+                    t[pose] = self._pose_time(s1[pose], v1[pose], e1[pose], heading_tolerance)
+                rows.append(dt + t)
+            return np.stack(rows)
 
         if self.spread == 0.0:
-            return look_ahead(vv)
+            return look_ahead(0.0)
         side = math.sqrt(3.0) * self.spread * np.maximum(1.0 - self.goal_radius / ss, 0.0)
-        return np.asarray((look_ahead(vv - side) + 4.0 * look_ahead(vv) + look_ahead(vv + side))
-                          / 6.0)
+        return np.asarray((look_ahead(-side) + 4.0 * look_ahead(0.0) + look_ahead(side)) / 6.0)
+
+    def _pose_time(self, s: NDArray[np.float64], v: NDArray[np.float64],
+                   error: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
+        """T* to a pose at distance s, deviation v and heading error ``error`` (rad): the
+        fastest path to the goal point with any heading within ``tolerance`` of the
+        goal's, the least over :data:`POSE_HEADINGS` of them, or straight into the disc
+        when the heading is within tolerance already.  (To the exact point and heading
+        T* jumps across the goal's line — a heading a little to the left needs a loop,
+        a line that misses the point by less than the radius needs a correction — and
+        the look-ahead then chatters S+/S- beside the line.)"""
+        from hybrid.disc_goals import time_to_pose
+        from hybrid.modes import Mode, ModeSet
+
+        modes = ModeSet(*(Mode(m, *self.speeds[m]) for m in SYNTHESIS_MODES))
+        aligned = np.abs(wrap_pi(error)) <= tolerance
+        shifts = tolerance * np.asarray(POSE_HEADINGS)[:, None]
+        best = time_to_pose(v[None, :], (v - error)[None, :] + shifts, s[None, :],
+                            modes=modes).min(axis=0)
+        # Aligned already: straight into the disc, front or back first, if the line hits it
+        # (the aim at the goal point itself would take a detour to correct a miss < radius).
+        along, offset = s * np.cos(v), s * np.abs(np.sin(v))
+        inside = np.sqrt(np.maximum(self.goal_radius**2 - offset**2, 0.0))
+        hits = aligned & (offset <= self.goal_radius)
+        for sign, mode in ((1.0, "S+"), (-1.0, "S-")):
+            ahead = sign * along - inside
+            time = np.where(hits & (sign * along > 0.0), np.maximum(ahead, 0.0)
+                            / abs(self.speeds[mode][0]), np.inf)
+            best = np.minimum(best, time)
+        return np.where(aligned & (s <= self.goal_radius), 0.0, best)
 
     def guard_index(self, s: ArrayLike, v: ArrayLike, velocities: NDArray[np.float64],
                     dt: float, previous: ArrayLike | None = None,
-                    held: ArrayLike | None = None) -> NDArray[np.intp]:
+                    held: ArrayLike | None = None, heading_error: ArrayLike | None = None,
+                    heading_tolerance: float = math.radians(5.0)) -> NDArray[np.intp]:
         """The guard of each observation: argmin Q, or the previous guard (−1: none)
         while its Q is within :attr:`hysteresis` of the best or it has been held fewer
-        than :attr:`dwell` samples (``held``).  Compiled (:mod:`hybrid.synthesis_kernel`)
-        once it is in numba's cache, NumPy until then."""
+        than :attr:`dwell` samples (``held``).  Goals with a heading (``heading_error``
+        finite; see :meth:`q_values`) are steered to that pose.  Point goals are chosen
+        compiled (:mod:`hybrid.synthesis_kernel`) once it is in numba's cache, NumPy
+        until then; poses in NumPy."""
         ss, vv = np.asarray(s, dtype=float), np.asarray(v, dtype=float)
         shape = np.broadcast_shapes(ss.shape, vv.shape)
         prev = np.broadcast_to(np.asarray(-1 if previous is None else previous, dtype=np.int64),
                                shape)
         kept = np.broadcast_to(np.asarray(0 if held is None else held, dtype=np.int64), shape)
-        kernel = _compiled()
+        poses = heading_error is not None and bool(np.isfinite(heading_error).any())
+        kernel = None if poses else _compiled()
         if kernel is not None:
             out = np.empty(int(np.prod(shape)), dtype=np.int64)
 
@@ -274,7 +324,8 @@ class SynthesisLayout:
                           np.array(velocities, dtype=np.float64), float(dt),
                           self.goal_radius, self.spread, self.hysteresis, self.dwell, out)
             return out.reshape(shape).astype(np.intp)
-        q = self.q_values(ss, vv, velocities, dt)
+        q = self.q_values(np.broadcast_to(ss, shape), np.broadcast_to(vv, shape), velocities, dt,
+                          heading_error if poses else None, heading_tolerance)
         best = np.argmin(q, axis=0)
         keep = np.zeros(best.shape, dtype=bool)
         if self.hysteresis > 0.0:
