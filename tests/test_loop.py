@@ -81,7 +81,10 @@ def test_mission_length_is_the_polyline():
 
 def test_bad_missions_are_named():
     with pytest.raises(ValueError, match="goal"):
-        Mission.of((1.0, 2.0, 3.0))
+        Mission.of((1.0, 2.0, 3.0, 4.0))
+    with pytest.raises(ValueError, match="heading"):
+        Mission(np.zeros((1, 2)), math.inf)
+    assert Mission.of((1.0, 2.0, 3.0)).heading == 3.0  # a pose
     with pytest.raises(ValueError, match="waypoints"):
         Mission.of((1.0, 2.0), waypoints=[[math.nan, 0.0]])
     for shape in ((0, 2), (2,), (3, 3), (4, 1), (1, 2, 2)):

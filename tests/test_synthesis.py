@@ -183,3 +183,62 @@ def test_on_a_robot_the_table_is_the_planners_for_its_speeds(tmp_path, monkeypat
     np.testing.assert_allclose(ctrl.layout.values, time_to_disc(
         v, d, RHO, modes=planner_modes(faster)),
         rtol=1e-9)
+
+
+# ------------------------------------------------------------------ pose goals
+
+POSES = [((0.0, 0.0, 0.5), (6.0, 0.0, 0.0)), ((0.0, 0.0, 2.0), (5.0, 3.0, -1.0)),
+         ((0.0, 0.0, -2.5), (4.0, -2.0, 2.0)), ((1.0, 1.0, 3.0), (-4.0, 2.0, math.pi)),
+         ((0.0, 0.0, 0.0), (0.0, 3.0, -math.pi / 2))]
+
+
+@pytest.mark.parametrize(("start", "goal"), POSES)
+def test_a_pose_goal_is_reached_within_the_heading_tolerance(start, goal) -> None:
+    from hybrid.disc_goals import time_to_pose
+    from hybrid.geometry import wrap_pi
+
+    res = simulate(SYNTHESIS, None, Campaign(start, goal))
+    x, y, theta = res.final_pose[0]
+    assert res.reached[0]
+    assert math.hypot(goal[0] - x, goal[1] - y) <= RHO
+    assert abs(float(wrap_pi(theta - goal[2]))) <= SYNTHESIS.heading_tolerance
+    # against the fastest path to the exact pose (planning frame: bearing 0)
+    bearing = math.atan2(goal[1] - start[1], goal[0] - start[0])
+    optimal = time_to_pose(start[2] - bearing, goal[2] - bearing,
+                           math.hypot(goal[0] - start[0], goal[1] - start[1]))
+    assert res.time_to_reach[0] <= 1.2 * float(optimal) + DT
+
+
+def test_threshold_layouts_refuse_a_goal_heading() -> None:
+    with pytest.raises(ValueError, match="'rsminus' steers to points, not headings"):
+        simulate(paper_controller(layout="rsminus"), None, Campaign((0, 0, 0), (5, 0, 1.0)))
+    with pytest.raises(ValueError, match="steers to points"):
+        paper_controller().check_goal_heading(np.array([np.nan, 0.3]))
+
+
+def test_the_heading_error_is_observed_and_the_tolerance_is_in_the_file(tmp_path) -> None:
+    obs = SYNTHESIS.observe(np.array([[0.0, 0.0, 3.0]]), (5.0, 0.0), 5.0, -3.0)
+    assert obs.heading_error[0] == pytest.approx(6.0 - 2 * math.pi)
+    assert SYNTHESIS.observe(np.zeros((1, 3)), (5.0, 0.0), 5.0).heading_error is None
+    # the default tolerance leaves a file (and its hash) as it was; another is stored
+    assert "heading_tolerance" not in SYNTHESIS.content()
+    strict = SYNTHESIS.replace(heading_tolerance=math.radians(2.0))
+    back = load_controller(save_controller(strict, tmp_path / "strict.toml"))
+    assert back.heading_tolerance == strict.heading_tolerance
+    assert back.content_hash == strict.content_hash != SYNTHESIS.content_hash
+    with pytest.raises(ValueError, match="heading_tolerance"):
+        SYNTHESIS.replace(heading_tolerance=0.0)
+
+
+def test_a_pose_study_replays_with_its_heading() -> None:
+    from hybrid.disc_goals import time_to_pose
+
+    study = run_optimality(SYNTHESIS, starts=12, seed=1, pose=True)
+    np.testing.assert_allclose(study.optimal, time_to_pose(study.v, study.phi, study.d))
+    worst = study.to_dict(worst=1)["worst"][0]
+    goal = (worst["d"], 0.0, math.radians(worst["phi_deg"]))
+    assert f",{worst['phi_deg']:.6f} --runs 1" in worst["replay"]
+    one = simulate(SYNTHESIS, None, Campaign((0.0, 0.0, math.radians(worst["v_deg"])), goal,
+                                             time_limit=study.config["time_limit"]))
+    assert one.time_to_reach[0] == pytest.approx(worst["time_s"], abs=1e-9, nan_ok=True)
+    assert np.mean(np.isfinite(study.time)) >= 0.9 and np.nanmedian(study.ratio) <= 1.05

@@ -4,6 +4,7 @@ on a separate process."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -11,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -22,12 +24,29 @@ from hybrid.controller import paper_controller
 from hybrid.controller_file import save_controller
 
 CTRL = paper_controller(layout="rsminus")
+SYNTHESIS = paper_controller(layout="synthesis")
+
+
+def test_the_synthesis_layout_docks_at_a_pose_and_a_threshold_law_is_refused(tmp_path, capsys):
+    from hybrid.geometry import wrap_pi
+
+    result = run_scenario(SYNTHESIS, "dock", out_dir=tmp_path)
+    summary = result.to_dict()
+    assert summary["reached"], summary["reasons"]
+    assert not summary["output_on_after"]
+    for run in result.runs:  # the logged (tracked) heading at the end is the goal's
+        log = read_log(run.result.log_path)
+        theta = log["theta"][np.isfinite(log["theta"])][-1]
+        assert abs(float(wrap_pi(theta - SCENARIOS["dock"].goal_heading))) <= math.radians(5.5)
+    assert main(["twin", "--scenario", "dock"]) == 2  # rsminus: no headings
+    assert "cannot steer to" in capsys.readouterr().err
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_paper_scenarios_reach_their_goals(tmp_path, name):
-    result = run_scenario(CTRL, name, out_dir=tmp_path)
+    ctrl = CTRL if SCENARIOS[name].goal_heading is None else SYNTHESIS
+    result = run_scenario(ctrl, name, out_dir=tmp_path)
     summary = result.to_dict()
     assert summary["reached"], summary["reasons"]
     assert not summary["output_on_after"]
