@@ -20,11 +20,15 @@ stored at the nodes of a grid in (log s, v) — ``n_d`` distances from just outs
 goal radius ρ to ``d_max``, ``n_v`` deviations — and interpolated bilinearly (periodic
 in v); T* = 0 inside the disc, and beyond ``d_max`` the law acts as at ``d_max``.  The
 first row is at ρ(1 + 10⁻⁶), not at ρ: just outside the rim T* jumps from 0 to the
-time of a turn where the goal is to the side, and interpolating from the rim's 0
-would make a robot beside the disc believe it has arrived (it then chatters S+/S−
-along the rim).  The table values are the
-planner's values at the nodes (tested at random nodes); the choice of the table and
-the exact rule agree except within about a cell of a boundary where T* jumps (tested).
+time of a turn where the goal is to the side, and interpolating from the rim's 0 would
+make a robot beside the disc believe it has arrived (it then chatters S+/S− along the
+rim).  The table values are the planner's at the nodes (tested at random nodes); the
+table's choice and the exact rule's agree except within about a cell of a boundary
+where T* jumps (tested).
+
+**Pose goals.**  For a goal with a heading φ, T* is the planner's closed-form time to
+the pose (:func:`hybrid.disc_goals.time_to_pose`), evaluated online: no table.  See
+:meth:`SynthesisLayout.q_values`.
 
 **Robustness to noise.**  The fastest paths are fragile: T* jumps where the goal
 leaves the forward cone on the left (the robot cannot turn left), and a noisy heading
@@ -33,11 +37,11 @@ deviation v + ε, ε ~ N(0, σ(s)²) (3-point Gauss–Hermite: v, v ± √3 σ(s
 1/6, 1/6), which keeps the law away from the edge.  σ(s) = σ·(1 − ρ/s) fades out at
 the rim: the average treats the heading error as drawn afresh at every sample, and
 beside the disc that makes "S+ then S−, each with a chance to enter" look better than
-the turn that really gets there (a noise-free robot then chatters along the rim,
-never entering).  The previous mode is kept while its Q
-is within ``hysteresis`` seconds of the best — two modes' Q differ by at most about
-2Δt, so useful values are a fraction of Δt — and for at least ``dwell`` samples after
-a switch, so that noise near a boundary does not chatter.
+the turn that really gets there (a noise-free robot then chatters along the rim, never
+entering).  The previous mode is kept while its Q is within ``hysteresis`` seconds of
+the best — two modes' Q differ by at most about 2Δt, so useful values are a fraction of
+Δt — and for at least ``dwell`` samples after a switch, so that noise near a boundary
+does not chatter.
 """
 
 from __future__ import annotations
