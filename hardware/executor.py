@@ -71,6 +71,19 @@ class Executor(ExecutorCore, _ControllerField):
             raise TypeError(
                 f"controller must be a Controller, got {type(self.controller).__name__}")
         super().__post_init__()
+        self.warm_up()
+
+    def warm_up(self) -> None:
+        """One decision on a made-up pose, so that whatever the law loads on first use
+        (the synthesis layout's compiled choice: about 0.6 s) is loaded before the
+        first frame, not during it.  (A goal heading the law cannot steer is left to
+        the drive check, which ends the run before anything is driven.)"""
+        if self.config.goal_heading is not None and not self.controller.steers_headings:
+            return
+        pose = np.zeros((1, 3))
+        mission = self._mission
+        loop = LoopState.start(mission, pose + np.array([[-1.0, 0.0, 0.0]]))
+        control_step(self.controller, mission, loop, pose)
 
     def _check_drive(self) -> None:
         ctrl, cfg = self.controller, self.config

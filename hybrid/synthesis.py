@@ -376,9 +376,22 @@ def _pair(mode: str, value: Any) -> tuple[Any, Any]:
 def _compiled() -> Any:
     """:mod:`hybrid.synthesis_kernel` when it is compiled (or may be compiled now: see
     :mod:`hybrid.kernel_prepare`), else None (NumPy, while it compiles in the
-    background; also where numba is not installed, or with ``SOFTDUBINS_SYNTHESIS=numpy``)."""
+    background; also where numba is not installed, or with ``SOFTDUBINS_SYNTHESIS=numpy``).
+    Decided once per process: a bench run does not stall mid-run loading the compiled
+    code when the background compilation finishes (the executor decides before its
+    first frame, :meth:`hardware.executor.Executor.warm_up`)."""
     if os.environ.get(ENGINE_VARIABLE) == "numpy":
         return None
+    if not _CHOICE:
+        _CHOICE.append(_find_compiled())
+    return _CHOICE[0]
+
+
+#: The compiled choice, once decided in this process.
+_CHOICE: list[Any] = []
+
+
+def _find_compiled() -> Any:
     try:
         from hybrid import synthesis_kernel
     except ImportError:  # pragma: no cover - numba missing
