@@ -11,17 +11,22 @@ import argparse
 import math
 from typing import Any
 
-from hybrid.cli import CommandResult, UsageError, add_command, parse_floats, status
+from hybrid.cli import (
+    LAYOUT_CHOICES,
+    CommandResult,
+    UsageError,
+    add_command,
+    parse_floats,
+    status,
+)
 from hybrid.robot_cli import DEFAULT_NOISE, add_robot_option, robot_from_args
 
-__all__ = ["JSON_KEYS", "LAYOUT_NAMES", "register"]
+__all__ = ["JSON_KEYS", "register"]
 
 #: Keys of ``simulate --json``.
 JSON_KEYS = ("runs", "reach_rate", "reach_rate_ci", "mean_time", "mean_switches", "layout",
              "goal_radius", "time_limit", "robot")
 
-#: Built-in layouts (hybrid.controller.LAYOUT_NAMES; listed here to keep start-up light).
-LAYOUT_NAMES = ("paper", "rsminus", "forward", "synthesis")
 
 #: Runs whose trajectories are kept for ``--plot`` (the swept region).
 PLOT_RUNS = 400
@@ -50,7 +55,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "synthesis layout)")
     p.add_argument("--waypoints", metavar="X,Y;X,Y...",
                    help="intermediate goals visited first, in order (s0 reset at each)")
-    p.add_argument("--layout", choices=LAYOUT_NAMES,
+    p.add_argument("--layout", choices=LAYOUT_CHOICES,
                    help="guard layout: paper (Table III literally), rsminus (back toward "
                         "goal -> S-), forward (no reversing); default: the controller's, or paper")
     p.add_argument("--controller", metavar="FILE", help="controller TOML file to use")

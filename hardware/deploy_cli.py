@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from hybrid.cli import (
+    LAYOUT_CHOICES,
     CommandResult,
     LazyChoices,
     UsageError,
@@ -20,11 +21,7 @@ from hybrid.cli import (
 )
 from hybrid.robot_cli import add_robot_option, robot_from_args
 
-__all__ = ["TWIN_LAYOUTS", "register", "run_exit"]
-
-#: Layouts ``twin --layout`` takes (hybrid.controller.LAYOUT_NAMES; listed here to keep
-#: start-up light).
-TWIN_LAYOUTS = ("paper", "rsminus", "forward", "synthesis")
+__all__ = ["register", "run_exit"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -61,7 +58,7 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
     law.add_argument("--controller", metavar="FILE",
                      help="controller file (default: the paper's modes and threshold schedule "
                           "with the 'rsminus' guard layout)")
-    law.add_argument("--layout", choices=TWIN_LAYOUTS,
+    law.add_argument("--layout", choices=LAYOUT_CHOICES,
                      help="a layout on the paper's modes instead: %(choices)s")
     twin.add_argument("--out", metavar="DIR", help="write the run logs and a trajectory plot here")
     twin.add_argument("--seed", type=int, default=0, help="seed of the motion and image noise")

@@ -42,6 +42,7 @@ from importlib.metadata import entry_points
 from typing import Any, NoReturn
 
 __all__ = [
+    "LAYOUT_CHOICES",
     "CommandResult",
     "Interrupted",
     "LazyChoices",
@@ -58,6 +59,10 @@ __all__ = [
     "signal_received",
     "status",
 ]
+
+#: The layouts a command's ``--layout`` takes (:data:`hybrid.controller.LAYOUT_NAMES`,
+#: listed here to keep start-up light; a test keeps them equal).
+LAYOUT_CHOICES = ("paper", "rsminus", "forward", "synthesis")
 
 #: Layers whose commands are loaded when the package metadata is not installed
 #: (e.g. ``python -m hybrid`` from a source tree).

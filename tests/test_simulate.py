@@ -330,11 +330,10 @@ def test_model_layer_imports_no_plotting_or_control() -> None:
 
 
 def test_cli_layout_choices_are_the_builtin_layouts() -> None:
-    from analysis.simulate_cli import LAYOUT_NAMES
-    from hardware.deploy_cli import TWIN_LAYOUTS
-    from hybrid.controller import LAYOUT_NAMES as BUILT_IN
+    from hybrid.cli import LAYOUT_CHOICES
+    from hybrid.controller import LAYOUT_NAMES
 
-    assert set(LAYOUT_NAMES) == set(BUILT_IN) == set(TWIN_LAYOUTS)
+    assert LAYOUT_CHOICES == LAYOUT_NAMES
 
 
 # ------------------------------------------------------------------ robot apart
