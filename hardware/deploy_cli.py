@@ -51,9 +51,9 @@ def _register_twin(subparsers: argparse._SubParsersAction) -> None:
     twin.add_argument("--scenario", required=True, metavar="NAME",
                       choices=LazyChoices(_scenario_names),
                       help="a scenario: %(choices)s (paper §V: one goal from four headings, "
-                           "waypoints, wind gusts; bench faults: a camera that freezes "
-                           "mid-run, frames cropped 60 px, a larger red object beside the "
-                           "path)")
+                           "waypoints, wind gusts; a goal pose for the synthesis layout; "
+                           "bench faults: a camera that freezes mid-run, frames cropped 60 "
+                           "px, a larger red object beside the path)")
     law = twin.add_mutually_exclusive_group()
     law.add_argument("--controller", metavar="FILE",
                      help="controller file (default: the paper's modes and threshold schedule "
