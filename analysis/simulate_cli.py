@@ -53,7 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="goal position, R_min units; PHI: a goal heading (rad, or deg with "
                         "--deg) to arrive at within the controller's heading tolerance (the "
                         "synthesis layout)")
-    p.add_argument("--waypoints", metavar="X,Y;X,Y...",
+    p.add_argument("--waypoints", metavar="X,Y[,PHI];...",
                    help="intermediate goals visited first, in order (s0 reset at each)")
     p.add_argument("--layout", choices=LAYOUT_CHOICES,
                    help="guard layout: paper (Table III literally), rsminus (back toward "
@@ -79,10 +79,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="draw nominal, typical noisy and swept region (paper Fig. 8)")
 
 
-def _waypoints(text: str | None) -> list[list[float]] | None:
+def _waypoints(text: str | None, degrees: bool) -> list[list[float]] | None:
+    """``"x,y[,phi];..."``: waypoints, a heading (rad, or deg) to pass some of them at."""
     if not text:
         return None
-    return [parse_floats(part, name="--waypoints", counts=(2,))
+    return [parse_floats(part, name="--waypoints", counts=(2, 3), degrees=degrees)
             for part in text.split(";") if part.strip()]
 
 
@@ -154,10 +155,10 @@ def _simulate(args: argparse.Namespace) -> CommandResult:
     _check(args)
     start = parse_floats(args.start, name="--start", counts=(3,), degrees=args.deg)
     goal = parse_floats(args.goal, name="--goal", counts=(2, 3), degrees=args.deg)
-    waypoints = _waypoints(args.waypoints)
+    waypoints = _waypoints(args.waypoints, args.deg)
     ctrl = _controller(args)
     _check_scale(args, ctrl, {"--start": start[:2], "--goal": goal[:2],
-                              **{"--waypoints": [v for w in waypoints or [] for v in w]}})
+                              **{"--waypoints": [v for w in waypoints or [] for v in w[:2]]}})
     robot = _robot(args, ctrl)
     common: dict[str, Any] = {"waypoints": waypoints, "time_limit": args.time_limit}
     record: dict[str, Any] = {"record_every": 3, "record_runs": PLOT_RUNS} if args.plot else {}
@@ -174,7 +175,8 @@ def _simulate(args: argparse.Namespace) -> CommandResult:
         calm = robot.replace(noise="none", amplitude=0.0)
         nominal = simulate(ctrl, calm, Campaign(start, goal, record_every=1, record_runs=1,
                                                 **common))
-        path = save(plot_closed_loop(nominal, result.first, goal=goal[:2], waypoints=waypoints),
+        path = save(plot_closed_loop(nominal, result.first, goal=goal[:2],
+                                     waypoints=[w[:2] for w in waypoints or []] or None),
                     args.plot)
         lines.append(f"plot          {path}")
     return CommandResult(out, "\n".join(lines))

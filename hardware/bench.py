@@ -70,7 +70,7 @@ BENCH_SCHEMA_VERSION: Final = 1
 #: The ``resource`` of the simulated DG822 (:func:`hardware.generator.sim_backend`).
 SIM: Final = "sim"
 #: ExecutorConfig fields that belong to one run, not to the bench.
-EXECUTOR_PER_RUN: Final = ("goals_mm", "goal_heading", "arm", "expected_hash")
+EXECUTOR_PER_RUN: Final = ("goals_mm", "goal_headings", "arm", "expected_hash")
 #: TrackerConfig fields held as ``[tracker.front]`` / ``[tracker.back]`` HSV tables.
 _MARKERS: Final = ("front", "back")
 

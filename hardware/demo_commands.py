@@ -122,12 +122,12 @@ def demo_steps(out: str | Path, *, quick: bool = False,
     steps += [Step(f"twin-{s}", ("twin", "--scenario", s, "--controller", ctrl, "--out",
                                  str(o / "twin"), "--json"),
                    f"executor on the digital twin, scenario {s!r} (paper §V)")
-              for s, scenario in SCENARIOS.items() if scenario.goal_heading is None]
+              for s, scenario in SCENARIOS.items() if scenario.goal_headings is None]
     steps += [Step(f"twin-{s}", ("twin", "--scenario", s, "--layout", "synthesis", "--out",
                                  str(o / "twin"), "--json"),
                    f"executor on the digital twin, scenario {s!r}: a goal pose, with the "
                    f"synthesis layout (a threshold law steers to points only)")
-              for s, scenario in SCENARIOS.items() if scenario.goal_heading is not None]
+              for s, scenario in SCENARIOS.items() if scenario.goal_headings is not None]
     steps += lab_steps(o, quick=quick, controller=ctrl,
                        controller_step=None if controller else "tune")
     if not quick:

@@ -128,9 +128,9 @@ def _register_deploy(subparsers: argparse._SubParsersAction) -> None:
     dep.add_argument("--calibration", default="calibration.toml", metavar="FILE",
                      help="calibration file from 'softdubins calibrate' (default: "
                           "calibration.toml)")
-    dep.add_argument("--goal", required=True, metavar="X,Y[;X,Y...][,PHI]",
-                     help="waypoints then the destination, world mm; PHI: the destination's "
-                          "heading, rad, world frame (the synthesis layout)")
+    dep.add_argument("--goal", required=True, metavar="X,Y[,PHI][;X,Y[,PHI]...]",
+                     help="waypoints then the destination, world mm; PHI: a heading to pass "
+                          "or arrive at, rad, world frame (the synthesis layout)")
     dep.add_argument("--arm", action="store_true",
                      help="drive the output (without it: a dry run, output never enabled)")
     dep.add_argument("--amplitude", type=float, help="sine amplitude, Vpp (default: the "
@@ -280,7 +280,7 @@ def _twin(args: argparse.Namespace) -> CommandResult:
             else load_checked_controller(args.controller))
     robot = robot_from_args(args)
     _check_tuned_robot(ctrl, args.controller, robot, any_robot=args.any_robot, needed=False)
-    if ALL_SCENARIOS[args.scenario].goal_heading is not None and not ctrl.steers_headings:
+    if ALL_SCENARIOS[args.scenario].goal_headings is not None and not ctrl.steers_headings:
         raise UsageError(f"--scenario {args.scenario}: its goal has a heading, which layout "
                          f"{ctrl.layout.name!r} cannot steer to (use --layout synthesis)")
     out = None if args.out is None else Path(args.out)
@@ -359,11 +359,9 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
              for g in args.goal.split(";") if g.strip()]
     if not goals:
         raise UsageError("--goal needs at least one X,Y")
-    if any(len(g) == 3 for g in goals[:-1]):
-        raise UsageError(f"--goal: only the destination (the last goal) may have a heading, "
-                         f"got {args.goal!r}")
-    heading = goals[-1][2] if len(goals[-1]) == 3 else None
-    if heading is not None and not ctrl.steers_headings:
+    headings = (tuple(g[2] if len(g) == 3 else math.nan for g in goals)
+                if any(len(g) == 3 for g in goals) else None)
+    if headings is not None and not ctrl.steers_headings:
         raise UsageError(f"--goal: a heading needs the synthesis layout; layout "
                          f"{ctrl.layout.name!r} steers to points")
     cal_path = Path(args.calibration)
@@ -377,7 +375,7 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
     generator = DG822(gen_config, SIM_RESOURCE if bench.simulated else bench.resource,
                       backend=backend)
     log_path = Path(args.log or f"deploy-{time.strftime('%Y%m%d-%H%M%S')}.csv")
-    config = ExecutorConfig(goals_mm=tuple((g[0], g[1]) for g in goals), goal_heading=heading,
+    config = ExecutorConfig(goals_mm=tuple((g[0], g[1]) for g in goals), goal_headings=headings,
                             arm=args.arm,
                             expected_hash=args.expected_hash, **bench.executor_settings())
     guardian = None

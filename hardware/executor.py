@@ -78,7 +78,7 @@ class Executor(ExecutorCore, _ControllerField):
         (the synthesis layout's compiled choice: about 0.6 s) is loaded before the
         first frame, not during it.  (A goal heading the law cannot steer is left to
         the drive check, which ends the run before anything is driven.)"""
-        if self.config.goal_heading is not None and not self.controller.steers_headings:
+        if self.config.goal_headings is not None and not self.controller.steers_headings:
             return
         pose = np.zeros((1, 3))
         mission = self._mission
@@ -90,7 +90,7 @@ class Executor(ExecutorCore, _ControllerField):
         if cfg.expected_hash is not None and ctrl.content_hash != cfg.expected_hash:
             self._check_failed(f"controller hash {ctrl.content_hash} != expected "
                                f"{cfg.expected_hash}")
-        if cfg.goal_heading is not None and not ctrl.steers_headings:
+        if cfg.goal_headings is not None and not ctrl.steers_headings:
             self._check_failed(f"a goal heading needs the synthesis layout; layout "
                                f"{ctrl.layout.name!r} steers to points")
         wanted = sorted(ctrl.modes[m].frequency_hz for m in ctrl.mode_names)
@@ -111,9 +111,9 @@ class Executor(ExecutorCore, _ControllerField):
     @functools.cached_property
     def _mission(self) -> Mission:
         """The goals in the controller's normalised frame (R_min units)."""
-        heading = self.config.goal_heading
+        headings = self.config.goal_headings
         return Mission(np.asarray(self.config.goals_mm) / self.controller.rmin_mm,
-                       math.nan if heading is None else heading)
+                       None if headings is None else np.asarray(headings))
 
     @functools.cached_property
     def _modes(self) -> tuple[ModeSpec, ...]:

@@ -7,6 +7,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from hybrid.checks import check_number
 from hybrid.geometry import check_finite, check_positive
 
@@ -21,9 +23,9 @@ class ExecutorConfig:
     ----------
     goals_mm : sequence of (x, y)
         Waypoints then the destination, world frame, mm.
-    goal_heading : float, optional
-        The destination's heading, world frame, rad (None: any); needs a controller
-        that steers headings (the synthesis layout).
+    goal_headings : sequence of float, optional
+        A heading per goal, world frame, rad (NaN: any; None: no goal has one); needs a
+        controller that steers headings (the synthesis layout).
     arm : bool
         Drive the output; ``False`` is a dry run (output never enabled).
     max_run_time_s : float
@@ -71,16 +73,20 @@ class ExecutorConfig:
     motion_fraction: float = 0.3
     expected_hash: str | None = None
     fsync: bool = False
-    goal_heading: float | None = None
+    goal_headings: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         goals = check_finite("goals_mm", self.goals_mm)
         if goals.ndim != 2 or goals.shape[1] != 2 or len(goals) < 1:
             raise ValueError(f"goals_mm must be a list of (x, y) pairs, got shape {goals.shape}")
         object.__setattr__(self, "goals_mm", tuple((float(x), float(y)) for x, y in goals))
-        if self.goal_heading is not None:
-            object.__setattr__(self, "goal_heading", check_number("goal_heading",
-                                                                  self.goal_heading))
+        if self.goal_headings is not None:
+            headings = np.asarray(self.goal_headings, dtype=float).reshape(-1)
+            if headings.shape != (len(goals),) or np.isinf(headings).any():
+                raise ValueError(f"goal_headings must be one heading (rad, or NaN) per goal, "
+                                 f"{len(goals)} of them, got {self.goal_headings!r}")
+            object.__setattr__(self, "goal_headings", tuple(headings.tolist())
+                               if np.isfinite(headings).any() else None)
         for name in ("max_run_time_s", "lost_timeout_s", "frame_timeout_s",
                      "frozen_timeout_s", "jump_speed_factor", "jump_margin_mm",
                      "jump_margin_rad", "motion_window_s", "motion_timeout_s"):

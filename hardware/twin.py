@@ -377,7 +377,7 @@ def run_twin(controller: Controller, scenario: TwinScenario, start_index: int = 
                 on_frame(row)
 
         config = ExecutorConfig(goals_mm=tuple((x * r, y * r) for x, y in scenario.goals),
-                                goal_heading=scenario.goal_heading, arm=arm,
+                                goal_headings=scenario.goal_headings, arm=arm,
                                 max_run_time_s=scenario.max_run_time_s,
                                 lost_timeout_s=lost_timeout_s, frame_timeout_s=frame_timeout_s)
         executor = Executor(controller, camera, generator, cal, config, log_path=log_path,

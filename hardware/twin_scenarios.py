@@ -34,8 +34,9 @@ class TwinScenario:
     expect : str
         What a correct executor does: ``"reach"`` the goal, or ``"stop"`` with the
         output OFF and a reason of its own.
-    goal_heading : float, optional
-        The destination's heading, world frame, rad (a pose: the synthesis layout).
+    goal_headings : tuple of float, optional
+        A heading per goal, world frame, rad (NaN: any): poses, for the synthesis
+        layout.
     """
 
     name: str
@@ -46,7 +47,7 @@ class TwinScenario:
     faults: Faults | None = None
     distractors: tuple[tuple[float, float, float, tuple[int, int, int]], ...] = ()
     expect: str = "reach"
-    goal_heading: float | None = None
+    goal_headings: tuple[float, ...] | None = None
 
     def bounds(self, margin: float = 8.0) -> tuple[float, float, float, float]:
         """Arena ``(xmin, xmax, ymin, ymax)`` around starts and goals, R_min units."""
@@ -65,7 +66,11 @@ SCENARIOS: dict[str, TwinScenario] = {
         goals=((0.5, 4.0), (4.5, 4.5), (6.0, 0.5))),
     "dock": TwinScenario(
         "dock", starts=((0.0, 0.0, math.radians(90.0)), (0.0, 0.0, math.radians(-150.0))),
-        goals=((5.0, 2.0),), goal_heading=0.0),
+        goals=((5.0, 2.0),), goal_headings=(0.0,)),
+    "maze-poses": TwinScenario(
+        "maze-poses", starts=((0.0, 0.0, math.pi / 2),),
+        goals=((0.5, 4.0), (4.5, 4.5), (6.0, 0.5)),
+        goal_headings=(0.0, -math.pi / 2, -math.pi / 2)),
     "wind": TwinScenario(
         "wind", starts=((0.0, 0.0, 0.0),), goals=((8.0, 0.0),),
         winds=(Kick(5.0, dx=0.4, dy=1.2, dtheta=2.2), Kick(14.0, dx=0.3, dy=-1.0,

@@ -47,12 +47,13 @@ class Mission:
     goals : array_like, shape (K, 2)
         Waypoints in visiting order, the last being the destination; world frame,
         normalised lengths.
-    heading : float, optional
-        The destination's heading φ, world frame, rad; NaN (default): any heading.
+    headings : array_like, shape (K,), optional
+        The goals' headings φ, world frame, rad; NaN: any heading.  None (default): no
+        goal has one.
     """
 
     goals: NDArray[np.float64]
-    heading: float = math.nan
+    headings: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         goals = check_finite("goals", self.goals)
@@ -61,23 +62,27 @@ class Mission:
         goals = goals.copy()
         goals.setflags(write=False)
         object.__setattr__(self, "goals", goals)
-        if not math.isnan(self.heading):
-            object.__setattr__(self, "heading", float(check_finite("heading", self.heading)))
+        if self.headings is not None:
+            headings = np.array(self.headings, dtype=float).reshape(-1)
+            if headings.shape != (goals.shape[0],) or np.isinf(headings).any():
+                raise ValueError(f"headings must be one finite heading (or NaN) per goal, "
+                                 f"{goals.shape[0]} of them, got {self.headings!r}")
+            headings.setflags(write=False)
+            object.__setattr__(self, "headings",
+                               headings if np.isfinite(headings).any() else None)
 
     @classmethod
     def of(cls, goal: ArrayLike, waypoints: ArrayLike | None = None) -> Mission:
-        """The mission ``waypoints`` (K, 2) then ``goal`` (x, y) or (x, y, φ rad), checked
-        by name."""
-        g = check_finite("goal", goal).reshape(-1)
-        if g.shape == (3,):
-            return cls(cls.of(g[:2], waypoints).goals, float(g[2]))
-        if g.shape != (2,):
-            raise ValueError(f"goal must be (x, y) or (x, y, heading), got {goal!r}")
-        wp = np.zeros((0, 2)) if waypoints is None else check_finite("waypoints", waypoints)
-        if wp.size and (wp.ndim > 2 or wp.size % 2):
-            raise ValueError(f"waypoints must be (x, y) pairs, got {waypoints!r}")
-        wp = wp.reshape(-1, 2) if wp.size else np.zeros((0, 2))
-        return cls(np.vstack([wp, g[None, :]]))
+        """The mission ``waypoints`` (K, 2) or (K, 3) then ``goal`` (x, y) or (x, y, φ): a
+        third entry is a heading, rad (NaN: any); checked by name."""
+        rows = [*_goal_rows("waypoints", waypoints), *_goal_rows("goal", goal, one=True)]
+        table = np.array(rows, dtype=float)
+        return cls(table[:, :2], table[:, 2])
+
+    @property
+    def heading(self) -> float:
+        """The destination's heading, rad (NaN: any)."""
+        return math.nan if self.headings is None else float(self.headings[-1])
 
     @property
     def size(self) -> int:
@@ -96,11 +101,12 @@ class Mission:
         return np.asarray(index) >= self.size - 1
 
     def heading_of(self, index: ArrayLike) -> NDArray[np.float64] | None:
-        """Goal headings for goal indices (NaN: a waypoint, or a destination without one);
-        None when the destination has no heading."""
-        if math.isnan(self.heading):
+        """Goal headings for goal indices (clipped like :meth:`goal_of`; NaN: any);
+        None when no goal has one."""
+        if self.headings is None:
             return None
-        return np.where(self.is_final(index), self.heading, np.nan)
+        return np.asarray(self.headings[np.clip(np.asarray(index, dtype=np.intp), 0,
+                                                self.size - 1)])
 
     def length(self, start_xy: ArrayLike) -> float:
         """Polyline length start → waypoints → goal, normalised."""
@@ -119,9 +125,40 @@ class Mission:
         return np.hypot(goal[..., 0] - pose[:, 0], goal[..., 1] - pose[:, 1])
 
     def to_dict(self) -> dict[str, Any]:
-        """Return ``{"goals": [[x, y], ...]}`` (and ``"heading"`` when there is one)."""
-        heading = {} if math.isnan(self.heading) else {"heading": self.heading}
-        return {"goals": self.goals.tolist(), **heading}
+        """Return ``{"goals": [[x, y], ...]}`` (and ``"headings"``, NaN as None, when a
+        goal has one)."""
+        if self.headings is None:
+            return {"goals": self.goals.tolist()}
+        return {"goals": self.goals.tolist(),
+                "headings": [None if math.isnan(h) else float(h) for h in self.headings]}
+
+
+def _goal_rows(name: str, value: Any, *, one: bool = False
+               ) -> list[tuple[float, float, float]]:
+    """Rows (x, y, heading or NaN) of goals given as (x, y) or (x, y, heading) rows (one
+    row with ``one``), checked by ``name``."""
+    if not one:  # rows may differ in width: a heading for some waypoints only
+        if value is None:
+            return []
+        if isinstance(value, np.ndarray) and value.ndim != 2:
+            value = value.reshape(-1).tolist()  # flat: pairs, as below
+        if isinstance(value, np.ndarray):
+            rows = list(value)
+        elif all(isinstance(x, int | float | np.number) for x in value):
+            if len(value) % 2:  # flat numbers are (x, y) pairs; headings need rows
+                raise ValueError(f"{name} given flat must be (x, y) pairs, got {value!r}")
+            rows = [value[i:i + 2] for i in range(0, len(value), 2)]
+        else:
+            rows = list(value)
+        return [_goal_rows(f"{name}[{i}]", row, one=True)[0] for i, row in enumerate(rows)]
+    try:
+        row = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        row = np.zeros(0)
+    if (row.ndim != 1 or row.size not in (2, 3) or not np.isfinite(row[:2]).all()
+            or np.isinf(row).any()):
+        raise ValueError(f"{name} must be (x, y) or (x, y, heading), finite, got {value!r}")
+    return [(float(row[0]), float(row[1]), float(row[2]) if row.size == 3 else math.nan)]
 
 
 @dataclass(frozen=True)
@@ -274,7 +311,7 @@ def control_step(controller: Any, mission: Mission | RunGoals, state: LoopState,
         vt = np.where(moving, vt_next, vt)
         merged = {f: np.where(moving, getattr(obs_next, f), getattr(obs, f))
                   for f in ("s", "s_ratio", "v", "valid")}
-        error, before = obs_next.heading_error, obs.heading_error  # the destination's only
+        error, before = obs_next.heading_error, obs.heading_error
         obs = Observation(**merged, heading_error=None if error is None else np.where(
             moving, error, np.nan if before is None else before))
     finished = code == done

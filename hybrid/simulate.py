@@ -125,7 +125,9 @@ class Campaign:
         Noise seed; the same seed gives the same noise to the same run index.  None:
         fresh entropy (the key used is in the result's config).
     waypoints : array_like, (K, 2), optional
-        Intermediate goals visited first, in order (with one shared destination).
+        Intermediate goals visited first, in order (with one shared destination); a row
+        (x, y, heading) must be passed within the heading tolerance too (the synthesis
+        layout).
     time_limit : float, optional
         s; default :func:`default_time_limit` (of the longest run's mission).
     record_every : int, optional
@@ -180,7 +182,11 @@ class Campaign:
                 raise ValueError(f"{name} coordinates must be within ±{MAX_COORDINATE:.0e} "
                                  f"R_min, got {worst!r}")
         object.__setattr__(self, "goal", goal)
-        object.__setattr__(self, "waypoints", tuple(map(tuple, mission.goals[:-1].tolist())))
+        passes = ([math.nan] * (mission.size - 1) if mission.headings is None
+                  else mission.headings[:-1].tolist())
+        object.__setattr__(self, "waypoints", tuple(  # (x, y), or (x, y, heading) with one
+            (x, y) if math.isnan(h) else (x, y, h)
+            for (x, y), h in zip(mission.goals[:-1].tolist(), passes, strict=True)))
         if self.seed is not None and not isinstance(self.seed, np.random.Generator):
             check_int("seed", self.seed, 0)
         if self.time_limit is not None:
@@ -216,8 +222,8 @@ class Campaign:
         """The goals: waypoints, then the destination (a shared one)."""
         if isinstance(self.goal, np.ndarray) or isinstance(self.goal_heading, np.ndarray):
             raise ValueError("this campaign has one goal per run, not one mission")
-        return Mission(np.array([*(self.waypoints or ()), self.goal], dtype=np.float64),
-                       math.nan if self.goal_heading is None else float(self.goal_heading))
+        heading = () if self.goal_heading is None else (float(self.goal_heading),)
+        return Mission.of((*self.goal, *heading), self.waypoints)
 
     def runs_from(self, first: int, size: int) -> Campaign:
         """Runs first … first+size-1 as a campaign of their own: their starts and goals, and
@@ -336,6 +342,7 @@ def _prepare(controller: Controller, jobs: Sequence[tuple[Robot | None, Campaign
     campaigns = [c for _, c in jobs]
     for c in campaigns:
         controller.check_goal_heading(c.goal_heading)
+        controller.check_goal_heading([w[2] for w in c.waypoints or () if len(w) == 3])
     runs = sum(c.runs for c in campaigns)
     if runs > MAX_RUNS:
         raise ValueError(f"runs must be at most {MAX_RUNS} in one batch (use "

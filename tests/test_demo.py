@@ -124,7 +124,8 @@ def test_failed_step_is_marked_and_the_demo_goes_on(tmp_path):
                                                                               fail=("verify",)))
     assert [c[0] for c in calls] == ["plan", "verify", "stability", "tune", "simulate",
                                      "optimality", "optimality", "optimality",
-                                     "twin", "twin", "twin", "twin", "robot", "sweep", "identify",
+                                     "twin", "twin", "twin", "twin", "twin", "robot", "sweep",
+                                     "identify",
                                      "tune", "compare", "twin"]
     status = {s.step.name: s.status for s in result.steps}
     assert status.pop("verify") == "FAILED (exit 1)"
@@ -133,8 +134,8 @@ def test_failed_step_is_marked_and_the_demo_goes_on(tmp_path):
     verify = next(s for s in result.steps if s.step.name == "verify")
     assert verify.error == "softdubins verify: error: stand-in failure"
     *twin_calls, lab_twin = [c for c in calls if c[0] == "twin"]
-    docks = [c for c in twin_calls if _option(c, "--scenario") == "dock"]
-    assert [_option(c, "--layout") for c in docks] == ["synthesis"]  # a pose: no threshold law
+    docks = [c for c in twin_calls if _option(c, "--scenario") in ("dock", "maze-poses")]
+    assert [_option(c, "--layout") for c in docks] == ["synthesis"] * 2  # poses: no threshold
     assert all(_option(c, "--controller") == str(out / "controller.toml") for c in twin_calls
                if c not in docks)
     assert _option(lab_twin, "--controller") == str(out / "lab" / "controller.toml")

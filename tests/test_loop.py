@@ -176,3 +176,13 @@ def test_the_distance_to_the_goal_is_euclidean_in_both_axes():
     decision = control_step(CTRL, mission, state, pose)
     with pytest.raises(AttributeError):
         decision.code = decision.code  # type: ignore[misc]  # a decision is not edited
+
+
+def test_goals_may_carry_headings_row_by_row():
+    m = Mission.of((3.0, 0.0, 1.5), waypoints=[(1.0, 2.0), (2.0, 2.0, -0.5)])
+    np.testing.assert_array_equal(m.goals, [[1.0, 2.0], [2.0, 2.0], [3.0, 0.0]])
+    np.testing.assert_array_equal(m.headings, [np.nan, -0.5, 1.5])
+    np.testing.assert_array_equal(m.heading_of([0, 1, 2, 5]), [np.nan, -0.5, 1.5, 1.5])
+    assert Mission.of((3.0, 0.0)).heading_of([0]) is None and math.isnan(Mission.of((1, 2)).heading)
+    with pytest.raises(ValueError, match=r"waypoints\[1\] must be"):
+        Mission.of((3.0, 0.0), waypoints=[(1.0, 2.0), (2.0, 2.0, math.inf)])

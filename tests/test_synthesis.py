@@ -242,3 +242,21 @@ def test_a_pose_study_replays_with_its_heading() -> None:
                                              time_limit=study.config["time_limit"]))
     assert one.time_to_reach[0] == pytest.approx(worst["time_s"], abs=1e-9, nan_ok=True)
     assert np.mean(np.isfinite(study.time)) >= 0.9 and np.nanmedian(study.ratio) <= 1.05
+
+
+def test_waypoints_with_headings_are_passed_at_them() -> None:
+    # the maze with a heading at each goal: every waypoint is passed within the tolerance
+    # (the run moves on only then), and it takes longer than the same maze without them
+    waypoints = [(0.5, 4.0, 0.0), (4.5, 4.5, -math.pi / 2)]
+    start, goal = (0.0, 0.0, math.pi / 2), (6.0, 0.5, -math.pi / 2)
+    res = simulate(SYNTHESIS, None, Campaign(start, goal, waypoints=waypoints, record_runs=1,
+                                             record_every=1))
+    free = simulate(SYNTHESIS, None, Campaign(start, goal[:2],
+                                              waypoints=[w[:2] for w in waypoints]))
+    assert res.reached[0] and res.waypoints_reached[0] == 3
+    assert res.time_to_reach[0] > free.time_to_reach[0]
+    assert Campaign(start, goal, waypoints=[(0.5, 4.0), (4.5, 4.5, 1.0)]).mission.headings \
+        .tolist()[1:] == [1.0, -math.pi / 2]
+    with pytest.raises(ValueError, match="steers to points"):
+        simulate(paper_controller(layout="rsminus"), None,
+                 Campaign(start, goal[:2], waypoints=waypoints))

@@ -37,7 +37,7 @@ def test_the_synthesis_layout_docks_at_a_pose_and_a_threshold_law_is_refused(tmp
     for run in result.runs:  # the logged (tracked) heading at the end is the goal's
         log = read_log(run.result.log_path)
         theta = log["theta"][np.isfinite(log["theta"])][-1]
-        assert abs(float(wrap_pi(theta - SCENARIOS["dock"].goal_heading))) <= math.radians(5.5)
+        assert abs(float(wrap_pi(theta - SCENARIOS["dock"].goal_headings[-1]))) <= math.radians(5.5)
     assert main(["twin", "--scenario", "dock"]) == 2  # rsminus: no headings
     assert "cannot steer to" in capsys.readouterr().err
 
@@ -45,7 +45,7 @@ def test_the_synthesis_layout_docks_at_a_pose_and_a_threshold_law_is_refused(tmp
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_paper_scenarios_reach_their_goals(tmp_path, name):
-    ctrl = CTRL if SCENARIOS[name].goal_heading is None else SYNTHESIS
+    ctrl = CTRL if SCENARIOS[name].goal_headings is None else SYNTHESIS
     result = run_scenario(ctrl, name, out_dir=tmp_path)
     summary = result.to_dict()
     assert summary["reached"], summary["reasons"]
