@@ -75,7 +75,7 @@ class Mission:
     def of(cls, goal: ArrayLike, waypoints: ArrayLike | None = None) -> Mission:
         """The mission ``waypoints`` (K, 2) or (K, 3) then ``goal`` (x, y) or (x, y, φ): a
         third entry is a heading, rad (NaN: any); checked by name."""
-        rows = [*_goal_rows("waypoints", waypoints), *_goal_rows("goal", goal, one=True)]
+        rows = [*_goal_rows("waypoints", waypoints), _goal_row("goal", goal)]
         table = np.array(rows, dtype=float)
         return cls(table[:, :2], table[:, 2])
 
@@ -133,24 +133,25 @@ class Mission:
                 "headings": [None if math.isnan(h) else float(h) for h in self.headings]}
 
 
-def _goal_rows(name: str, value: Any, *, one: bool = False
-               ) -> list[tuple[float, float, float]]:
-    """Rows (x, y, heading or NaN) of goals given as (x, y) or (x, y, heading) rows (one
-    row with ``one``), checked by ``name``."""
-    if not one:  # rows may differ in width: a heading for some waypoints only
-        if value is None:
-            return []
-        if isinstance(value, np.ndarray) and value.ndim != 2:
-            value = value.reshape(-1).tolist()  # flat: pairs, as below
-        if isinstance(value, np.ndarray):
-            rows = list(value)
-        elif all(isinstance(x, int | float | np.number) for x in value):
-            if len(value) % 2:  # flat numbers are (x, y) pairs; headings need rows
-                raise ValueError(f"{name} given flat must be (x, y) pairs, got {value!r}")
-            rows = [value[i:i + 2] for i in range(0, len(value), 2)]
-        else:
-            rows = list(value)
-        return [_goal_rows(f"{name}[{i}]", row, one=True)[0] for i, row in enumerate(rows)]
+def _goal_rows(name: str, value: Any) -> list[tuple[float, float, float]]:
+    """Rows (x, y, heading or NaN) of goals given as rows (x, y) or (x, y, heading) — they
+    may differ in width, a heading for some only — or flat as (x, y) pairs."""
+    if value is None:
+        return []
+    if isinstance(value, np.ndarray) and value.ndim != 2:
+        value = value.reshape(-1).tolist()
+    if not isinstance(value, np.ndarray | list | tuple):
+        raise ValueError(f"{name} must be (x, y) or (x, y, heading) rows, got {value!r}")
+    rows: list[Any] = list(value)
+    if rows and all(isinstance(x, int | float | np.number) for x in rows):
+        if len(rows) % 2:  # flat numbers are (x, y) pairs; headings need rows
+            raise ValueError(f"{name} given flat must be (x, y) pairs, got {value!r}")
+        rows = [rows[i:i + 2] for i in range(0, len(rows), 2)]
+    return [_goal_row(f"{name}[{i}]", row) for i, row in enumerate(rows)]
+
+
+def _goal_row(name: str, value: Any) -> tuple[float, float, float]:
+    """(x, y, heading or NaN) of a goal given as (x, y) or (x, y, heading)."""
     try:
         row = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -158,7 +159,7 @@ def _goal_rows(name: str, value: Any, *, one: bool = False
     if (row.ndim != 1 or row.size not in (2, 3) or not np.isfinite(row[:2]).all()
             or np.isinf(row).any()):
         raise ValueError(f"{name} must be (x, y) or (x, y, heading), finite, got {value!r}")
-    return [(float(row[0]), float(row[1]), float(row[2]) if row.size == 3 else math.nan)]
+    return float(row[0]), float(row[1]), float(row[2]) if row.size == 3 else math.nan
 
 
 @dataclass(frozen=True)
