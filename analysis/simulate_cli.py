@@ -194,6 +194,10 @@ def _text(out: dict[str, Any], result: Any) -> list[str]:
     def num(x: float | None, unit: str = "") -> str:
         return "n/a" if x is None else f"{x:.4g}{unit}"
 
+    heading = cfg.get("goal_heading")
+    pose = ([f"goal heading  {math.degrees(heading):.4g} deg (reached within "
+             f"{math.degrees(cfg['heading_tolerance']):.4g} deg)"]
+            if isinstance(heading, float) else [])
     return [
         f"runs          {out['runs']}  ({cfg['noise']} noise, amplitude {cfg['amplitude']:g}, "
         f"{cfg['integrator']} step, dt {cfg['dt']:.4g} s, seed {cfg['seed']})",
@@ -204,5 +208,6 @@ def _text(out: dict[str, Any], result: Any) -> list[str]:
         + (f"  ({out['robot']['path']})" if out['robot']['path'] else "  (nominal)"),
         f"layout        {out['layout']}",
         f"goal radius   {out['goal_radius']:g} R_min",
+        *pose,
         f"time limit    {out['time_limit']:.4g} s",
     ]

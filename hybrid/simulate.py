@@ -579,6 +579,7 @@ class _Batch:
             "goals": "per run" if camp.goals is not None else self.mission.goals.tolist(),
             "goal_heading": ("per run" if isinstance(camp.goal_heading, np.ndarray)
                              else camp.goal_heading),
+            "heading_tolerance": ctrl.heading_tolerance,
             "kicks": [k.to_dict() for k in dist.kicks], "drift": list(dist.drift),
         }
         if camp.first_run:  # only then: the configs of whole campaigns stay as they were
