@@ -14,7 +14,6 @@ to trust than its roots (docs/optimality.md, step 7).  Queries are searched in c
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from typing import Any, Final
 
@@ -117,13 +116,9 @@ def _compiled() -> Any:
         from hybrid import free_srs_kernel
     except ImportError:  # pragma: no cover - numba missing
         return None
-    from hybrid.kernel_prepare import COMPILE_VARIABLE, from_cache, prepare_in_background
+    from hybrid.kernel_prepare import ready_or_background
 
-    if os.environ.get(COMPILE_VARIABLE) == "wait" or all(
-            from_cache(f, sig) for f, sig in free_srs_kernel.signatures()):
-        return free_srs_kernel
-    prepare_in_background()
-    return None
+    return ready_or_background(free_srs_kernel)
 
 
 def _free_srs_scalars(alpha: NDArray[np.float64], d: NDArray[np.float64],

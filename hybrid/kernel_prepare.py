@@ -26,7 +26,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["COMPILE_VARIABLE", "from_cache", "main", "prepare", "prepare_in_background"]
+__all__ = ["COMPILE_VARIABLE", "from_cache", "main", "prepare", "prepare_in_background",
+           "ready_or_background"]
 
 log = logging.getLogger(__name__)
 #: "wait": compiled code is compiled in the foreground on first use, instead of NumPy
@@ -51,6 +52,17 @@ def from_cache(function: Any, signature: tuple[Any, ...]) -> bool:
                                                     [cres.library])
         function.add_overload(cres)
         return True
+
+
+def ready_or_background(module: Any) -> Any:
+    """``module`` (a numba module with ``signatures()``: its compiled functions and their
+    argument types) when it is compiled, or may be compiled now (``SOFTDUBINS_KERNEL_COMPILE
+    =wait``); else None, with its compilation started in the background."""
+    if os.environ.get(COMPILE_VARIABLE) == "wait" or all(
+            from_cache(f, sig) for f, sig in module.signatures()):
+        return module
+    prepare_in_background()
+    return None
 
 
 _STARTED: list[subprocess.Popen[bytes]] = []

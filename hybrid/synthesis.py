@@ -46,6 +46,8 @@ does not chatter.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 import os
 from collections.abc import Mapping
@@ -195,8 +197,6 @@ class SynthesisLayout:
         check_choice("layout.objective", self.objective, ("time",))
         check_text("layout.name", self.name)
         check_text("layout.description", self.description, empty=True)
-        log_d = np.log(self.grid.distances(self.goal_radius))
-        object.__setattr__(self, "_log_d", log_d)
 
     @property
     def mode_names(self) -> tuple[str, ...]:
@@ -205,15 +205,23 @@ class SynthesisLayout:
 
     def replace(self, **changes: Any) -> SynthesisLayout:
         """A copy with some fields changed (for instance ``hysteresis`` or ``dwell``)."""
-        fields = {k: getattr(self, k) for k in ("values", "goal_radius", "speeds", "grid",
-                                                "hysteresis", "spread",
-                                                "dwell", "family", "objective", "name",
-                                                "description")}
-        return SynthesisLayout(**{**fields, **changes})
+        return dataclasses.replace(self, **changes)
+
+    @functools.cached_property
+    def _log_d(self) -> NDArray[np.float64]:
+        """log of the node distances."""
+        return np.log(self.grid.distances(self.goal_radius))
+
+    @functools.cached_property
+    def _modes(self) -> Any:
+        """The speeds as the planner's ModeSet."""
+        from hybrid.modes import Mode, ModeSet
+
+        return ModeSet(*(Mode(m, *self.speeds[m]) for m in SYNTHESIS_MODES))
 
     def optimal_time(self, s: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
         """T*(s, v) interpolated from the table, s (0 inside the goal radius)."""
-        log_d: NDArray[np.float64] = self._log_d  # type: ignore[attr-defined]
+        log_d = self._log_d
         ss = np.asarray(s, dtype=float)
         ls = np.log(np.maximum(ss, self.goal_radius))
         ls = np.minimum(ls, log_d[-1])
@@ -280,9 +288,8 @@ class SynthesisLayout:
         a line that misses the point by less than the radius needs a correction — and
         the look-ahead then chatters S+/S- beside the line.)"""
         from hybrid.disc_goals import time_to_pose
-        from hybrid.modes import Mode, ModeSet
 
-        modes = ModeSet(*(Mode(m, *self.speeds[m]) for m in SYNTHESIS_MODES))
+        modes = self._modes
         aligned = np.abs(wrap_pi(error)) <= tolerance
         shifts = tolerance * np.asarray(POSE_HEADINGS)[:, None]
         best = time_to_pose(v[None, :], (v - error)[None, :] + shifts, s[None, :],
@@ -324,7 +331,7 @@ class SynthesisLayout:
 
             kernel.choose(flat(ss, np.float64), flat(vv, np.float64), flat(prev, np.int64),
                           flat(kept, np.int64), self.values,
-                          self._log_d,  # type: ignore[attr-defined]
+                          self._log_d,
                           np.array(velocities, dtype=np.float64), float(dt),
                           self.goal_radius, self.spread, self.hysteresis, self.dwell, out)
             return out.reshape(shape).astype(np.intp)
@@ -396,10 +403,6 @@ def _find_compiled() -> Any:
         from hybrid import synthesis_kernel
     except ImportError:  # pragma: no cover - numba missing
         return None
-    from hybrid.kernel_prepare import COMPILE_VARIABLE, from_cache, prepare_in_background
+    from hybrid.kernel_prepare import ready_or_background
 
-    if os.environ.get(COMPILE_VARIABLE) == "wait" or all(
-            from_cache(f, sig) for f, sig in synthesis_kernel.signatures()):
-        return synthesis_kernel
-    prepare_in_background()
-    return None
+    return ready_or_background(synthesis_kernel)
