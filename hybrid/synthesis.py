@@ -178,7 +178,7 @@ class SynthesisLayout:
         if not np.isfinite(values).all() or (values < 0).any():
             bad = np.argwhere(~(np.isfinite(values) & (values >= 0)))[0]
             raise ValueError(f"layout.values must be finite and >= 0 s, got "
-                             f"{values[tuple(bad)]!r} at row {bad[0]}, column {bad[1]}")
+                             f"{float(values[tuple(bad)])!r} at row {bad[0]}, column {bad[1]}")
         values.setflags(write=False)
         object.__setattr__(self, "values", values)
         object.__setattr__(self, "goal_radius", check_number(
