@@ -1,0 +1,140 @@
+"""The closed loop from goal-relative starts under chosen bounded disturbances.
+
+The certificate's own check, independent of its abstraction: the controller's automaton
+decides on the true pose at every sample (hysteresis included), the plant's kinematic
+step moves it, and a disturbance within the bound is added after every driven sample,
+exactly where the robot's process noise enters (:func:`hybrid.plant.step_poses`, then
+noise).  The disturbances:
+
+``none``
+    Noise-free (the witness of a failing cell).
+``random``
+    Uniform on [−a, a]³, as the robot's uniform noise.
+``guard``
+    θ pushed by a toward the nearest guard boundary in v (at the current threshold),
+    x and y uniform: the disturbance that makes a guard-set law chatter.
+``away``
+    x and y pushed by a away from the goal, θ toward the nearest guard boundary.
+``against``
+    x and y away from the goal, θ against the mode's own turn (R: counter-clockwise)
+    and toward the nearest guard boundary when the mode does not turn.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hybrid.controller import Controller
+from hybrid.geometry import wrap_pi
+from hybrid.guards import Layout
+from hybrid.plant import step_poses
+
+__all__ = ["DISTURBANCES", "reaches", "run_relative"]
+
+#: The disturbances :func:`run_relative` knows.
+DISTURBANCES: Final = ("none", "random", "guard", "away", "against")
+
+
+def _toward_guard(layout: Layout, ratio: NDArray[np.float64], v: NDArray[np.float64],
+                  vt: NDArray[np.float64]) -> NDArray[np.float64]:
+    """±1: the direction in v of the nearest guard boundary (at the current r/s0)."""
+    t = layout._table
+    inside = (ratio[None, :] >= t["r_lo"]) & ((ratio[None, :] < t["r_hi"]) | t["r_open"])
+    bounds = np.concatenate([t["lo"] + t["lo_vt"] * vt[None, :],
+                             t["hi"] + t["hi_vt"] * vt[None, :]])
+    gap = wrap_pi(bounds - v[None, :])
+    gap = np.where(np.concatenate([inside, inside]) & (gap != 0.0), gap, np.inf)
+    nearest = np.take_along_axis(gap, np.argmin(np.abs(gap), axis=0)[None, :], axis=0)[0]
+    return np.where(np.isfinite(nearest), np.sign(nearest), 1.0)
+
+
+def _disturbance(kind: str, bound: float, ctrl: Controller, pose: NDArray[np.float64],
+                 goal: NDArray[np.float64], s0: NDArray[np.float64],
+                 u2: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+    n = pose.shape[0]
+    noise = rng.uniform(-bound, bound, size=(n, 3))
+    if kind == "random":
+        return noise
+    assert isinstance(ctrl.layout, Layout)
+    dx, dy = goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1]
+    v, ratio = wrap_pi(pose[:, 2] - np.arctan2(dy, dx)), np.hypot(dx, dy) / s0
+    toward = _toward_guard(ctrl.layout, ratio, v, ctrl.schedule(ratio))
+    noise[:, 2] = bound * toward  # Δv = Δθ: toward the guard
+    if kind == "guard":
+        return noise
+    noise[:, :2] = -bound * np.where(goal - pose[:, :2] >= 0.0, 1.0, -1.0)
+    if kind == "against":
+        noise[:, 2] = np.where(u2 != 0.0, -bound * np.sign(u2), noise[:, 2])
+    return noise
+
+
+def run_relative(ctrl: Controller, r: NDArray[np.float64], v: NDArray[np.float64], s0: float,
+                 horizon: float, *, bound: float = 0.0, disturbance: str = "none",
+                 integrator: str = "euler", seed: int = 0
+                 ) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+    """Closed loop from the starts (r, v) with the goal's reference distance s0.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        The law (a threshold layout for the disturbances that aim at a guard).
+    r, v : numpy.ndarray, (N,)
+        Start distance to the goal (R_min) and deviation (rad).
+    s0 : float
+        The schedule's reference distance, R_min.
+    horizon : float
+        Time allowed, s.
+    bound : float, optional
+        Disturbance bound a on each of x, y (R_min) and θ (rad) per sample.
+    disturbance : str, optional
+        One of :data:`DISTURBANCES`.
+    integrator : {"euler", "exact"}, optional
+        The kinematic step.
+    seed : int, optional
+        Seed of the random parts of the disturbance.
+
+    Returns
+    -------
+    (reached, samples)
+        Whether each run reached the goal within the horizon, and after how many samples.
+    """
+    if disturbance not in DISTURBANCES:
+        raise ValueError(f"disturbance must be one of {list(DISTURBANCES)}, got {disturbance!r}")
+    automaton = ctrl.automaton
+    u1_of, u2_of = ctrl.velocities()
+    n = r.size
+    pose = np.stack([np.zeros(n), np.zeros(n), np.asarray(v, dtype=float)], axis=1)
+    goal = np.stack([np.asarray(r, dtype=float), np.zeros(n)], axis=1)
+    previous = np.full(n, -1, dtype=np.intp)
+    reached = np.zeros(n, dtype=bool)
+    samples = np.zeros(n, dtype=np.int64)
+    live = np.arange(n)
+    rng = np.random.default_rng(seed)
+    s0s = np.full(n, float(s0))
+    for k in range(math.floor(horizon / ctrl.sample_time) + 1):
+        obs = ctrl.observe(pose, goal, s0s)
+        code = automaton.decide(obs, previous)[0]
+        done = code == automaton.done_code
+        reached[live[done]] = True
+        samples[live[done]] = k
+        keep = ~done
+        if not keep.any():
+            break
+        live, pose, goal, s0s = live[keep], pose[keep], goal[keep], s0s[keep]
+        code = code[keep]
+        u1, u2 = u1_of[code], u2_of[code]
+        pose = step_poses(pose, u1, u2, ctrl.sample_time, integrator)
+        if bound > 0.0 and disturbance != "none":
+            pose += _disturbance(disturbance, bound, ctrl, pose, goal, s0s, u2, rng)
+        previous = code
+    return reached, samples
+
+
+def reaches(ctrl: Controller, r: NDArray[np.float64], v: NDArray[np.float64], s0: float,
+            horizon: float, *, integrator: str = "euler") -> NDArray[np.bool_]:
+    """Whether the noise-free closed loop from each start (r, v) reaches within the horizon."""
+    return run_relative(ctrl, r, v, s0, horizon, integrator=integrator)[0]
