@@ -423,15 +423,17 @@ def certify(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: float 
                        time.perf_counter() - t0)
 
 
-def certified_layout(grid: CertifyGrid, goal_radius: float, s0: float,
-                     mode_of: NDArray[np.intp], names: Sequence[str]) -> Layout:
+def certified_layout(grid: CertifyGrid, goal_radius: float, mode_of: NDArray[np.intp],
+                     names: Sequence[str]) -> Layout:
     """Guard cells of a law given cell by cell: ``mode_of`` (n_r, n_v) indexes ``names``.
 
-    Row i covers r/s0 ∈ [r_i/s0, r_{i+1}/s0) (the last row to infinity: beyond the grid
-    the law acts as on its outer row), column j covers v ∈ (v_j, v_{j+1}]; consecutive
-    columns of one mode merge into one guard cell, consecutive equal rows into one row.
+    A layout over distances: row i covers s ∈ [r_i, r_{i+1}) R_min (the last row to
+    infinity: beyond the grid the law acts as on its outer row), column j covers
+    v ∈ (v_j, v_{j+1}]; consecutive columns of one mode merge into one guard cell,
+    consecutive equal rows into one row.  Its bounds do not depend on the threshold, so
+    the law does not depend on the schedule or on s0.
     """
-    ratio = grid.r_edges(goal_radius) / s0
+    ratio = grid.r_edges(goal_radius)
     fractions = grid.v_fractions()
     cells: dict[str, list[Cell]] = {n: [] for n in names}
     start = 0
@@ -448,9 +450,8 @@ def certified_layout(grid: CertifyGrid, goal_radius: float, s0: float,
         start = i
     return Layout("certified", tuple(Guard(n, tuple(c)) for n, c in cells.items() if c),
                   "Synthesised on the certificate's abstraction: in each cell of its grid "
-                  "a mode under which every admissible disturbance reaches the goal.")
-
-
+                  "a mode under which every admissible disturbance reaches the goal.",
+                  distance=True)
 
 
 #: Rounds of policy improvement in :func:`synthesize`.
@@ -488,7 +489,7 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
     weights = Certificate.start_weights_of(grid, ctrl.goal_radius)[cells.rows, cells.cols]
     best_policy, best_share = policy, -1.0
     for round_ in range(rounds):
-        law = _table_layout(grid, ctrl.goal_radius, s0, cells, policy, names)
+        law = _table_layout(grid, ctrl.goal_radius, cells, policy, names)
         value, _ = problem.solve(law, limit)
         share = float(weights[value < NEVER].sum())
         _LOG.info("synthesis round %d: certified share %.4f", round_, share)
@@ -508,15 +509,15 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
             break
         policy = policy.copy()
         policy[todo[take]] = choice[take]
-    law = _table_layout(grid, ctrl.goal_radius, s0, cells, best_policy, names)
+    law = _table_layout(grid, ctrl.goal_radius, cells, best_policy, names)
     new = ctrl.replace(layout=law, hysteresis=0.0, name=f"{ctrl.name}-certified",
                        description=law.description, evidence=())
     return new, certify(new, bound, s0=s0, horizon=horizon, grid=grid, integrator=integrator)
 
 
-def _table_layout(grid: CertifyGrid, goal_radius: float, s0: float, cells: Cells,
+def _table_layout(grid: CertifyGrid, goal_radius: float, cells: Cells,
                   policy: NDArray[np.intp], names: Sequence[str]) -> Layout:
     """The layout of a law given cell by cell (mode indices into ``names``)."""
     mode_of = cells.on_grid(policy, 0)
     mode_of[0] = mode_of[1]
-    return certified_layout(grid, goal_radius, s0, mode_of, names)
+    return certified_layout(grid, goal_radius, mode_of, names)

@@ -23,7 +23,7 @@ noise).  The disturbances:
 from __future__ import annotations
 
 import math
-from typing import Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,18 +32,22 @@ from hybrid.controller import Controller
 from hybrid.geometry import wrap_pi
 from hybrid.guards import Layout
 from hybrid.plant import step_poses
+from hybrid.results import wilson_interval
 
-__all__ = ["DISTURBANCES", "reaches", "run_relative"]
+if TYPE_CHECKING:
+    from analysis.certify import Certificate
+
+__all__ = ["DISTURBANCES", "certified_starts", "check_certified", "reaches", "run_relative"]
 
 #: The disturbances :func:`run_relative` knows.
 DISTURBANCES: Final = ("none", "random", "guard", "away", "against")
 
 
-def _toward_guard(layout: Layout, ratio: NDArray[np.float64], v: NDArray[np.float64],
+def _toward_guard(layout: Layout, r: NDArray[np.float64], v: NDArray[np.float64],
                   vt: NDArray[np.float64]) -> NDArray[np.float64]:
-    """±1: the direction in v of the nearest guard boundary (at the current r/s0)."""
+    """±1: the direction in v of the nearest guard boundary (at r, in the layout's unit)."""
     t = layout._table
-    inside = (ratio[None, :] >= t["r_lo"]) & ((ratio[None, :] < t["r_hi"]) | t["r_open"])
+    inside = (r[None, :] >= t["r_lo"]) & ((r[None, :] < t["r_hi"]) | t["r_open"])
     bounds = np.concatenate([t["lo"] + t["lo_vt"] * vt[None, :],
                              t["hi"] + t["hi_vt"] * vt[None, :]])
     gap = wrap_pi(bounds - v[None, :])
@@ -62,7 +66,8 @@ def _disturbance(kind: str, bound: float, ctrl: Controller, pose: NDArray[np.flo
     assert isinstance(ctrl.layout, Layout)
     dx, dy = goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1]
     v, ratio = wrap_pi(pose[:, 2] - np.arctan2(dy, dx)), np.hypot(dx, dy) / s0
-    toward = _toward_guard(ctrl.layout, ratio, v, ctrl.schedule(ratio))
+    where = ratio * s0 if ctrl.layout.distance else ratio  # what its cells' r-limits are in
+    toward = _toward_guard(ctrl.layout, where, v, ctrl.schedule(ratio))
     noise[:, 2] = bound * toward  # Δv = Δθ: toward the guard
     if kind == "guard":
         return noise
@@ -138,3 +143,37 @@ def reaches(ctrl: Controller, r: NDArray[np.float64], v: NDArray[np.float64], s0
             horizon: float, *, integrator: str = "euler") -> NDArray[np.bool_]:
     """Whether the noise-free closed loop from each start (r, v) reaches within the horizon."""
     return run_relative(ctrl, r, v, s0, horizon, integrator=integrator)[0]
+
+
+def certified_starts(cert: Certificate, count: int, seed: int) -> tuple[NDArray[np.float64],
+                                                                        NDArray[np.float64]]:
+    """``count`` starts (r R_min, v rad) drawn uniformly from the certified cells of the
+    start set (a cell by its share of the start set, then a point inside it)."""
+    weights = cert.start_weights() * (cert.status == 0)
+    rng = np.random.default_rng(seed)
+    if weights.sum() <= 0.0:
+        return np.zeros(0), np.zeros(0)
+    flat = rng.choice(weights.size, size=count, p=(weights / weights.sum()).ravel())
+    rows, cols = np.unravel_index(flat, weights.shape)
+    r_edges, v_edges = cert.r_edges, cert.v_edges
+    r_hi = np.minimum(r_edges[rows + 1], cert.grid.start_radius)
+    r = np.sqrt(rng.uniform(r_edges[rows] ** 2, r_hi**2))       # uniform over the annulus
+    v = v_edges[cols + 1] - (v_edges[cols + 1] - v_edges[cols]) * rng.uniform(0, 1, count)
+    return r, v
+
+
+def check_certified(cert: Certificate, count: int, disturbance: str, seed: int = 0
+                    ) -> dict[str, Any]:
+    """The closed loop from ``count`` certified starts under ``disturbance`` at the
+    certificate's bound: ``{"disturbance", "runs", "reached", "reach_rate", "ci",
+    "failures"}`` (failures: the starts that did not reach within the horizon)."""
+    r, v = certified_starts(cert, count, seed)
+    reached, _ = run_relative(cert.controller, r, v, cert.s0, cert.horizon, bound=cert.bound,
+                              disturbance=disturbance, integrator=cert.integrator,
+                              seed=seed + 1)
+    hits = int(reached.sum())
+    return {"disturbance": disturbance, "runs": int(r.size), "reached": hits,
+            "reach_rate": hits / r.size if r.size else None,
+            "ci": list(wilson_interval(hits, r.size)) if r.size else None,
+            "failures": [{"r": float(a), "v": float(b)} for a, b in
+                         zip(r[~reached], v[~reached], strict=True)][:20]}

@@ -1,6 +1,7 @@
 """Where on a box of (r, v) each guard of a layout may hold.
 
-With the schedule's reference s0 fixed, the layout sees r/s0 over the box's r-range and
+With the schedule's reference s0 fixed, the layout sees r/s0 (or r itself, for a layout
+over distances) over the box's r-range and
 the threshold v_t over that range; a guard cell's bounds ``a·π + b·v_t`` then range over
 an interval, and the guard may hold on the part of the box inside the cell's r-range and
 between its least lower and largest upper bound (widened by the hysteresis h: with h > 0
@@ -80,15 +81,16 @@ def mode_pieces(layout: Layout, schedule: Schedule, hysteresis: float, s0: float
     order = np.argsort(r0, kind="stable")     # boxes by r: a guard cell meets a slice
     sorted_r0 = r0[order]
     longest = float((r1 - r0).max(initial=0.0))
+    unit = 1.0 if layout.distance else s0     # of the cells' r-limits, R_min
     for g, guard in enumerate(layout.guards):
         for cell in guard.cells:
-            first = np.searchsorted(sorted_r0, cell.r_lo * s0 - longest - 1e-9, side="left")
-            last = np.searchsorted(sorted_r0, cell.r_hi * s0 + 1e-9, side="right")
+            first = np.searchsorted(sorted_r0, cell.r_lo * unit - longest - 1e-9, side="left")
+            last = np.searchsorted(sorted_r0, cell.r_hi * unit + 1e-9, side="right")
             if last <= first:
                 continue
             at = order[first:last]
-            meets, piece = _cell_piece(cell, schedule, hysteresis, s0, r0[at], r1[at], v0[at],
-                                       v1[at], cells)
+            meets, piece = _cell_piece(cell, schedule, hysteresis, s0, unit, r0[at], r1[at],
+                                       v0[at], v1[at], cells)
             if not meets.any():
                 continue
             at, piece = at[meets], piece[meets]
@@ -101,16 +103,17 @@ def mode_pieces(layout: Layout, schedule: Schedule, hysteresis: float, s0: float
     return possible, pieces
 
 
-def _cell_piece(cell: Cell, schedule: Schedule, hysteresis: float, s0: float,
+def _cell_piece(cell: Cell, schedule: Schedule, hysteresis: float, s0: float, unit: float,
                 r0: NDArray[np.float64], r1: NDArray[np.float64], v0: NDArray[np.float64],
                 v1: NDArray[np.float64], cells: bool
                 ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
-    """Whether one guard cell meets each box, and the hull of where (see mode_pieces)."""
-    ratio_lo, ratio_hi = r0 / s0, r1 / s0
-    top = ratio_lo < cell.r_hi
-    overlap = top & ((cell.r_lo < ratio_hi) if cells else (cell.r_lo <= ratio_hi))
-    lo_r, hi_r = np.maximum(ratio_lo, cell.r_lo), np.minimum(ratio_hi, cell.r_hi)
-    vt_lo, vt_hi = threshold_range(schedule, lo_r, hi_r)
+    """Whether one guard cell (r-limits in ``unit`` R_min) meets each box, and the hull of
+    where (see mode_pieces)."""
+    x_lo, x_hi = r0 / unit, r1 / unit
+    top = x_lo < cell.r_hi
+    overlap = top & ((cell.r_lo < x_hi) if cells else (cell.r_lo <= x_hi))
+    lo_r, hi_r = np.maximum(x_lo, cell.r_lo), np.minimum(x_hi, cell.r_hi)
+    vt_lo, vt_hi = threshold_range(schedule, lo_r * (unit / s0), hi_r * (unit / s0))
     lo = cell.lo.pi * math.pi + np.minimum(cell.lo.vt * vt_lo, cell.lo.vt * vt_hi) - hysteresis
     hi = cell.hi.pi * math.pi + np.maximum(cell.hi.vt * vt_lo, cell.hi.vt * vt_hi) + hysteresis
     lo_closed = cell.lo.closed or hysteresis > 0.0
@@ -130,6 +133,6 @@ def _cell_piece(cell: Cell, schedule: Schedule, hysteresis: float, s0: float,
                                piece[:, 2])
         piece[:, 3] = np.where(meets, np.maximum(piece[:, 3], np.minimum(top_v, b + _SLACK)),
                                piece[:, 3])
-    piece[:, 0] = np.maximum(r0, cell.r_lo * s0 * (1.0 - _SLACK))
-    piece[:, 1] = np.minimum(r1, cell.r_hi * s0 * (1.0 + _SLACK))
+    piece[:, 0] = np.maximum(r0, cell.r_lo * unit * (1.0 - _SLACK))
+    piece[:, 1] = np.minimum(r1, cell.r_hi * unit * (1.0 + _SLACK))
     return meets_any, piece

@@ -20,13 +20,21 @@ __all__ = ["register"]
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Register the analysis commands."""
-    from analysis import figures_cli, on_robot_cli, optimality_cli, simulate_cli, study_cli
+    from analysis import (
+        certify_cli,
+        figures_cli,
+        on_robot_cli,
+        optimality_cli,
+        simulate_cli,
+        study_cli,
+    )
 
     simulate_cli.register(subparsers)
     study_cli.register(subparsers)
     on_robot_cli.register(subparsers)
     figures_cli.register(subparsers)
     optimality_cli.register(subparsers)
+    certify_cli.register(subparsers)
     plan = add_command(
         subparsers,
         "plan",

@@ -17,6 +17,7 @@ from analysis.figures import draw_pose, pyplot
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+    from analysis.certify import Certificate
     from analysis.comparison import Comparison
     from analysis.optimality import OptimalityStudy
     from analysis.stability import StabilityResult
@@ -26,6 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "plot_before_after",
+    "plot_certificate",
     "plot_closed_loop",
     "plot_optimality",
     "plot_reach_rates",
@@ -352,4 +354,41 @@ def plot_optimality(study: OptimalityStudy, *, cap: float = 2.0) -> Figure:
         fig.colorbar(dots, ax=ax, label=f"time / optimal time (capped at {cap:g})")
     fig.suptitle(f"{study.config['controller']} (layout {study.config['layout']}): closed-loop "
                  f"time over the fastest path into the goal disc")
+    return fig
+
+
+def plot_certificate(cert: Certificate) -> Figure:
+    """The certified region in (v, r) and in the plane around the goal.
+
+    Left: the grid's cells by status (certified, uncertain, failing) over the deviation v
+    (deg, goal to the right for v > 0) and the distance r (R_min).  Right: the same seen
+    from the goal, a start at distance r with the goal bearing rotated so that the robot's
+    heading is straight up: certified starts are those whose position and heading fall in
+    the coloured region.
+    """
+    from matplotlib.colors import ListedColormap
+
+    plt = pyplot()
+    fig = plt.figure(figsize=(11, 4.8))
+    left = fig.add_subplot(1, 2, 1)
+    colours = ListedColormap(["#2a9d8f", "#e9c46a", "#e76f51", "#264653"])
+    v_deg, r = np.degrees(cert.v_edges), cert.r_edges
+    left.pcolormesh(v_deg, r, cert.status, cmap=colours, vmin=-0.5, vmax=3.5, shading="flat")
+    left.axhline(cert.grid.start_radius, color="k", lw=0.8, ls="--")
+    left.set_xlabel("deviation v (deg; > 0: goal to the right)")
+    left.set_ylabel("distance r (R_min)")
+    left.set_title(f"{cert.controller.name}: certified share {cert.certified_share:.3f} "
+                   f"at bound {cert.bound:g}")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colours(i)) for i in range(3)]
+    left.legend(handles, ["certified", "uncertain", "failing (witness)"], loc="upper right",
+                fontsize=8)
+    right = fig.add_subplot(1, 2, 2, projection="polar")
+    # The robot heads along +y; v > 0 puts the goal to its right: the robot sits at polar
+    # angle pi/2 + pi - v ... seen from the goal, at bearing (pi/2 - v) + pi.
+    theta = math.pi / 2.0 - cert.v_edges + math.pi
+    right.pcolormesh(theta, r, cert.status, cmap=colours, vmin=-0.5, vmax=3.5, shading="flat")
+    right.set_rmax(cert.grid.start_radius)
+    right.set_title("starts around the goal (robot heading up)", fontsize=9)
+    right.set_xticklabels([])
+    fig.tight_layout()
     return fig

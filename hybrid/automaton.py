@@ -288,6 +288,8 @@ class Automaton:
                                  f"a heading needs the synthesis layout")
             r = np.asarray(obs.s_ratio) if all_valid else np.where(valid, obs.s_ratio, 0.0)
             vt = self.schedule(r)
+            if self.layout.distance:  # its cells are over s itself
+                r = np.asarray(obs.s) if all_valid else np.where(valid, obs.s, 0.0)
             index = self.layout.guard_index(r, v, vt, prev_guard if self.hysteresis > 0.0
                                             else None, self.hysteresis)
         chosen = np.where(index >= 0, gcodes[index], self.safe_code).astype(np.intp)

@@ -224,14 +224,22 @@ class Layout:
         :func:`~hybrid.partition.check_partition`.
     description : str, optional
         What the layout means physically.
+    distance : bool, optional
+        The cells' r-limits are distances s to the goal (R_min units), not s/s0: the
+        layout of a law that does not scale with the distance at which its goal was set
+        (a law synthesised cell by cell on the certificate's grid).  The threshold v_t
+        still sees s/s0.
     """
 
     name: str
     guards: tuple[Guard, ...]
     description: str = ""
+    distance: bool = False
 
     def __post_init__(self) -> None:
         check_text("layout.name", self.name)
+        if not isinstance(self.distance, bool):
+            raise ValueError(f"layout.distance must be true or false, got {self.distance!r}")
         object.__setattr__(self, "guards", tuple(self.guards))
         names = [g.mode for g in self.guards]
         if not names:
@@ -323,9 +331,13 @@ class Layout:
         return np.where(member.any(axis=0), first, -1)
 
     def to_dict(self) -> dict[str, Any]:
-        """Return ``{"name", "description", "guards"}``."""
-        return {"name": self.name, "description": self.description,
-                "guards": [g.to_dict() for g in self.guards]}
+        """Return ``{"name", "description", "guards"}`` (and ``"distance": true`` for a
+        layout over distances, so that other layouts keep their hashes)."""
+        out: dict[str, Any] = {"name": self.name, "description": self.description,
+                               "guards": [g.to_dict() for g in self.guards]}
+        if self.distance:
+            out["distance"] = True
+        return out
 
 
 def _cell(lo: tuple[float, float, bool], hi: tuple[float, float, bool]) -> Cell:
@@ -359,14 +371,15 @@ LAYOUTS: Final[Mapping[str, Layout]] = {layout.name: layout for layout in (
 
 def layout_from_dict(data: Mapping[str, Any]) -> Layout:
     """Build a layout from :meth:`Layout.to_dict` output; raises naming the bad field."""
-    check_table("layout", data, ("name", "guards", "description"), ("name", "guards"))
+    check_table("layout", data, ("name", "guards", "description", "distance"),
+                ("name", "guards"))
     guards_data = data["guards"]
     if not isinstance(guards_data, list) or not guards_data:
         raise ValueError(f"layout.guards must be a non-empty list, got {guards_data!r}")
     guards = [_guard_from_dict(f"layout.guards[{i}]", g) for i, g in enumerate(guards_data)]
     description = check_text("layout.description", data.get("description", ""), empty=True)
     try:
-        return Layout(data["name"], tuple(guards), description)
+        return Layout(data["name"], tuple(guards), description, data.get("distance", False))
     except ValueError as exc:
         raise ValueError(f"layout: {exc}") from None
 

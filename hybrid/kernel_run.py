@@ -165,6 +165,8 @@ def unsupported(batch: _Batch, engine: str = "compiled") -> str:
         return "it runs the Controller and Automaton classes only, not subclasses"
     if not isinstance(ctrl.layout, Layout):
         return "it knows the threshold layouts' cells, not the synthesis table"
+    if ctrl.layout.distance:
+        return "it knows cells over s/s0, not over the distance"
     if batch.mission.heading_of(np.zeros(1, dtype=np.intp)) is not None:
         return "it steers to points, not to goal headings"
     if type(ctrl.schedule) not in (PowerSchedule, KnotSchedule):
