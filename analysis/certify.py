@@ -1,43 +1,45 @@
 """Worst-case reachability of a guard-set law under bounded noise: the certificate.
 
-**What is certified.**  The sampled closed loop of a controller with a threshold guard
-layout, relative to a fixed goal, in the state (r, v) (:mod:`analysis.certify_enclosure`),
-with the schedule's reference s0 fixed, the modes' velocities of the controller file,
+**What is certified.**  The sampled closed loop of a controller with a guard layout,
+relative to a fixed goal, in the state (r, v) (:mod:`analysis.certify_enclosure`), with
+the schedule's reference s0 fixed (a threshold law depends on it; a law over distances,
+as :func:`synthesize` makes, does not), the modes' velocities of the controller file,
 the chosen integrator and additive process noise bounded by a on each of x, y and θ after
-every driven sample (the robot's uniform noise of amplitude a is such a noise; so is
-any adversary that chooses it within the bound).  The mode is decided at each sample on
-the true pose (no observation noise, no latency) and held for one sample; the goal is
-reached when s ≤ the goal radius at a sample.
+every driven sample (the robot's uniform noise of amplitude a is such a noise; so is any
+adversary that chooses it within the bound, a constant bias included).  The mode is
+decided at each sample on the true pose (no observation noise, no latency, no dwell) and
+held for one sample; the goal is reached when s ≤ the goal radius at a sample.
 
 **The abstraction.**  A grid of cells r0 ≤ r < r1, v0 < v ≤ v1 (row 0 is the goal disc).
-For each cell, the modes the law may take on it (:mod:`analysis.certify_modes`) and, for
-each mode, a rigorous enclosure of one held sample from the whole cell, the noise
-included.  The enclosure covers a rectangle of cells; a cell is **certified** with a
-bound of n samples when every rectangle of its possible modes lies in certified cells
-(or the goal disc) whose bounds are at most n − k, where k bounds the samples a
-trajectory can stay in the cell itself: k = 1 when no enclosure meets the cell, else
-k = ⌊range of f / δ⌋ + 1 for a progress function f = α·r + β·v that every mode decreases
-by at least δ > 0 per sample on the cell (without one, a trajectory could stay forever).
-The least such bounds are a fixed point, computed by value iteration from the goal disc
-(each iterate is already a valid bound).  Certified cells with n·dt ≤ the horizon T form
-the certified region: **from every start in it, under every admissible disturbance, the
-closed loop reaches the goal disc within n·dt ≤ T.**  Sound up to floating-point rounding
-(a 1e-9 slack) and for the stated model; the grid only makes it conservative.
+From each cell a tree of boxes is grown sample by sample (:mod:`analysis.certify_tree`):
+a box is split into the pieces where each guard may hold, evaluated on the whole box
+(:mod:`analysis.certify_modes`: a box that straddles a guard takes either mode), and each
+piece is moved by its mode through a rigorous enclosure of one held sample with the
+noise included, kept both in (r, v) and in the goal's plane coordinates and intersected
+(:mod:`analysis.certify_plane`).  A box that may retire is covered by a rectangle of
+grid cells; a cell is **certified** with a bound of n samples when every branch of its
+tree arrives in the goal disc, or retires on certified cells, within n samples.  The
+least bounds are computed by value iteration from the goal disc (each iterate is a valid
+bound); a cell whose tree keeps returning to itself gets a deeper tree.  Certified cells
+with n·dt ≤ T form the certified region: **from every start in it, under every
+admissible disturbance, the closed loop reaches the goal disc within n·dt ≤ T.**  Sound
+up to floating-point rounding (a 1e-9 slack) and for the stated model; the grid, the
+merging of boxes and the finite trees only make it conservative.
 
 **What is not.**  Every other cell is *failing* when the noise-free loop (an admissible
 disturbance) from its centre does not reach within T — a witness that the cell holds a
 failing start — and *uncertain* otherwise, with the reason the abstraction gave:
-``may leave`` (an enclosure leaves the grid), ``may deadlock`` (an enclosure meets its own
-cell and no progress function decreases), ``may chatter`` (the same, on a cell where
-several modes are possible), ``wide`` (an enclosure covers more cells than the table
-holds, usually beside the goal: refine the grid), ``horizon`` (certified, but only
-within more than T), or the reason of an uncertain cell it may move into.
+``may leave`` (a box leaves the grid), ``may deadlock`` (a box reaches a place where no
+guard holds, or the tree gave no proof), ``may chatter`` (the same, on a cell where
+several modes are possible), ``wide`` (a box covers more cells than a rectangle may) or
+``horizon`` (certified, but only within more than T).  An uncertain cell is not a
+counterexample: it may reach from every start under every disturbance, beyond what the
+abstraction proves.
 
-**Synthesis.**  The same abstraction as a game: a cell is winning when *some* mode's
-rectangle lies in winning cells (with progress); the least fixed point of the min-max
-value iteration gives the largest certified region any memoryless law over the grid's
-cells can have on this abstraction, and its argmin modes a layout of guard cells
-(:func:`certified_layout`) — which, certified again, gives the same region.
+**Synthesis.**  Policy improvement on the same abstraction (:func:`synthesize`): a law
+given cell by cell (:func:`certified_layout`, a layout over distances), improved where
+a different first mode proves a bound, and certified from scratch each round — sound
+whatever the search did; the best law found, not a proven optimum.
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ from analysis.certify_tree import (
 )
 from hybrid.checks import check_choice, check_int, check_number
 from hybrid.controller import Controller
-from hybrid.guards import Bound, Cell, Guard, Layout
+from hybrid.guards import LAYOUTS, Bound, Cell, Guard, Layout
 from hybrid.robot import INTEGRATORS
 
 __all__ = [
@@ -232,11 +234,6 @@ class Certificate:
                             self.integrator)).encode())
         digest.update(np.ascontiguousarray(self.status == 0).tobytes())
         return digest.hexdigest()
-
-    def certified_cells(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """(rows, columns) of the certified cells outside the goal disc."""
-        rows, cols = np.nonzero(self.status == 0)
-        return rows, cols
 
     def table(self) -> list[dict[str, Any]]:
         """One row per cell: r and v bounds, status, reason, bound on the time to reach."""
@@ -463,8 +460,9 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
                rounds: int = ROUNDS) -> tuple[Controller, Certificate]:
     """A law over the grid's cells that certifies a large region, and its certificate.
 
-    Policy improvement on the abstraction: start from the controller's own layout taken
-    at each cell's centre; certify it; in every cell not certified try each mode at the
+    Policy improvement on the abstraction: start from the best of the controller's own
+    layout, the built-in layouts and the time-optimal law (each taken at every cell's
+    centre); certify it; in every cell not certified try each mode at the
     first sample (the law thereafter) and take the one with the best bound that the
     certified cells prove; certify the new law in full; stop when the certified share no
     longer grows, keeping the best law.  Each law is certified from scratch, so the
@@ -483,32 +481,44 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
     cells, layout, limit = problem.cells, ctrl.layout, math.floor(horizon / ctrl.sample_time)
     assert isinstance(layout, Layout)
     names = problem.names
-    r_mid, v_mid = 0.5 * (cells.r0 + cells.r1), 0.5 * (cells.v0 + cells.v1)
-    own = layout.guard_index(r_mid / s0, v_mid, ctrl.schedule(r_mid / s0))
-    policy = np.array([names.index(layout.guards[g].mode) for g in np.maximum(own, 0)])
     weights = Certificate.start_weights_of(grid, ctrl.goal_radius)[cells.rows, cells.cols]
-    best_policy, best_share = policy, -1.0
-    for round_ in range(rounds):
+
+    def share_of(policy: NDArray[np.intp]) -> tuple[float, NDArray[np.int64], Layout]:
         law = _table_layout(grid, ctrl.goal_radius, cells, policy, names)
         value, _ = problem.solve(law, limit)
-        share = float(weights[value < NEVER].sum())
-        _LOG.info("synthesis round %d: certified share %.4f", round_, share)
-        if share <= best_share:
-            break
-        best_policy, best_share = policy, share
+        return float(weights[value < NEVER].sum()), value, law
+
+    starts = {"the controller's layout": _policy_of(ctrl, cells, names, s0)}
+    if {"S+", "S-", "R"} <= set(names):   # the built-in laws, on the controller's modes
+        for name in LAYOUTS:
+            starts[f"layout {name}"] = _policy_of(ctrl.replace(layout=name), cells, names, s0)
+        starts["the time-optimal law"] = _policy_of(
+            ctrl.replace(layout="synthesis", hysteresis=0.0), cells, names, s0)
+    tried = {what: (share_of(p), p) for what, p in starts.items()}
+    start = max(tried, key=lambda what: tried[what][0][0])
+    (best_share, value, law), policy = tried[start]
+    best_policy = policy
+    _LOG.info("synthesis starts from %s (certified share %.4f)", start, best_share)
+    for round_ in range(rounds):
         todo = np.flatnonzero(value >= NEVER)
         grid_values = cells.on_grid(value, 0)
-        best = np.full(todo.size, NEVER, dtype=np.int64)
+        bound_now = np.full(todo.size, NEVER, dtype=np.int64)
         choice = policy[todo].copy()
         for m in range(len(names)):
             got = problem.tree(law, cells.subset(todo), first=m).bounds(grid_values)
-            better = got < best
-            best, choice = np.where(better, got, best), np.where(better, m, choice)
-        take = best <= limit
+            better = got < bound_now
+            bound_now, choice = np.where(better, got, bound_now), np.where(better, m, choice)
+        take = bound_now <= limit
         if not take.any():
             break
         policy = policy.copy()
         policy[todo[take]] = choice[take]
+        share, value, law = share_of(policy)
+        _LOG.info("synthesis round %d: %d cells changed, certified share %.4f", round_,
+                  int(take.sum()), share)
+        if share <= best_share:
+            break
+        best_policy, best_share = policy, share
     law = _table_layout(grid, ctrl.goal_radius, cells, best_policy, names)
     new = ctrl.replace(layout=law, hysteresis=0.0, name=f"{ctrl.name}-certified",
                        description=law.description, evidence=())
@@ -521,3 +531,14 @@ def _table_layout(grid: CertifyGrid, goal_radius: float, cells: Cells,
     mode_of = cells.on_grid(policy, 0)
     mode_of[0] = mode_of[1]
     return certified_layout(grid, goal_radius, mode_of, names)
+
+
+def _policy_of(ctrl: Controller, cells: Cells, names: Sequence[str],
+               s0: float) -> NDArray[np.intp]:
+    """The mode (index into ``names``) the controller takes at each cell's centre."""
+    r, v = 0.5 * (cells.r0 + cells.r1), 0.5 * (cells.v0 + cells.v1)
+    pose = np.stack([np.zeros_like(v), np.zeros_like(v), v], axis=1)
+    goal = np.stack([r, np.zeros_like(r)], axis=1)
+    codes = ctrl.automaton.select_codes(ctrl.observe(pose, goal, np.full(r.size, s0)))
+    chosen = np.asarray(ctrl.automaton.names_of(np.minimum(codes, len(ctrl.mode_names) - 1)))
+    return np.array([names.index(str(n)) for n in chosen], dtype=np.intp)

@@ -18,6 +18,13 @@ noise).  The disturbances:
 ``against``
     x and y away from the goal, θ against the mode's own turn (R: counter-clockwise)
     and toward the nearest guard boundary when the mode does not turn.
+``lateral``
+    x and y across the line to the goal and θ, all three turning v toward the nearest
+    guard boundary (the most v a sample's disturbance can move).
+``drift``
+    the same push across the line and on θ, but always in one sense (counter-clockwise
+    in even runs, clockwise in odd ones): a constant bias, the disturbance a law with
+    one turning mode cannot always correct.
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ if TYPE_CHECKING:
 __all__ = ["DISTURBANCES", "certified_starts", "check_certified", "reaches", "run_relative"]
 
 #: The disturbances :func:`run_relative` knows.
-DISTURBANCES: Final = ("none", "random", "guard", "away", "against")
+DISTURBANCES: Final = ("none", "random", "guard", "away", "against", "lateral", "drift")
 
 
 def _toward_guard(layout: Layout, r: NDArray[np.float64], v: NDArray[np.float64],
@@ -58,23 +65,36 @@ def _toward_guard(layout: Layout, r: NDArray[np.float64], v: NDArray[np.float64]
 
 def _disturbance(kind: str, bound: float, ctrl: Controller, pose: NDArray[np.float64],
                  goal: NDArray[np.float64], s0: NDArray[np.float64],
-                 u2: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+                 u2: NDArray[np.float64], sense: NDArray[np.float64],
+                 rng: np.random.Generator) -> NDArray[np.float64]:
     n = pose.shape[0]
     noise = rng.uniform(-bound, bound, size=(n, 3))
     if kind == "random":
         return noise
-    assert isinstance(ctrl.layout, Layout)
     dx, dy = goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1]
+    if kind == "drift":
+        return _turn_v(bound, sense, dx, dy)
+    assert isinstance(ctrl.layout, Layout)
     v, ratio = wrap_pi(pose[:, 2] - np.arctan2(dy, dx)), np.hypot(dx, dy) / s0
     where = ratio * s0 if ctrl.layout.distance else ratio  # what its cells' r-limits are in
     toward = _toward_guard(ctrl.layout, where, v, ctrl.schedule(ratio))
     noise[:, 2] = bound * toward  # Δv = Δθ: toward the guard
     if kind == "guard":
         return noise
+    if kind == "lateral":
+        return _turn_v(bound, toward, dx, dy)
     noise[:, :2] = -bound * np.where(goal - pose[:, :2] >= 0.0, 1.0, -1.0)
     if kind == "against":
         noise[:, 2] = np.where(u2 != 0.0, -bound * np.sign(u2), noise[:, 2])
     return noise
+
+
+def _turn_v(bound: float, sense: NDArray[np.float64], dx: NDArray[np.float64],
+            dy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The corner of the noise box that turns v = θ − bearing most in ``sense`` (±1), with
+    (dx, dy) = goal − position: Δv = Δθ + (dx·n_y − dy·n_x)/|q|²."""
+    return np.stack([-bound * sense * np.where(dy >= 0.0, 1.0, -1.0),
+                     bound * sense * np.where(dx >= 0.0, 1.0, -1.0), bound * sense], axis=1)
 
 
 def run_relative(ctrl: Controller, r: NDArray[np.float64], v: NDArray[np.float64], s0: float,
@@ -120,6 +140,7 @@ def run_relative(ctrl: Controller, r: NDArray[np.float64], v: NDArray[np.float64
     live = np.arange(n)
     rng = np.random.default_rng(seed)
     s0s = np.full(n, float(s0))
+    sense = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
     for k in range(math.floor(horizon / ctrl.sample_time) + 1):
         obs = ctrl.observe(pose, goal, s0s)
         code = automaton.decide(obs, previous)[0]
@@ -129,12 +150,12 @@ def run_relative(ctrl: Controller, r: NDArray[np.float64], v: NDArray[np.float64
         keep = ~done
         if not keep.any():
             break
-        live, pose, goal, s0s = live[keep], pose[keep], goal[keep], s0s[keep]
+        live, pose, goal, s0s, sense = live[keep], pose[keep], goal[keep], s0s[keep], sense[keep]
         code = code[keep]
         u1, u2 = u1_of[code], u2_of[code]
         pose = step_poses(pose, u1, u2, ctrl.sample_time, integrator)
         if bound > 0.0 and disturbance != "none":
-            pose += _disturbance(disturbance, bound, ctrl, pose, goal, s0s, u2, rng)
+            pose += _disturbance(disturbance, bound, ctrl, pose, goal, s0s, u2, sense, rng)
         previous = code
     return reached, samples
 

@@ -26,9 +26,6 @@ while q > c (beyond the goal's neighbourhood; otherwise v' is anything).  That i
 rigorous enclosure of every successor, up to floating-point rounding (covered by a 1e-9
 slack) and for the stated kinematic model (the modes' velocities exactly, the chosen
 integrator).
-
-The same samples bound the change Δf of a progress function f = α·r + β·v over one
-sample (used to rule out a trajectory staying in its cell forever).
 """
 
 from __future__ import annotations
@@ -42,12 +39,8 @@ from numpy.typing import NDArray
 
 from hybrid.plant import step_poses
 
-__all__ = ["PROGRESS", "Enclosure", "enclose"]
+__all__ = ["SLACK", "Enclosure", "enclose"]
 
-#: Progress functions f = α·r + β·v tried in a cell that a sample may not leave.
-PROGRESS: Final = ((1.0, 0.0), (0.0, 1.0), (0.0, -1.0),
-                   *((1.0, sign * b) for b in (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 8.0)
-                     for sign in (1.0, -1.0)))
 #: Slack for floating-point rounding of the sampled map, R_min and rad.
 SLACK: Final = 1e-9
 
@@ -62,16 +55,12 @@ class Enclosure:
         Successor distance bounds, R_min.
     v_lo, v_hi : numpy.ndarray
         Successor deviation bounds, rad, unwrapped (``v_hi − v_lo`` may reach 2π: any v).
-    df_max : numpy.ndarray, (N, len(PROGRESS))
-        Upper bound of f(after) − f(before) for each progress function, over the box
-        and the noise.
     """
 
     r_lo: NDArray[np.float64]
     r_hi: NDArray[np.float64]
     v_lo: NDArray[np.float64]
     v_hi: NDArray[np.float64]
-    df_max: NDArray[np.float64]
 
 
 def _centres(lo: NDArray[np.float64], hi: NDArray[np.float64],
@@ -129,8 +118,6 @@ def enclose(r_lo: NDArray[np.float64], r_hi: NDArray[np.float64], v_lo: NDArray[
         # |∂β/∂r| = |q_y|/|q|² ≤ c/|q|² (|q_y| = |d_y(v)| ≤ c), |∂β/∂v| ≤ c/|q|
         e_bearing = np.where(ok, hr / 2.0 * c / safe_clean**2 + c * hv / 2.0 / safe_clean
                              + noise / safe, np.inf)
-        # |∂(r' − r)/∂r| = 1 − cos β ≤ sin²β ≤ (c/|q|)² while q_x > 0
-        slope = np.where(ok, np.minimum((c / safe_clean) ** 2, 2.0), 2.0)
     e_q = e_clean + noise + SLACK
     e_v = bound + e_bearing + SLACK
     v_next = np.broadcast_to(vk[:, None, :], (n, m, m)).reshape(n, m * m) + dv
@@ -140,9 +127,4 @@ def enclose(r_lo: NDArray[np.float64], r_hi: NDArray[np.float64], v_lo: NDArray[
     everywhere = ~(spread < math.pi) | ~(v_hi_next - v_lo_next < 2.0 * math.pi)
     v_lo_next = np.where(everywhere, -math.pi, v_lo_next)
     v_hi_next = np.where(everywhere, math.pi, v_hi_next)
-    dr = s_next - np.broadcast_to(rk[:, :, None], (n, m, m)).reshape(n, m * m)
-    e_dr = hr / 2.0 * slope + c * hv / 2.0 + noise + SLACK
-    df = np.stack([(a * dr + b * dv).max(axis=1) + a * e_dr + abs(b) * e_v
-                   for a, b in PROGRESS], axis=1)
-    return Enclosure(s_next.min(axis=1) - e_q, s_next.max(axis=1) + e_q, v_lo_next, v_hi_next,
-                     df)
+    return Enclosure(s_next.min(axis=1) - e_q, s_next.max(axis=1) + e_q, v_lo_next, v_hi_next)

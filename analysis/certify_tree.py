@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis.certify_enclosure import enclose
+from analysis.certify_plane import enclose_plane, intersect, plane_of_polar
 
 __all__ = ["MAX_COLUMNS", "MAX_PIECES", "MAX_ROWS", "NEVER", "STEPS", "Cells", "RangeMax",
            "Tree", "columns", "self_dependent", "solve"]
@@ -189,13 +190,14 @@ def _rectangles(cells: Cells, box: NDArray[np.float64]) -> tuple[NDArray[np.int6
     return rect, why
 
 
-def _merge(root: NDArray[np.int64], box: NDArray[np.float64], done: NDArray[np.bool_],
-           parent: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.float64],
-                                               NDArray[np.bool_], NDArray[np.int64],
-                                               NDArray[np.int64]]:
+def _merge(root: NDArray[np.int64], box: NDArray[np.float64], plane: NDArray[np.float64],
+           done: NDArray[np.bool_], parent: NDArray[np.int64]
+           ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
+                      NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
     """Merge the moving boxes of a root with more than MAX_PIECES into MAX_PIECES hulls of
     boxes neighbouring in r (sorted by their middle; v unwrapped next to the first box
-    of each hull).  Returns (root, box, done, edge parent, edge child) of the new level."""
+    of each hull; their plane boxes into the plane hull).  Returns (root, box, plane,
+    done, edge parent, edge child) of the new level."""
     moving = np.flatnonzero(~done)
     count = np.bincount(root[moving], minlength=int(root.max(initial=-1)) + 1)
     order = moving[np.lexsort((box[moving, 0] + box[moving, 1], root[moving]))]
@@ -216,14 +218,19 @@ def _merge(root: NDArray[np.int64], box: NDArray[np.float64], done: NDArray[np.b
     np.maximum.at(hull[:, 1], slot, box[order, 1])
     np.minimum.at(hull[:, 2], slot, lo_v - shift)
     np.maximum.at(hull[:, 3], slot, box[order, 3] - shift)
+    plane_hull = np.empty((moving_keys.size, 4))
+    plane_hull[:, 0::2], plane_hull[:, 1::2] = np.inf, -np.inf
+    for k, at in enumerate((np.minimum.at, np.maximum.at) * 2):
+        at(plane_hull[:, k], slot, plane[order, k])
     index = np.empty(root.size, dtype=np.int64)
     index[order] = slot
     index[done_at] = moving_keys.size + np.arange(done_at.size)
     new_root = np.concatenate([moving_keys // MAX_PIECES, root[done_at]])
     new_box = np.concatenate([hull, box[done_at]])
+    new_plane = np.concatenate([plane_hull, plane[done_at]])
     new_done = np.concatenate([np.zeros(moving_keys.size, dtype=bool), done[done_at]])
     edges = np.unique(np.stack([parent, index], axis=1), axis=0)
-    return new_root, new_box, new_done, edges[:, 0], edges[:, 1]
+    return new_root, new_box, new_plane, new_done, edges[:, 0], edges[:, 1]
 
 
 @dataclass(frozen=True)
@@ -254,6 +261,7 @@ class Tree:
         n = cells.r0.size
         root = np.arange(n)
         box = np.stack([cells.r0, cells.r1, cells.v0, cells.v1], axis=1)
+        plane = plane_of_polar(box)
         done = np.zeros(n, dtype=bool)
         levels: list[_Level] = []
         root_modes = np.ones(n, dtype=np.int64)
@@ -269,25 +277,30 @@ class Tree:
                     possible = np.zeros_like(possible)
                     possible[:, first] = True
                     piece[:, first] = box[moving]
-            kids: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
+            parents, polars, planes = [], [], []
             for g, (u1, u2) in enumerate(speeds):
                 sel = np.flatnonzero(possible[:, g])
                 if sel.size == 0:
                     continue
-                p = piece[sel, g]
+                p, p_plane = intersect(piece[sel, g], plane[moving[sel]])
                 moved = enclose(p[:, 0], np.maximum(p[:, 1], p[:, 0]), p[:, 2],
                                 np.maximum(p[:, 3], p[:, 2]), u1, u2, dt, bound,
                                 integrator=integrator, samples=samples)
-                kids.append((moving[sel], np.stack([moved.r_lo, moved.r_hi, moved.v_lo,
-                                                    moved.v_hi], axis=1)))
-            parent = np.concatenate([k[0] for k in kids]) if kids else np.zeros(0, np.int64)
-            raw = np.concatenate([k[1] for k in kids]) if kids else np.zeros((0, 4))
+                polar, moved_plane = intersect(
+                    np.stack([moved.r_lo, moved.r_hi, moved.v_lo, moved.v_hi], axis=1),
+                    enclose_plane(p_plane, u1, u2, dt, bound, integrator=integrator))
+                parents.append(moving[sel])
+                polars.append(polar)
+                planes.append(moved_plane)
+            parent = np.concatenate(parents) if parents else np.zeros(0, np.int64)
+            raw = np.concatenate(polars) if polars else np.zeros((0, 4))
+            raw_plane = np.concatenate(planes) if planes else np.zeros((0, 4))
             new_box, new_done = _normalise(raw, goal_radius)
-            new_root, new_box, new_done, e_parent, e_child = _merge(
-                root[parent], new_box, new_done, parent)
+            new_root, new_box, new_plane, new_done, e_parent, e_child = _merge(
+                root[parent], new_box, raw_plane, new_done, parent)
             rect, why = _rectangles(cells, new_box)
             levels.append(_Level(new_root, new_box, new_done, rect, why, e_parent, e_child))
-            root, box, done = new_root, new_box, new_done
+            root, box, plane, done = new_root, new_box, new_plane, new_done
             if not (~done).any():
                 break
         return cls(cells, levels, root_modes)
