@@ -236,15 +236,17 @@ class Certificate:
         return digest.hexdigest()
 
     def table(self) -> list[dict[str, Any]]:
-        """One row per cell: r and v bounds, status, reason, bound on the time to reach."""
+        """One row per cell: r and v bounds, whether it is in the start set, status, reason,
+        bound on the time to reach."""
         r, v, dt = self.r_edges, self.v_edges, self.controller.sample_time
+        inside = self.start_weights() > 0.0
         out = []
         for i in range(1, r.size - 1):
             for j in range(self.grid.n_v):
                 n = int(self.steps[i, j])
                 out.append({"r_lo": float(r[i]), "r_hi": float(r[i + 1]),
                             "v_lo": float(v[j]), "v_hi": float(v[j + 1]),
-                            "status": STATUSES[self.status[i, j]],
+                            "start_set": bool(inside[i, j]), "status": STATUSES[self.status[i, j]],
                             "reason": REASONS[self.reason[i, j]],
                             "time_bound_s": n * dt if n < NEVER else None})
         return out
@@ -282,13 +284,8 @@ class Certificate:
 
     @property
     def layout_hash(self) -> str:
-        """SHA-256 of the law the certificate is about (layout, schedule, modes, radius,
-        sample time, hysteresis): the evidence stays tied to it inside the controller."""
-        c = self.controller
-        return hashlib.sha256(repr((c.layout.to_dict(), c.schedule.to_dict(),
-                                    {n: m.to_dict() for n, m in c.modes.items()},
-                                    c.goal_radius, c.sample_time, c.hysteresis)).encode()
-                              ).hexdigest()
+        """:attr:`hybrid.controller.Controller.law_hash` of the certified law."""
+        return self.controller.law_hash
 
 
 def _check(ctrl: Controller, bound: float, s0: float, horizon: float,

@@ -401,7 +401,9 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
     result["robot"] = {"given": None if robot is None else robot.record(),
                        "tuned_for": None if ctrl.robot is None else ctrl.robot.to_dict(),
                        "any_robot": args.any_robot}
-    text = (f"{'ARMED' if args.arm else 'dry run'}: {result['reason']}"
+    result["certificate"] = ctrl.certificate_text()
+    text = (f"{ctrl.certificate_text()}\n"
+            f"{'ARMED' if args.arm else 'dry run'}: {result['reason']}"
             f"{' (' + result['detail'] + ')' if result['detail'] else ''}; "
             f"{result['frames']} frames, {result['time_s']:.1f} s, reached "
             f"{result['reached']}, output {'OFF' if result['output_off'] else 'NOT CONFIRMED OFF'}"

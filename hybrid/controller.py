@@ -17,6 +17,7 @@ R_min = 30 mm; calibrate both on the bench and override them.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 from collections.abc import Mapping
@@ -304,6 +305,28 @@ class Controller(HashedRecord):
             Goal headings φ, world frame, rad (NaN: none).
         """
         return observe(pose, goal_xy, s0, goal_heading)
+
+    @property
+    def law_hash(self) -> str:
+        """SHA-256 of the feedback law alone (layout, schedule, modes, goal radius, sample
+        time, hysteresis): a certificate in the evidence is tied to it, so a law changed
+        after certification is seen to have lost its certificate."""
+        return hashlib.sha256(repr((self.layout.to_dict(), self.schedule.to_dict(),
+                                    {n: m.to_dict() for n, m in self.modes.items()},
+                                    self.goal_radius, self.sample_time, self.hysteresis)
+                                   ).encode()).hexdigest()
+
+    def certificate_text(self) -> str:
+        """One line on the worst-case certificate in the evidence (``certify --export``)."""
+        record = next((e for e in self.evidence if e.get("metric") == "certified_share"), None)
+        if record is None:
+            return "certificate: none (softdubins certify --export adds one)"
+        c = record.get("conditions", {})
+        valid = c.get("layout_hash") == self.law_hash
+        return (f"certificate: {record['value']:.4f} of the starts r <= {c.get('start_radius')} "
+                f"R_min reach within {c.get('horizon_s')} s under every noise bounded by "
+                f"{c.get('bound')} (s0 {c.get('s0')} R_min, {record.get('note', '')})"
+                + ("" if valid else "; NOT VALID: the law changed after it was certified"))
 
     @property
     def steers_headings(self) -> bool:

@@ -333,6 +333,7 @@ def test_deploy_dry_run_reads_the_bench_file(bench_files, capsys):
     short = Bench().replace(executor={"max_run_time_s": 0.1})
     code, reply, frames, _ = _deploy(short, bench_files, capsys)
     assert code == 1 and reply["reason"] == "max_time" and not reply["armed"]
+    assert reply["certificate"].startswith("certificate: none")   # deploy names it
     assert reply["output_off"] and reply["frames"] < 6 and (frames["output_on"] == 0).all()
     assert reply["bench"] == {"path": str(bench_files[0] / "b.toml"),
                               "content_hash": short.content_hash, "overridden": []}
