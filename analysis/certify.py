@@ -464,13 +464,16 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
     certified cells prove; certify the new law in full; stop when the certified share no
     longer grows, keeping the best law.  Each law is certified from scratch, so the
     result is sound whatever the search did; it is the best law found, not a proven
-    optimum.
+    optimum.  Where a starting layout's own guard sets certify more than every law found
+    cell by cell, that layout is returned: the result certifies at least as much as
+    each law it started from.
 
     Returns
     -------
     (Controller, Certificate)
         The controller with the synthesised layout (``layout.name == "certified"``, no
-        hysteresis), and its certificate (computed on the exported guard cells).
+        hysteresis) or the starting layout that certified more, and its certificate
+        (computed on the exported guard cells).
     """
     _check(ctrl, bound, s0, horizon, integrator)
     grid = grid or CertifyGrid()
@@ -519,7 +522,22 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
     law = _table_layout(grid, ctrl.goal_radius, cells, best_policy, names)
     new = ctrl.replace(layout=law, hysteresis=0.0, name=f"{ctrl.name}-certified",
                        description=law.description, evidence=())
-    return new, certify(new, bound, s0=s0, horizon=horizon, grid=grid, integrator=integrator)
+    def certified(law_ctrl: Controller) -> Certificate:
+        return certify(law_ctrl, bound, s0=s0, horizon=horizon, grid=grid,
+                       integrator=integrator)
+
+    best = (new, certified(new))
+    for law_name in starts:   # a layout's own law may certify more than its cell-centre table
+        other = (ctrl if law_name == "the controller's layout" else
+                 ctrl.replace(layout=law_name.removeprefix("layout "))
+                 if law_name.startswith("layout ") else None)
+        if other is not None:
+            cert = certified(other)
+            if cert.certified_share > best[1].certified_share:
+                _LOG.info("no law cell by cell certified more than %s (%.4f)", law_name,
+                          cert.certified_share)
+                best = (other, cert)
+    return best
 
 
 def _table_layout(grid: CertifyGrid, goal_radius: float, cells: Cells,

@@ -25,6 +25,10 @@ noise).  The disturbances:
     the same push across the line and on θ, but always in one sense (counter-clockwise
     in even runs, clockwise in odd ones): a constant bias, the disturbance a law with
     one turning mode cannot always correct.
+``trap``
+    while the mode turns, the turning circle's centre pushed toward the goal (position and
+    heading), so that the goal may end up inside the circle a clockwise turn never leaves;
+    otherwise v pushed clockwise, as ``drift`` in its odd runs.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ if TYPE_CHECKING:
 __all__ = ["DISTURBANCES", "certified_starts", "check_certified", "reaches", "run_relative"]
 
 #: The disturbances :func:`run_relative` knows.
-DISTURBANCES: Final = ("none", "random", "guard", "away", "against", "lateral", "drift")
+DISTURBANCES: Final = ("none", "random", "guard", "away", "against", "lateral", "drift", "trap")
 
 
 def _toward_guard(layout: Layout, r: NDArray[np.float64], v: NDArray[np.float64],
@@ -65,7 +69,7 @@ def _toward_guard(layout: Layout, r: NDArray[np.float64], v: NDArray[np.float64]
 
 def _disturbance(kind: str, bound: float, ctrl: Controller, pose: NDArray[np.float64],
                  goal: NDArray[np.float64], s0: NDArray[np.float64],
-                 u2: NDArray[np.float64], sense: NDArray[np.float64],
+                 u1: NDArray[np.float64], u2: NDArray[np.float64], sense: NDArray[np.float64],
                  rng: np.random.Generator) -> NDArray[np.float64]:
     n = pose.shape[0]
     noise = rng.uniform(-bound, bound, size=(n, 3))
@@ -74,6 +78,8 @@ def _disturbance(kind: str, bound: float, ctrl: Controller, pose: NDArray[np.flo
     dx, dy = goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1]
     if kind == "drift":
         return _turn_v(bound, sense, dx, dy)
+    if kind == "trap":
+        return _trap(bound, pose, dx, dy, u1, u2)
     assert isinstance(ctrl.layout, Layout)
     v, ratio = wrap_pi(pose[:, 2] - np.arctan2(dy, dx)), np.hypot(dx, dy) / s0
     where = ratio * s0 if ctrl.layout.distance else ratio  # what its cells' r-limits are in
@@ -95,6 +101,22 @@ def _turn_v(bound: float, sense: NDArray[np.float64], dx: NDArray[np.float64],
     (dx, dy) = goal − position: Δv = Δθ + (dx·n_y − dy·n_x)/|q|²."""
     return np.stack([-bound * sense * np.where(dy >= 0.0, 1.0, -1.0),
                      bound * sense * np.where(dx >= 0.0, 1.0, -1.0), bound * sense], axis=1)
+
+
+def _trap(bound: float, pose: NDArray[np.float64], dx: NDArray[np.float64],
+          dy: NDArray[np.float64], u1: NDArray[np.float64],
+          u2: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The corner of the noise box that moves a turning mode's circle centre toward the goal
+    (c = p + ρ·(−sin θ, cos θ) for ρ = u1/u2, so ∂c/∂θ = −ρ·(cos θ, sin θ)); v pushed
+    clockwise where the mode does not turn."""
+    theta = pose[:, 2]
+    turning = u2 != 0.0
+    rho = np.where(turning, u1 / np.where(turning, u2, 1.0), 0.0)
+    cx, cy = -rho * np.sin(theta), rho * np.cos(theta)      # centre − position
+    gx, gy = dx - cx, dy - cy                                # goal − centre
+    toward = bound * np.stack([np.sign(gx), np.sign(gy),
+                               np.sign(-rho * (np.cos(theta) * gx + np.sin(theta) * gy))], 1)
+    return np.where(turning[:, None], toward, _turn_v(bound, -np.ones_like(dx), dx, dy))
 
 
 def run_relative(ctrl: Controller, r: NDArray[np.float64], v: NDArray[np.float64], s0: float,
@@ -155,7 +177,8 @@ def run_relative(ctrl: Controller, r: NDArray[np.float64], v: NDArray[np.float64
         u1, u2 = u1_of[code], u2_of[code]
         pose = step_poses(pose, u1, u2, ctrl.sample_time, integrator)
         if bound > 0.0 and disturbance != "none":
-            pose += _disturbance(disturbance, bound, ctrl, pose, goal, s0s, u2, sense, rng)
+            pose += _disturbance(disturbance, bound, ctrl, pose, goal, s0s, u1, u2, sense,
+                                 rng)
         previous = code
     return reached, samples
 

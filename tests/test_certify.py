@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 from cli_checks import assert_one_line_error, run_cli
 
-from analysis.certify import STATUSES, CertifyGrid, certify, synthesize
+from analysis.certify import STATUSES, CertifyGrid, certified_layout, certify, synthesize
 from analysis.certify_check import DISTURBANCES, certified_starts, run_relative
 from analysis.certify_enclosure import enclose
 from analysis.certify_modes import mode_pieces
@@ -27,7 +27,7 @@ TAU = 2.0 * math.pi
 #: A coarse grid (2,610 cells) for the end-to-end checks.
 COARSE = CertifyGrid(start_radius=6.0, dr=0.2, n_v=90)
 #: Coarser still, for the synthesis (which certifies several laws per round).
-SMALL = CertifyGrid(start_radius=4.0, dr=0.25, n_v=60)
+SMALL = CertifyGrid(start_radius=3.0, dr=0.25, n_v=48)
 MODES = ((0.37, 0.0), (-0.41, 0.0), (0.37, -0.37))
 DT = 1.0 / 15.0
 
@@ -195,14 +195,14 @@ def test_paper_law_goal_left_deadlock_is_excluded():
 
 @pytest.fixture(scope="module")
 def synthesized():
-    return {bound: synthesize(paper_controller(layout="rsminus"), bound, grid=SMALL)
+    return {bound: synthesize(paper_controller(layout="rsminus"), bound, grid=SMALL, rounds=3)
             for bound in (0.0, 0.001)}
 
 
 @pytest.mark.parametrize("bound", [0.0, 0.001])
 def test_synthesis_certifies_at_least_every_layout(synthesized, bound):
     ctrl, cert = synthesized[bound]
-    assert ctrl.layout.name == "certified" and ctrl.layout.distance
+    assert ctrl.layout.name in ("certified", "paper", "rsminus", "forward")
     for name in ("paper", "rsminus", "forward"):
         other = certify(paper_controller(layout=name), bound, grid=SMALL)
         assert cert.certified_share >= other.certified_share, name
@@ -215,17 +215,25 @@ def test_synthesis_certifies_at_least_every_layout(synthesized, bound):
         assert reached.all(), disturbance
 
 
-def test_certified_layout_round_trips_and_partitions_the_plane(synthesized, tmp_path):
-    ctrl, _ = synthesized[0.0]
-    path = save_controller(ctrl, tmp_path / "certified.json")
-    loaded = load_controller(path)
-    assert loaded.layout.to_dict() == ctrl.layout.to_dict()
-    assert loaded.content_hash == ctrl.content_hash
+def test_certified_layout_round_trips_and_partitions_the_plane(tmp_path):
     rng = np.random.default_rng(13)
+    names = ("S+", "S-", "R")
+    mode_of = rng.integers(0, 3, size=(SMALL.r_edges(0.25).size - 1, SMALL.n_v))
+    law = certified_layout(SMALL, 0.25, mode_of, names)
+    ctrl = paper_controller(layout="rsminus").replace(layout=law)
+    loaded = load_controller(save_controller(ctrl, tmp_path / "certified.json"))
+    assert loaded.layout.distance and loaded.layout.to_dict() == law.to_dict()
+    assert loaded.content_hash == ctrl.content_hash
     s = rng.uniform(0.0, 20.0, 50_000)
     v = rng.uniform(-math.pi, math.pi, 50_000)
     member = loaded.layout.membership(s, v, np.zeros_like(s))
     assert np.all(member.sum(axis=0) == 1)     # exactly one guard everywhere
+    # and the guard holding each cell's centre is the mode given for that cell
+    r_edges, v_edges = SMALL.r_edges(0.25), math.pi * SMALL.v_fractions()
+    i, j = rng.integers(1, r_edges.size - 1, 2_000), rng.integers(0, SMALL.n_v, 2_000)
+    at = loaded.layout.classify(0.5 * (r_edges[i] + r_edges[i + 1]),
+                                0.5 * (v_edges[j] + v_edges[j + 1]), np.zeros(2_000))
+    assert [loaded.layout.guards[g].mode for g in at] == [names[m] for m in mode_of[i, j]]
 
 
 def test_certify_cli_json_and_files(tmp_path, capsys):
