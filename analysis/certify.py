@@ -341,38 +341,62 @@ class _Problem:
         return cls(ctrl, tuple(ctrl.modes), bound, s0, integrator, grid, cells)
 
     def tree(self, layout: Layout, cells: Cells, *, first: int | None = None,
-             steps: int = STEPS) -> Tree:
+             steps: int = STEPS, previous: int = -1) -> Tree:
         """The tree of pieces of ``layout`` from ``cells``; ``first``: the mode (index in
-        :attr:`names`) taken at the first sample."""
+        :attr:`names`) taken at the first sample; ``previous``: the mode before it (−1:
+        none, or any for a law without hysteresis)."""
         ctrl, names = self.ctrl, self.names
         column = np.array([names.index(g.mode) for g in layout.guards])
         speeds = [(ctrl.modes[n].u1, ctrl.modes[n].u2) for n in names]
+        h = ctrl.hysteresis
 
-        def pieces(r0: NDArray[np.float64], r1: NDArray[np.float64], v0: NDArray[np.float64],
-                   v1: NDArray[np.float64], on_cells: bool
-                   ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
-            got, piece = mode_pieces(layout, ctrl.schedule, ctrl.hysteresis, self.s0, r0, r1,
-                                     v0, v1, cells=on_cells)
-            possible = np.zeros((r0.size, len(names)), dtype=bool)
-            out = np.zeros((r0.size, len(names), 4))
+        def on_modes(got: NDArray[np.bool_], piece: NDArray[np.float64]
+                     ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+            possible = np.zeros((got.shape[0], len(names)), dtype=bool)
+            out = np.zeros((got.shape[0], len(names), 4))
             possible[:, column], out[:, column] = got, piece
             return possible, out
 
+        def pieces(r0: NDArray[np.float64], r1: NDArray[np.float64], v0: NDArray[np.float64],
+                   v1: NDArray[np.float64], on_cells: bool, before: NDArray[np.int64]
+                   ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+            narrow = on_modes(*mode_pieces(layout, ctrl.schedule, 0.0, self.s0, r0, r1, v0,
+                                           v1, cells=on_cells))
+            if h == 0.0:
+                return narrow
+            # hysteresis: the mode before is kept inside its guard widened by h; another
+            # mode is taken only inside its own guard
+            wide = on_modes(*mode_pieces(layout, ctrl.schedule, h, self.s0, r0, r1, v0, v1,
+                                         cells=on_cells))
+            kept = before[:, None] == np.arange(len(names))[None, :]
+            return (np.where(kept, wide[0], narrow[0]),
+                    np.where(kept[:, :, None], wide[1], narrow[1]))
+
         return Tree.grow(cells, pieces, speeds, ctrl.sample_time, self.bound, ctrl.goal_radius,
-                         self.integrator, self.grid.samples, first=first, steps=steps)
+                         self.integrator, self.grid.samples, first=first, steps=steps,
+                         previous=previous)
 
     def solve(self, layout: Layout, limit: int) -> tuple[NDArray[np.int64], Tree]:
-        """Certified bounds (samples) of every cell under ``layout``, deepening the trees of
-        the cells a short one does not get out of; and the short tree."""
-        tree = self.tree(layout, self.cells)
-        value = solve([tree], self.cells, limit)
-        deep = np.flatnonzero((value >= NEVER) & self_dependent(tree))
-        if deep.size:
-            trees = [tree, self.tree(layout, self.cells.subset(deep), steps=DEEP_STEPS)]
-            value = solve(trees, self.cells, limit)
-        _LOG.info("%s: %d boxes, %d cells deepened, %d certified", layout.name, tree.size,
-                  deep.size, int((value < NEVER).sum()))
-        return value, tree
+        """Certified bounds (samples) of every cell under ``layout`` from a start (no mode
+        before), deepening the trees of the cells a short one does not get out of; and the
+        start's short tree.  A law with hysteresis is solved on cells × the mode before."""
+        before = [-1] if self.ctrl.hysteresis == 0.0 else [-1, *range(len(self.names))]
+        trees = {p: [self.tree(layout, self.cells, previous=p)] for p in before}
+        value = solve(trees, self.cells, limit, len(self.names))
+        deepened = 0
+        for p in before:
+            deep = np.flatnonzero((value[p] >= NEVER) & self_dependent(trees[p][0]))
+            if deep.size:
+                trees[p].append(self.tree(layout, self.cells.subset(deep), steps=DEEP_STEPS,
+                                          previous=p))
+                deepened += deep.size
+        if deepened:
+            value = solve(trees, self.cells, limit, len(self.names))
+        tree = trees[-1][0]
+        _LOG.info("%s: %d boxes, %d cells deepened, %d certified", layout.name,
+                  sum(t.size for ts in trees.values() for t in ts), deepened,
+                  int((value[-1] < NEVER).sum()))
+        return value[-1], tree
 
 
 def _reasons(tree: Tree, value: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -477,7 +501,8 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
     """
     _check(ctrl, bound, s0, horizon, integrator)
     grid = grid or CertifyGrid()
-    problem = _Problem.of(ctrl, bound, s0, integrator, grid)
+    # laws given cell by cell have no hysteresis
+    problem = _Problem.of(ctrl.replace(hysteresis=0.0), bound, s0, integrator, grid)
     cells, layout, limit = problem.cells, ctrl.layout, math.floor(horizon / ctrl.sample_time)
     assert isinstance(layout, Layout)
     names = problem.names

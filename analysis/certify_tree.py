@@ -47,9 +47,12 @@ MAX_PIECES: Final = 16
 #: Reason codes (see :data:`analysis.certify.REASONS`).
 LEAVE, DEADLOCK, CHATTER, WIDE, HORIZON = range(1, 6)
 
-#: ``pieces(r0, r1, v0, v1, cells) -> (possible (N, G), pieces (N, G, 4))``.
+#: ``pieces(r0, r1, v0, v1, cells, previous) -> (possible (N, M), pieces (N, M, 4))``: the
+#: modes that may be taken on each box, and where, given the mode of the previous sample
+#: (−1: none; a law with hysteresis keeps it inside its widened guard).
 Pieces = Callable[[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                   NDArray[np.float64], bool], tuple[NDArray[np.bool_], NDArray[np.float64]]]
+                   NDArray[np.float64], bool, NDArray[np.int64]],
+                  tuple[NDArray[np.bool_], NDArray[np.float64]]]
 
 
 @dataclass(frozen=True)
@@ -146,10 +149,12 @@ class RangeMax:
 
 @dataclass(frozen=True)
 class _Level:
-    """The boxes of one sample (M,): each one's root cell, box, arrival and rectangle,
-    and the edges (parent index at the previous sample, child index here)."""
+    """The boxes of one sample (M,): each one's root cell, the mode that moved it there,
+    its box, arrival and rectangle, and the edges (parent index at the previous sample,
+    child index here)."""
 
     root: NDArray[np.int64]
+    mode: NDArray[np.int64]
     box: NDArray[np.float64]        # (M, 4): r_lo, r_hi, v_lo, v_hi
     done: NDArray[np.bool_]
     rect: NDArray[np.int64]         # (M, 4): i_lo, height, j_lo, width
@@ -194,10 +199,11 @@ def _merge(root: NDArray[np.int64], box: NDArray[np.float64], plane: NDArray[np.
            done: NDArray[np.bool_], parent: NDArray[np.int64]
            ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
                       NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
-    """Merge the moving boxes of a root with more than MAX_PIECES into MAX_PIECES hulls of
-    boxes neighbouring in r (sorted by their middle; v unwrapped next to the first box
-    of each hull; their plane boxes into the plane hull).  Returns (root, box, plane,
-    done, edge parent, edge child) of the new level."""
+    """Merge the moving boxes of a group (``root``: any key, such as root cell and mode)
+    with more than MAX_PIECES into MAX_PIECES hulls of boxes neighbouring in r (sorted by
+    their middle; v unwrapped next to the first box of each hull; their plane boxes into
+    the plane hull).  Returns (group, box, plane, done, edge parent, edge child) of the
+    new level."""
     moving = np.flatnonzero(~done)
     count = np.bincount(root[moving], minlength=int(root.max(initial=-1)) + 1)
     order = moving[np.lexsort((box[moving, 0] + box[moving, 1], root[moving]))]
@@ -254,12 +260,15 @@ class Tree:
     @classmethod
     def grow(cls, cells: Cells, pieces: Pieces, speeds: list[tuple[float, float]], dt: float,
              bound: float, goal_radius: float, integrator: str, samples: int, *,
-             steps: int = STEPS, first: int | None = None) -> Tree:
+             steps: int = STEPS, first: int | None = None, previous: int = -1) -> Tree:
         """Enclose ``steps`` samples from every cell under the law whose guard pieces
-        ``pieces`` gives (modes at ``speeds``, (u1 R_min/s, u2 rad/s) per guard);
-        ``first``: that guard alone at the first sample."""
+        ``pieces`` gives (modes at ``speeds``, (u1 R_min/s, u2 rad/s) per mode);
+        ``first``: that mode alone at the first sample; ``previous``: the mode before the
+        first sample (−1: none)."""
         n = cells.r0.size
+        n_modes = len(speeds)
         root = np.arange(n)
+        mode = np.full(n, previous, dtype=np.int64)
         box = np.stack([cells.r0, cells.r1, cells.v0, cells.v1], axis=1)
         plane = plane_of_polar(box)
         done = np.zeros(n, dtype=bool)
@@ -268,7 +277,7 @@ class Tree:
         for level in range(steps):
             moving = np.flatnonzero(~done)
             possible, piece = pieces(box[moving, 0], box[moving, 1], box[moving, 2],
-                                     box[moving, 3], level == 0)
+                                     box[moving, 3], level == 0, mode[moving])
             if levels:  # no guard holds: SAFE, the output off; it never arrives
                 levels[-1].why[moving[~possible.any(axis=1)]] = DEADLOCK
             if level == 0:
@@ -277,7 +286,7 @@ class Tree:
                     possible = np.zeros_like(possible)
                     possible[:, first] = True
                     piece[:, first] = box[moving]
-            parents, polars, planes = [], [], []
+            parents, polars, planes, modes = [], [], [], []
             for g, (u1, u2) in enumerate(speeds):
                 sel = np.flatnonzero(possible[:, g])
                 if sel.size == 0:
@@ -290,17 +299,21 @@ class Tree:
                     np.stack([moved.r_lo, moved.r_hi, moved.v_lo, moved.v_hi], axis=1),
                     enclose_plane(p_plane, u1, u2, dt, bound, integrator=integrator))
                 parents.append(moving[sel])
+                modes.append(np.full(sel.size, g, dtype=np.int64))
                 polars.append(polar)
                 planes.append(moved_plane)
             parent = np.concatenate(parents) if parents else np.zeros(0, np.int64)
             raw = np.concatenate(polars) if polars else np.zeros((0, 4))
             raw_plane = np.concatenate(planes) if planes else np.zeros((0, 4))
+            raw_mode = np.concatenate(modes) if modes else np.zeros(0, np.int64)
             new_box, new_done = _normalise(raw, goal_radius)
-            new_root, new_box, new_plane, new_done, e_parent, e_child = _merge(
-                root[parent], new_box, raw_plane, new_done, parent)
+            group, new_box, new_plane, new_done, e_parent, e_child = _merge(
+                root[parent] * n_modes + raw_mode, new_box, raw_plane, new_done, parent)
+            new_root, new_mode = group // n_modes, group % n_modes
             rect, why = _rectangles(cells, new_box)
-            levels.append(_Level(new_root, new_box, new_done, rect, why, e_parent, e_child))
-            root, box, plane, done = new_root, new_box, new_plane, new_done
+            levels.append(_Level(new_root, new_mode, new_box, new_done, rect, why, e_parent,
+                                 e_child))
+            root, mode, box, plane, done = new_root, new_mode, new_box, new_plane, new_done
             if not (~done).any():
                 break
         return cls(cells, levels, root_modes)
@@ -312,15 +325,19 @@ class Tree:
 
     def bounds(self, grid_values: NDArray[np.int64]) -> NDArray[np.int64]:
         """Bound (samples) from each root cell given the bounds of the grid's cells (goal
-        row 0, NEVER where not certified)."""
-        table = RangeMax(grid_values)
+        row 0, NEVER where not certified): (n_r, n_v), or (M, n_r, n_v) per mode of the
+        sample before (for a law with hysteresis)."""
+        per_mode = grid_values.ndim == 3
+        tables = ([RangeMax(g) for g in grid_values] if per_mode else [RangeMax(grid_values)])
         after: NDArray[np.int64] | None = None
         for depth in range(len(self.levels), 0, -1):
             lev = self.levels[depth - 1]
             r = lev.rect
-            retire = np.where(lev.why == 0,
-                              np.minimum(depth + table.query(r[:, 0], r[:, 1], r[:, 2], r[:, 3]),
-                                         NEVER), NEVER)
+            best = np.full(lev.root.size, NEVER, dtype=np.int64)
+            for m, table in enumerate(tables):
+                at = np.flatnonzero(lev.mode == m) if per_mode else np.arange(lev.root.size)
+                best[at] = table.query(r[at, 0], r[at, 1], r[at, 2], r[at, 3])
+            retire = np.where(lev.why == 0, np.minimum(depth + best, NEVER), NEVER)
             value = np.where(lev.done, depth, retire)
             if after is not None:
                 nxt = self.levels[depth]
@@ -343,21 +360,31 @@ class Tree:
         return out
 
 
-def solve(trees: list[Tree], cells: Cells, limit: int) -> NDArray[np.int64]:
+def solve(trees: dict[int, list[Tree]], cells: Cells, limit: int,
+          n_modes: int) -> dict[int, NDArray[np.int64]]:
     """Least bounds (samples) of ``cells`` by value iteration from the goal disc, each
     root taking the best of the trees grown from it (NEVER where not certified within
-    ``limit`` samples)."""
-    value = np.full(cells.r0.size, NEVER, dtype=np.int64)
-    index = [(t.cells.rows - 1) * cells.n_v + t.cells.cols for t in trees]
+    ``limit`` samples).
+
+    ``trees`` by the mode of the sample before their roots: ``{-1: [...]}`` alone for a
+    memoryless law (any mode before), else also one entry per mode 0 … n_modes − 1 (a
+    box retires on the bounds of the cells given the mode that moved it there).
+    """
+    value = {p: np.full(cells.r0.size, NEVER, dtype=np.int64) for p in trees}
+    index = {p: [(t.cells.rows - 1) * cells.n_v + t.cells.cols for t in ts]
+             for p, ts in trees.items()}
+    memoryless = set(trees) == {-1}
     for _ in range(limit + 1):
-        new = value.copy()
-        grid = cells.on_grid(value, 0)
-        for tree, at in zip(trees, index, strict=True):
-            new[at] = np.minimum(new[at], tree.bounds(grid))
-        if np.array_equal(new, value):
+        grid = (cells.on_grid(value[-1], 0) if memoryless else
+                np.stack([cells.on_grid(value[m], 0) for m in range(n_modes)]))
+        new = {p: v.copy() for p, v in value.items()}
+        for p, ts in trees.items():
+            for tree, at in zip(ts, index[p], strict=True):
+                new[p][at] = np.minimum(new[p][at], tree.bounds(grid))
+        if all(np.array_equal(new[p], value[p]) for p in trees):
             break
         value = new
-    return np.where(value <= limit, value, NEVER)
+    return {p: np.where(v <= limit, v, NEVER) for p, v in value.items()}
 
 
 def self_dependent(tree: Tree) -> NDArray[np.bool_]:

@@ -290,3 +290,20 @@ def test_the_exported_certificate_is_named_and_tied_to_its_law(tmp_path, capsys)
     assert f"{share:.4f}" in line and "bounded by 0.0" in line and "NOT VALID" not in line
     assert "NOT VALID" in ctrl.replace(hysteresis=0.1).certificate_text()
     assert paper_controller().certificate_text().startswith("certificate: none")
+
+
+def test_a_law_with_hysteresis_is_certified_on_cells_and_the_mode_before():
+    """The mode before is part of the abstract state: certified starts of rsminus with
+    hysteresis reach noise-free within their cells' bounds, and the widened guards cost
+    certified share (the law may keep a mode the memoryless law would leave)."""
+    ctrl = paper_controller(layout="rsminus")
+    grid = CertifyGrid(start_radius=4.0, dr=0.2, n_v=90)
+    plain = certify(ctrl, 0.0, grid=grid)
+    cert = certify(ctrl.replace(hysteresis=0.05), 0.0, grid=grid)
+    assert cert.counts()["certified"] > 50
+    assert cert.certified_share <= plain.certified_share
+    r, v = certified_starts(cert, 10_000, seed=14)
+    reached, samples = run_relative(cert.controller, r, v, cert.s0, cert.horizon)
+    rows = np.searchsorted(cert.r_edges, r, side="right") - 1
+    cols = np.searchsorted(cert.v_edges, v, side="left") - 1
+    assert reached.all() and np.all(samples <= cert.steps[rows, cols])
