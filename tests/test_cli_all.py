@@ -32,7 +32,7 @@ COMMANDS = sorted(_subcommands())
 
 def test_every_layer_registers_its_commands():
     expected = {"plan", "critical", "increase", "verify", "simulate", "stability", "tune",
-                "figures", "calibrate", "twin", "deploy", "demo"}
+                "figures", "calibrate", "twin", "deploy", "demo", "certify"}
     assert expected <= set(COMMANDS)
 
 
