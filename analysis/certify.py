@@ -44,6 +44,7 @@ whatever the search did; the best law found, not a proven optimum.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 import math
@@ -170,7 +171,7 @@ class Certificate:
     reason : numpy.ndarray, (n_r, n_v)
         Index into :data:`REASONS`.
     wall_s : float
-        Time to compute, s.
+        Time to compute, s (for a synthesis: the whole search).
     """
 
     controller: Controller
@@ -500,6 +501,7 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
         (computed on the exported guard cells).
     """
     _check(ctrl, bound, s0, horizon, integrator)
+    t0 = time.perf_counter()
     grid = grid or CertifyGrid()
     # laws given cell by cell have no hysteresis
     problem = _Problem.of(ctrl.replace(hysteresis=0.0), bound, s0, integrator, grid)
@@ -562,7 +564,7 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
                 _LOG.info("no law cell by cell certified more than %s (%.4f)", law_name,
                           cert.certified_share)
                 best = (other, cert)
-    return best
+    return best[0], dataclasses.replace(best[1], wall_s=time.perf_counter() - t0)
 
 
 def _table_layout(grid: CertifyGrid, goal_radius: float, cells: Cells,
