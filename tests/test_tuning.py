@@ -8,7 +8,7 @@ import math
 from contextlib import redirect_stdout
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from analysis.comparison import compare
@@ -151,6 +151,9 @@ outcome = st.tuples(st.lists(st.integers(0, 50), min_size=3, max_size=3),
 
 
 @given(outcome, outcome)
+# equal switch counts whose means differ only by the rounding of the sum (a CI case)
+@example(([0, 0, 0], [1.0, 1.0, 1.0], [0.0, 1.9864017835423056, 256.73991983809066]),
+         ([0, 0, 0], [1.0, 1.0, 1.0], [0.0, 2.739919838090657, 255.98640178354233]))
 @settings(max_examples=200, deadline=None)
 def test_objective_is_lexicographic(a, b):
     limit = PAPER_SCENARIO.limit
