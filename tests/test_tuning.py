@@ -168,7 +168,7 @@ def test_objective_is_lexicographic(a, b):
             assert ja < jb
         if ta == tb:
             sa, sb = sum(a[2]) / 3, sum(b[2]) / 3
-            if sa != sb:
+            if not math.isclose(sa, sb, rel_tol=1e-9):
                 assert (ja < jb) == (sa < sb)
 
 
