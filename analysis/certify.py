@@ -386,7 +386,9 @@ class _Problem:
         value = solve(trees, self.cells, limit, len(self.names))
         deepened = 0
         for p in before:
-            deep = np.flatnonzero((value[p] >= NEVER) & self_dependent(trees[p][0]))
+            short = trees[p][0]   # deeper only where no box of the short tree is stuck
+            deep = np.flatnonzero((value[p] >= NEVER) & self_dependent(short)
+                                  & (short.why() == 0))
             if deep.size:
                 trees[p].append(self.tree(layout, self.cells.subset(deep), steps=DEEP_STEPS,
                                           previous=p))

@@ -274,8 +274,11 @@ class Tree:
         done = np.zeros(n, dtype=bool)
         levels: list[_Level] = []
         root_modes = np.ones(n, dtype=np.int64)
+        stuck = np.zeros(n, dtype=bool)
         for level in range(steps):
-            moving = np.flatnonzero(~done)
+            # in a deep tree, a box that leaves the grid or covers too many cells is not
+            # grown further: its bound is NEVER (sound; it would mostly spread)
+            moving = np.flatnonzero(~done & ~stuck)
             possible, piece = pieces(box[moving, 0], box[moving, 1], box[moving, 2],
                                      box[moving, 3], level == 0, mode[moving])
             if levels:  # no guard holds: SAFE, the output off; it never arrives
@@ -314,7 +317,8 @@ class Tree:
             levels.append(_Level(new_root, new_mode, new_box, new_done, rect, why, e_parent,
                                  e_child))
             root, mode, box, plane, done = new_root, new_mode, new_box, new_plane, new_done
-            if not (~done).any():
+            stuck = ((why == LEAVE) | (why == WIDE)) & (steps > STEPS)
+            if not (~done & ~stuck).any():
                 break
         return cls(cells, levels, root_modes)
 
