@@ -281,12 +281,8 @@ class Certificate:
                                "integrator": self.integrator,
                                "start_radius": self.grid.start_radius,
                                "dr": self.grid.dr, "n_v": self.grid.n_v,
-                               "samples": self.grid.samples, "layout_hash": self.layout_hash}}
-
-    @property
-    def layout_hash(self) -> str:
-        """:attr:`hybrid.controller.Controller.law_hash` of the certified law."""
-        return self.controller.law_hash
+                               "samples": self.grid.samples,
+                               "layout_hash": self.controller.law_hash}}
 
 
 def _check(ctrl: Controller, bound: float, s0: float, horizon: float,
@@ -517,12 +513,8 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
         value, _ = problem.solve(law, limit)
         return float(weights[value < NEVER].sum()), value, law
 
-    starts = {"the controller's layout": _policy_of(ctrl, cells, names, s0)}
-    if {"S+", "S-", "R"} <= set(names):   # the built-in laws, on the controller's modes
-        for name in LAYOUTS:
-            starts[f"layout {name}"] = _policy_of(ctrl.replace(layout=name), cells, names, s0)
-        starts["the time-optimal law"] = _policy_of(
-            ctrl.replace(layout="synthesis", hysteresis=0.0), cells, names, s0)
+    laws = _starting_laws(ctrl, names)
+    starts = {what: _policy_of(law_ctrl, cells, names, s0) for what, law_ctrl in laws.items()}
     tried = {what: (share_of(p), p) for what, p in starts.items()}
     start = max(tried, key=lambda what: tried[what][0][0])
     (best_share, value, law), policy = tried[start]
@@ -556,17 +548,24 @@ def synthesize(ctrl: Controller, bound: float, *, s0: float = 10.0, horizon: flo
                        integrator=integrator)
 
     best = (new, certified(new))
-    for law_name in starts:   # a layout's own law may certify more than its cell-centre table
-        other = (ctrl if law_name == "the controller's layout" else
-                 ctrl.replace(layout=law_name.removeprefix("layout "))
-                 if law_name.startswith("layout ") else None)
-        if other is not None:
-            cert = certified(other)
+    for what, law_ctrl in laws.items():  # a layout's own law may certify more than its table
+        if isinstance(law_ctrl.layout, Layout):
+            cert = certified(law_ctrl)
             if cert.certified_share > best[1].certified_share:
-                _LOG.info("no law cell by cell certified more than %s (%.4f)", law_name,
+                _LOG.info("no law cell by cell certified more than %s (%.4f)", what,
                           cert.certified_share)
-                best = (other, cert)
+                best = (law_ctrl, cert)
     return best[0], dataclasses.replace(best[1], wall_s=time.perf_counter() - t0)
+
+
+def _starting_laws(ctrl: Controller, names: Sequence[str]) -> dict[str, Controller]:
+    """The laws a synthesis starts from: the controller's own and, on the paper's three
+    modes, the built-in layouts and the time-optimal law (without hysteresis)."""
+    laws = {"the controller's layout": ctrl}
+    if {"S+", "S-", "R"} <= set(names):
+        laws |= {f"layout {name}": ctrl.replace(layout=name) for name in LAYOUTS}
+        laws["the time-optimal law"] = ctrl.replace(layout="synthesis", hysteresis=0.0)
+    return laws
 
 
 def _table_layout(grid: CertifyGrid, goal_radius: float, cells: Cells,
