@@ -68,9 +68,8 @@ def _optimality(args: argparse.Namespace) -> CommandResult:
         raise UsageError(f"--layout must be one of {', '.join(LAYOUTS)}, got {args.layout!r}")
     ctrl = (load_controller(args.controller) if args.controller
             else paper_controller(layout=args.layout or "paper"))
-    if args.pose and not ctrl.steers_headings:
-        raise UsageError(f"--pose: layout {ctrl.layout.name!r} steers to points, not headings "
-                         f"(the synthesis layout does)")
+    if args.pose and ctrl.heading_problem:
+        raise UsageError(f"--pose: {ctrl.heading_problem}")
     with open_engine(engine_from_args(args)) as workers:
         study = run_optimality(ctrl, starts=args.starts, seed=args.seed,
                                robot=robot_from_args(args), amplitude=args.amplitude,

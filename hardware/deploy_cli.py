@@ -280,9 +280,9 @@ def _twin(args: argparse.Namespace) -> CommandResult:
             else load_checked_controller(args.controller))
     robot = robot_from_args(args)
     _check_tuned_robot(ctrl, args.controller, robot, any_robot=args.any_robot, needed=False)
-    if ALL_SCENARIOS[args.scenario].goal_headings is not None and not ctrl.steers_headings:
-        raise UsageError(f"--scenario {args.scenario}: its goal has a heading, which layout "
-                         f"{ctrl.layout.name!r} cannot steer to (use --layout synthesis)")
+    if ALL_SCENARIOS[args.scenario].goal_headings is not None and ctrl.heading_problem:
+        raise UsageError(f"--scenario {args.scenario}: its goal has a heading, which this "
+                         f"controller cannot steer to: {ctrl.heading_problem}")
     out = None if args.out is None else Path(args.out)
     def run_ended(run: Any) -> bool:
         finishing()  # a signal from now on waits for the result (and stops the scenario)
@@ -361,9 +361,8 @@ def _deploy(args: argparse.Namespace) -> CommandResult:
         raise UsageError("--goal needs at least one X,Y")
     headings = (tuple(g[2] if len(g) == 3 else math.nan for g in goals)
                 if any(len(g) == 3 for g in goals) else None)
-    if headings is not None and not ctrl.steers_headings:
-        raise UsageError(f"--goal: a heading needs the synthesis layout; layout "
-                         f"{ctrl.layout.name!r} steers to points")
+    if headings is not None and ctrl.heading_problem:
+        raise UsageError(f"--goal: {ctrl.heading_problem}")
     cal_path = Path(args.calibration)
     if not cal_path.is_file():
         raise UsageError(f"calibration file {str(cal_path)!r} not found (make one with "

@@ -90,9 +90,8 @@ class Executor(ExecutorCore, _ControllerField):
         if cfg.expected_hash is not None and ctrl.content_hash != cfg.expected_hash:
             self._check_failed(f"controller hash {ctrl.content_hash} != expected "
                                f"{cfg.expected_hash}")
-        if cfg.goal_headings is not None and not ctrl.steers_headings:
-            self._check_failed(f"a goal heading needs the synthesis layout; layout "
-                               f"{ctrl.layout.name!r} steers to points")
+        if cfg.goal_headings is not None and ctrl.heading_problem is not None:
+            self._check_failed(f"a goal heading: {ctrl.heading_problem}")
         wanted = sorted(ctrl.modes[m].frequency_hz for m in ctrl.mode_names)
         allowed = sorted(self.generator.config.frequencies_hz)
         if len(wanted) != len(allowed) or not np.allclose(wanted, allowed, rtol=1e-12, atol=0):

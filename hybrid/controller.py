@@ -329,17 +329,32 @@ class Controller(HashedRecord):
                 + ("" if valid else "; NOT VALID: the law changed after it was certified"))
 
     @property
+    def heading_problem(self) -> str | None:
+        """Why it cannot steer to a goal heading, or None where it can: the synthesis
+        layout can, with a heading tolerance no narrower than half of what one sample of
+        R turns (whole samples of R would step over a narrower window)."""
+        if not isinstance(self.layout, SynthesisLayout):
+            return (f"layout {self.layout.name!r} steers to points, not headings: a goal "
+                    f"heading needs the synthesis layout")
+        step = abs(self.modes["R"].u2) * self.sample_time
+        if 2.0 * self.heading_tolerance < step:
+            return (f"heading_tolerance {math.degrees(self.heading_tolerance):.3g} deg is less "
+                    f"than half the turn of one sample of R ({math.degrees(step):.3g} deg at "
+                    f"{self.sample_time:.4g} s): whole samples of R step over the window; "
+                    f"widen it to at least {math.degrees(step) / 2:.3g} deg or sample faster")
+        return None
+
+    @property
     def steers_headings(self) -> bool:
-        """Whether its layout can steer to a goal heading (the synthesis layout)."""
-        return isinstance(self.layout, SynthesisLayout)
+        """Whether it can steer to a goal heading (:attr:`heading_problem`)."""
+        return self.heading_problem is None
 
     def check_goal_heading(self, heading: ArrayLike | None) -> None:
-        """Refuse a goal heading (finite entries of ``heading``, rad) a threshold layout
-        cannot steer to, naming the layout."""
+        """Refuse a goal heading (finite entries of ``heading``, rad) it cannot steer to,
+        saying why (:attr:`heading_problem`)."""
         if (heading is not None and np.isfinite(np.asarray(heading, dtype=float)).any()
-                and not self.steers_headings):
-            raise ValueError(f"layout {self.layout.name!r} steers to points, not headings: a "
-                             f"goal heading needs the synthesis layout")
+                and self.heading_problem is not None):
+            raise ValueError(self.heading_problem)
 
     def threshold(self, s_ratio: ArrayLike) -> NDArray[np.float64]:
         """Threshold v_t in rad at normalised distances ``s_ratio`` = s/s0."""

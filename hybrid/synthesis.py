@@ -26,8 +26,9 @@ rim).  The table values are the planner's at the nodes (tested at random nodes);
 table's choice and the exact rule's agree except within about a cell of a boundary
 where T* jumps (tested).
 
-**Pose goals.**  For a goal with a heading φ, T* is the planner's closed-form time to
-the pose (:func:`hybrid.disc_goals.time_to_pose`), evaluated online: no table.  See
+**Pose goals.**  For a goal with a heading φ, T* is evaluated online (no table) from the
+planner's closed-form time to a pose (:func:`hybrid.disc_goals.time_to_pose`), aimed at
+the arrival headings that whole samples of R can reach (:func:`heading_lattice`).  See
 :meth:`SynthesisLayout.q_values`.
 
 **Robustness to noise.**  The fastest paths are fragile: T* jumps where the goal
@@ -59,9 +60,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from hybrid.checks import check_choice, check_int, check_number, check_table, check_text
 from hybrid.geometry import TWO_PI, wrap_pi
-from hybrid.modes import propagate
+from hybrid.modes import ModeSet, propagate
 
-__all__ = ["KIND", "SynthesisGrid", "SynthesisLayout", "successors", "synthesis_from_dict"]
+__all__ = ["KIND", "SynthesisGrid", "SynthesisLayout", "heading_lattice", "line_turn_line",
+           "successors", "synthesis_from_dict"]
 
 #: The ``kind`` of a synthesis layout in a controller file.
 KIND: Final = "synthesis"
@@ -70,8 +72,8 @@ SYNTHESIS_MODES: Final = ("S+", "S-", "R")
 _FIELDS: Final = ("kind", "name", "description", "family", "objective", "hysteresis", "spread",
                   "dwell", "speeds", "grid", "values")
 _GRID_FIELDS: Final = ("n_d", "n_v", "d_max")
-#: Goal headings a pose look-ahead aims at, in heading tolerances from the goal's.
-POSE_HEADINGS: Final = (-1.0, -0.5, 0.0, 0.5, 1.0)
+#: At most this many arrival headings a pose look-ahead aims at (:func:`heading_lattice`).
+LATTICE_HEADINGS: Final = 9
 #: ``SOFTDUBINS_SYNTHESIS=numpy``: the NumPy choice even where the compiled one is ready.
 ENGINE_VARIABLE: Final = "SOFTDUBINS_SYNTHESIS"
 #: The first row of the table lies this fraction outside the goal radius.
@@ -213,9 +215,9 @@ class SynthesisLayout:
         return np.log(self.grid.distances(self.goal_radius))
 
     @functools.cached_property
-    def _modes(self) -> Any:
+    def _modes(self) -> ModeSet:
         """The speeds as the planner's ModeSet."""
-        from hybrid.modes import Mode, ModeSet
+        from hybrid.modes import Mode
 
         return ModeSet(*(Mode(m, *self.speeds[m]) for m in SYNTHESIS_MODES))
 
@@ -253,58 +255,60 @@ class SynthesisLayout:
             Sample time, s.
         heading_error : array_like, optional
             wrap(θ − φ), rad, where the goal has a heading φ (NaN where it has none): there
-            T* is the planner's time to the pose (:func:`hybrid.disc_goals.time_to_pose`,
-            closed forms, evaluated online), 0 once within the goal radius and
-            ``heading_tolerance`` (rad).
+            T* is the time to arrive within the goal radius and ``heading_tolerance``
+            (rad) in whole samples of R (:meth:`_pose_time`, evaluated online).
         """
         ss, vv = np.asarray(s, dtype=float), np.asarray(v, dtype=float)
         error = None if heading_error is None else np.asarray(heading_error, dtype=float)
         pose = None if error is None else np.broadcast_to(np.isfinite(error), ss.shape)
 
-        def look_ahead(eps: NDArray[np.float64] | float) -> NDArray[np.float64]:
-            rows = []
-            for u1, u2 in velocities:
-                s1, v1 = successors(ss, vv + eps, u1, u2, dt)
-                t = self.optimal_time(s1, v1)
-                if pose is not None and pose.any():
-                    e1 = np.broadcast_to(error + eps + u2 * dt, ss.shape)  # type: ignore[operator]
-                    t = np.where(pose, 0.0, t)
-                    t[pose] = self._pose_time(s1[pose], v1[pose], e1[pose], heading_tolerance)
-                rows.append(dt + t)
-            return np.stack(rows)
-
+        # Every (deviation shift, mode) at once: one online pose evaluation per call.
         if self.spread == 0.0:
-            return look_ahead(0.0)
-        side = math.sqrt(3.0) * self.spread * np.maximum(1.0 - self.goal_radius / ss, 0.0)
-        return np.asarray((look_ahead(-side) + 4.0 * look_ahead(0.0) + look_ahead(side)) / 6.0)
+            shifts = [np.zeros_like(ss)]
+        else:
+            side = math.sqrt(3.0) * self.spread * np.maximum(1.0 - self.goal_radius / ss, 0.0)
+            shifts = [-side, np.zeros_like(ss), side]
+        moved = [successors(ss, vv + eps, u1, u2, dt) for eps in shifts for u1, u2 in velocities]
+        s1 = np.stack([m[0] for m in moved])
+        v1 = np.stack([m[1] for m in moved])
+        t = self.optimal_time(s1, v1)
+        if error is not None and pose is not None and pose.any():
+            e1 = np.stack([np.broadcast_to(error + eps + u2 * dt, ss.shape)
+                           for eps in shifts for _, u2 in velocities])
+            where = np.broadcast_to(pose, s1.shape)
+            t = np.where(where, 0.0, t)
+            t[where] = self._pose_time(s1[where], v1[where], e1[where], heading_tolerance, dt)
+        q = (dt + t).reshape(len(shifts), len(velocities), *ss.shape)
+        return q[0] if len(shifts) == 1 else np.asarray((q[0] + 4.0 * q[1] + q[2]) / 6.0)
 
     def _pose_time(self, s: NDArray[np.float64], v: NDArray[np.float64],
-                   error: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
-        """T* to a pose at distance s, deviation v and heading error ``error`` (rad): the
-        fastest path to the goal point with any heading within ``tolerance`` of the
-        goal's, the least over :data:`POSE_HEADINGS` of them, or straight into the disc
-        when the heading is within tolerance already.  (To the exact point and heading
-        T* jumps across the goal's line — a heading a little to the left needs a loop,
-        a line that misses the point by less than the radius needs a correction — and
-        the look-ahead then chatters S+/S- beside the line.)"""
+                   error: NDArray[np.float64], tolerance: float,
+                   dt: float) -> NDArray[np.float64]:
+        """T* to a pose at distance s, deviation v and heading error ``error`` (rad),
+        for a law that turns in whole samples of R.
+
+        Only R turns the robot, by δ = |u2_R|·Δt per sample, so the headings it can
+        arrive with are θ − kδ, k = 0, 1, …: a lattice that its own R samples leave
+        unchanged.  T* is the least, over the lattice headings within ``tolerance`` of
+        the goal's (:func:`heading_lattice`), of the planner's time to the goal point
+        with that heading and of a line, k samples of R and a line into the goal disc
+        (:func:`line_turn_line`).  (Aimed at headings off the lattice, a plan may end
+        with a fraction of a sample of R.  A robot whose heading is within tolerance but
+        whose line misses the disc by a little then believes a small turn will do, one
+        the sampled law cannot make, and it chatters S+/S− beside the line.)"""
         from hybrid.disc_goals import time_to_pose
 
-        modes = self._modes
-        aligned = np.abs(wrap_pi(error)) <= tolerance
-        shifts = tolerance * np.asarray(POSE_HEADINGS)[:, None]
-        best = time_to_pose(v[None, :], (v - error)[None, :] + shifts, s[None, :],
-                            modes=modes).min(axis=0)
-        # Aligned already: straight into the disc, front or back first, if the line hits it
-        # (the aim at the goal point itself would take a detour to correct a miss < radius).
-        along, offset = s * np.cos(v), s * np.abs(np.sin(v))
-        inside = np.sqrt(np.maximum(self.goal_radius**2 - offset**2, 0.0))
-        hits = aligned & (offset <= self.goal_radius)
-        for sign, mode in ((1.0, "S+"), (-1.0, "S-")):
-            ahead = sign * along - inside
-            time = np.where(hits & (sign * along > 0.0), np.maximum(ahead, 0.0)
-                            / abs(self.speeds[mode][0]), np.inf)
-            best = np.minimum(best, time)
-        return np.where(aligned & (s <= self.goal_radius), 0.0, best)
+        step = abs(self._modes.right.u2) * dt
+        final, turns = heading_lattice(error, tolerance, step)
+        valid = np.isfinite(final)
+        beta = v - error + np.where(valid, final, 0.0)  # arrival headings, planning frame
+        to_point = time_to_pose(v[None, :], beta, s[None, :], modes=self._modes)
+        whole = np.isfinite(turns) & valid
+        into_disc = np.where(whole, line_turn_line(
+            s, v, np.where(whole, turns, 0.0), dt, self._modes, self.goal_radius)[0], np.inf)
+        best = np.where(valid, np.minimum(to_point, into_disc), np.inf).min(axis=0)
+        return np.where((np.abs(wrap_pi(error)) <= tolerance) & (s <= self.goal_radius), 0.0,
+                        best)
 
     def guard_index(self, s: ArrayLike, v: ArrayLike, velocities: NDArray[np.float64],
                     dt: float, previous: ArrayLike | None = None,
@@ -353,6 +357,108 @@ class SynthesisLayout:
                 "hysteresis": self.hysteresis, "spread": self.spread, "dwell": self.dwell,
                 "speeds": {m: list(u) for m, u in self.speeds.items()},
                 "grid": self.grid.to_dict(), "values": self.values.tolist()}
+
+
+def line_turn_line(s: NDArray[np.float64], v: NDArray[np.float64], turns: NDArray[np.float64],
+                   dt: float, modes: ModeSet, goal_radius: float
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The fastest path of a straight line, k samples of R, then a straight line into the
+    goal disc, from distance s (R_min) and deviation v (rad).
+
+    The first line (S+ or S−, of signed length L) moves the last one sideways by
+    L·sin(kδ), so that the time is continuous across the edge of the lines that hit the
+    disc: it is the least over L = 0 and the L that put the last line through the centre
+    or half-way to either edge (not on the edge: noise would knock it off).  The
+    disc aimed at is smaller than the goal's by half a sample's step of the last line (a
+    line that grazes the disc is crossed between two samples) and by k times the most a
+    sample of R may move the robot off its exact arc, |u1_R·u2_R|·Δt² (Euler's chord is
+    half of it), so that a plan still holds one sample later, one turn sample fewer.
+
+    Parameters
+    ----------
+    s, v : numpy.ndarray, (N,)
+        Distance to the goal (R_min units) and deviation (rad).
+    turns : numpy.ndarray, (K, N)
+        k, samples of R.
+    dt : float
+        Sample time, s.
+    modes : hybrid.modes.ModeSet
+        The mode speeds.
+    goal_radius : float
+        R_min units.
+
+    Returns
+    -------
+    time, first : numpy.ndarray, (K, N)
+        The path's time, s (inf: no such path enters the disc), and L, R_min units
+        (> 0: forward).
+    """
+    pose = np.stack(np.broadcast_arrays(0.0, 0.0, v), axis=-1)
+    moved = propagate(pose, modes.right.u1, modes.right.u2, turns * dt)
+    gx, gy = s - moved[..., 0], -moved[..., 1]
+    cos, sin = np.cos(moved[..., 2]), np.sin(moved[..., 2])
+    along, offset = gx * cos + gy * sin, gy * cos - gx * sin  # offset > 0: goal to the left
+    turn = v - moved[..., 2]
+    shift, slide = np.sin(turn), np.cos(turn)  # of the last line per unit of the first
+    sideways = np.abs(shift) > 1e-9
+    drift = abs(modes.right.u1 * modes.right.u2) * dt * dt
+    best, first = np.full(moved.shape[:-1], np.inf), np.zeros(moved.shape[:-1])
+    for sign, mode in ((1.0, modes.forward), (-1.0, modes.backward)):
+        rim = goal_radius - 0.5 * abs(mode.u1) * dt
+        radius = np.maximum(rim - turns * drift, 0.25 * rim)
+        for aim in (None, -0.5 * radius, 0.0, 0.5 * radius):  # the last line's offset
+            length = (np.zeros_like(along) if aim is None else
+                      np.where(sideways, (offset - aim) / np.where(sideways, shift, 1.0), 0.0))
+            miss = np.abs(offset - length * shift)
+            ahead = sign * (along - length * slide)
+            chord = np.sqrt(np.maximum(radius**2 - miss**2, 0.0))  # half of it
+            time = (np.where(length >= 0.0, length / modes.forward.u1, length / modes.backward.u1)
+                    + np.maximum(ahead - chord, 0.0) / abs(mode.u1))
+            time = np.where((miss <= radius * (1.0 + 1e-12)) & (ahead > 0.0), time, np.inf)
+            better = time < best
+            best, first = np.where(better, time, best), np.where(better, length, first)
+    return np.asarray(turns * dt + best), first
+
+
+def heading_lattice(error: ArrayLike, tolerance: float, step: float
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The heading errors within ``tolerance`` that whole samples of R reach.
+
+    Parameters
+    ----------
+    error : array_like, (N,)
+        Heading error θ − φ now, rad.
+    tolerance : float
+        Heading tolerance, rad.
+    step : float
+        Turn of one R sample, δ = |u2_R|·Δt, rad (> 0).
+
+    Returns
+    -------
+    final, turns : numpy.ndarray, (K, N)
+        Heading errors error − kδ within ``tolerance`` (NaN: none in this row) and their
+        k: those reached before a full turn, then those reached after one (the
+        planner's paths to them hold a loop), each at most :data:`LATTICE_HEADINGS`
+        rows, every j-th of the lattice where it is denser.  Where the window is
+        narrower than δ and neither turn reaches it, the one entry is the goal heading
+        itself (final 0) with k NaN.
+    """
+    u = wrap_pi(np.asarray(error, dtype=float))
+    tol = tolerance * (1.0 - 1e-9)  # a heading on the edge is not counted reached
+    per_window = math.floor(2.0 * tol / step) + 1
+    stride = math.ceil(per_window / LATTICE_HEADINGS)
+    rows = stride * np.arange(math.ceil(per_window / stride), dtype=float)[:, None]
+    finals: list[NDArray[np.float64]] = []
+    turns: list[NDArray[np.float64]] = []
+    for base in (u, u + TWO_PI):
+        k = np.maximum(np.ceil((base - tol) / step), 0.0)[None, :] + rows
+        final = base[None, :] - k * step
+        finals.append(np.where(final >= -tol, final, np.nan))
+        turns.append(k)
+    final, k = np.concatenate(finals), np.concatenate(turns)
+    missed = ~np.isfinite(final).any(axis=0)  # a coarse step jumps the window both times
+    final[0, missed], k[0, missed] = 0.0, np.nan
+    return final, k
 
 
 def synthesis_from_dict(data: Mapping[str, Any], goal_radius: float) -> SynthesisLayout:

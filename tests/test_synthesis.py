@@ -7,12 +7,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from analysis.optimality import run_optimality
 from hybrid.controller import paper_controller
 from hybrid.controller_file import controller_from_dict, load_controller, save_controller
 from hybrid.disc_goals import time_to_disc
-from hybrid.modes import PAPER_MODES
+from hybrid.modes import PAPER_MODES, propagate
 from hybrid.robot import nominal_robot
 from hybrid.simulate import Campaign, simulate
 from hybrid.synthesis import SynthesisGrid, SynthesisLayout, successors
@@ -189,7 +191,15 @@ def test_on_a_robot_the_table_is_the_planners_for_its_speeds(tmp_path, monkeypat
 
 POSES = [((0.0, 0.0, 0.5), (6.0, 0.0, 0.0)), ((0.0, 0.0, 2.0), (5.0, 3.0, -1.0)),
          ((0.0, 0.0, -2.5), (4.0, -2.0, 2.0)), ((1.0, 1.0, 3.0), (-4.0, 2.0, math.pi)),
-         ((0.0, 0.0, 0.0), (0.0, 3.0, -math.pi / 2))]
+         ((0.0, 0.0, 0.0), (0.0, 3.0, -math.pi / 2)),
+         # from `optimality --pose --starts 300 --seed 0`: each came within tolerance with
+         # a line just missing the disc, one R sample short of the edge, and chattered S+/S-
+         ((0.0, 0.0, math.radians(105.190637)), (13.514130, 0.0, math.radians(8.458822))),
+         ((0.0, 0.0, math.radians(-94.210437)), (11.195367, 0.0, math.radians(-151.135280))),
+         ((0.0, 0.0, math.radians(-54.151297)), (11.857211, 0.0, math.radians(-162.103673))),
+         # `--seed 2 --starts 1000`: lines that graze the disc, crossed between two samples
+         ((0.0, 0.0, math.radians(-125.835265)), (1.945744, 0.0, math.radians(55.202350))),
+         ((0.0, 0.0, math.radians(86.371820)), (10.889537, 0.0, math.radians(79.146163)))]
 
 
 @pytest.mark.parametrize(("start", "goal"), POSES)
@@ -209,11 +219,70 @@ def test_a_pose_goal_is_reached_within_the_heading_tolerance(start, goal) -> Non
     assert res.time_to_reach[0] <= 1.2 * float(optimal) + DT
 
 
+@settings(max_examples=200)
+@given(st.floats(-10.0, 10.0), st.floats(math.radians(0.5), math.radians(30.0)),
+       st.floats(0.005, 0.3))
+def test_the_heading_lattice_is_what_whole_r_samples_reach(error, tolerance, step) -> None:
+    from hybrid.geometry import wrap_pi
+    from hybrid.synthesis import LATTICE_HEADINGS, heading_lattice
+
+    final, turns = heading_lattice(np.array([error]), tolerance, step)
+    ok = np.isfinite(final[:, 0])
+    if np.isnan(turns[ok, 0]).any():  # the step jumps the window: aim at the goal's heading
+        assert step > 2 * tolerance and final[ok, 0].tolist() == [0.0]
+        return
+    assert (np.abs(final[ok, 0]) <= tolerance).all()
+    assert (turns[ok, 0] >= 0).all() and (turns[ok, 0] == np.round(turns[ok, 0])).all()
+    np.testing.assert_allclose(wrap_pi(error - turns[ok, 0] * step - final[ok, 0]), 0.0,
+                               atol=1e-9)
+    assert final.shape[0] <= 2 * LATTICE_HEADINGS
+    if math.floor(2.0 * tolerance / step) + 1 <= LATTICE_HEADINGS:  # not thinned: all of it
+        ks = np.arange(math.ceil((abs(error) + 2 * math.pi + tolerance) / step) + 1)
+        inside = np.abs(wrap_pi(error - ks * step)) <= tolerance * (1 - 1e-9)
+        first_loop = ks[inside][ks[inside] * step <= wrap_pi(error) + 2 * math.pi + tolerance]
+        assert set(first_loop.tolist()) <= set(turns[ok, 0].tolist())
+
+
+def test_a_line_turn_line_time_is_a_path_that_enters_the_disc() -> None:
+    # walk the path it times: its first line, k samples of R, then the last line
+    from hybrid.synthesis import line_turn_line
+
+    rng = np.random.default_rng(3)
+    s, v = rng.uniform(0.5, 8.0, 2000), rng.uniform(-math.pi, math.pi, 2000)
+    turns = rng.integers(0, 60, (1, 2000)).astype(float)
+    time, first = (x[0] for x in line_turn_line(s, v, turns, DT, PAPER_MODES, RHO))
+    found = np.isfinite(time)
+    assert 0.5 < found.mean() < 1.0  # most, not all: k = 0 cannot move its line sideways
+    forward, backward, right = PAPER_MODES
+    for i in np.flatnonzero(found):
+        line = forward if first[i] >= 0 else backward
+        pose = propagate(np.array([0.0, 0.0, v[i]]), line.u1, 0.0, first[i] / line.u1)
+        for _ in range(int(turns[0, i])):
+            pose = propagate(pose, right.u1, right.u2, DT)
+        rest = time[i] - turns[0, i] * DT - first[i] / line.u1
+        assert rest >= -1e-9
+        ahead = (s[i] - pose[0]) * math.cos(pose[2]) - pose[1] * math.sin(pose[2])
+        last = forward if ahead > 0 else backward
+        end = propagate(pose, last.u1, 0.0, rest)
+        # into the disc with the margin of half a step (the rest of it: k samples' drift)
+        assert math.hypot(end[0] - s[i], end[1]) <= RHO - 0.5 * abs(last.u1) * DT + 1e-9
+
+
 def test_threshold_layouts_refuse_a_goal_heading() -> None:
     with pytest.raises(ValueError, match="'rsminus' steers to points, not headings"):
         simulate(paper_controller(layout="rsminus"), None, Campaign((0, 0, 0), (5, 0, 1.0)))
     with pytest.raises(ValueError, match="steers to points"):
         paper_controller().check_goal_heading(np.array([np.nan, 0.3]))
+
+
+def test_a_heading_window_narrower_than_a_sample_of_r_is_refused() -> None:
+    # one R sample turns 0.37/15 rad = 1.41 deg: a window of +-0.5 deg is stepped over
+    narrow = SYNTHESIS.replace(heading_tolerance=math.radians(0.5))
+    with pytest.raises(ValueError, match=r"heading_tolerance 0.5 deg is less than half the "
+                                         r"turn of one sample of R \(1.41 deg"):
+        simulate(narrow, None, Campaign((0, 0, 0), (5, 0, 1.0)))
+    simulate(narrow, None, Campaign((0, 0, 0), (5, 0)))  # a point goal does not need it
+    assert SYNTHESIS.replace(heading_tolerance=math.radians(0.71)).steers_headings
 
 
 def test_the_heading_error_is_observed_and_the_tolerance_is_in_the_file(tmp_path) -> None:
