@@ -7,7 +7,7 @@ It is compared with the tracker alone on the same frames (the baseline).  A real
 USB-TMC DG822 adds its own round trips (a frequency change is 1 write + 2 queries).
 
 Run:  python tests/benchmarks/executor_latency.py [--layout NAME | --controller FILE]
-      [--full-resolution]
+      [--scenario NAME] [--full-resolution]
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import pandas as pd
 from hardware.render import RobotRenderer
 from hardware.tracker import Tracker
 from hardware.twin import run_twin, twin_calibration
-from hardware.twin_scenarios import SCENARIOS, TwinScenario
+from hardware.twin_scenarios import ALL_SCENARIOS, TwinScenario
 from hybrid.controller import paper_controller
 from hybrid.controller_file import load_controller
 
@@ -34,11 +34,13 @@ def main() -> None:
     parser.add_argument("--layout", default="rsminus",
                         help="layout on the paper's modes (default rsminus; synthesis too)")
     parser.add_argument("--controller", metavar="FILE", help="a controller file instead")
+    parser.add_argument("--scenario", default="wind", choices=sorted(ALL_SCENARIOS),
+                        help="twin scenario (default wind; dock: a goal with a heading)")
     args = parser.parse_args()
     ctrl = (load_controller(args.controller) if args.controller
             else paper_controller(layout=args.layout))
     print(f"controller {ctrl.name} (layout {ctrl.layout.name})")
-    cases = [("wind, 960x720", SCENARIOS["wind"], (960, 720))]
+    cases = [(f"{args.scenario}, 960x720", ALL_SCENARIOS[args.scenario], (960, 720))]
     if args.full_resolution:
         short = TwinScenario("short", starts=((0.0, 0.0, 2.5),), goals=((3.0, 0.0),))
         cases.append(("short, 2448x2048", short, (2448, 2048)))
