@@ -39,9 +39,11 @@ deviation v + ε, ε ~ N(0, σ(s)²) (3-point Gauss–Hermite: v, v ± √3 σ(s
 the rim: the average treats the heading error as drawn afresh at every sample, and
 beside the disc that makes "S+ then S−, each with a chance to enter" look better than
 the turn that really gets there (a noise-free robot then chatters along the rim, never
-entering).  The previous mode is kept while its Q is within ``hysteresis`` seconds of
-the best — two modes' Q differ by at most about 2Δt, so useful values are a fraction of
-Δt — and for at least ``dwell`` samples after a switch, so that noise near a boundary
+entering).  Goals with a heading are looked ahead at without it: averaged over headings
+wider than their heading window, the look-ahead cannot aim into the window.  The
+previous mode is kept while its Q is within ``hysteresis`` seconds of the best — two
+modes' Q differ by at most about 2Δt, so useful values are a fraction of Δt — and for
+at least ``dwell`` samples after a switch, so that noise near a boundary
 does not chatter.
 """
 
@@ -149,7 +151,8 @@ class SynthesisLayout:
         Keep the previous mode while its Q is within this many seconds of the best, s.
     spread : float, optional
         Standard deviation of the heading error each Q is averaged over far from the
-        goal, rad (0: the noise-free look-ahead); it fades as 1 − ρ/s.
+        goal, rad (0: the noise-free look-ahead); it fades as 1 − ρ/s.  Point goals
+        only: a goal with a heading is always looked ahead at noise-free.
     dwell : int, optional
         Keep a mode for at least this many samples after switching to it.
     family, objective : str, optional
@@ -273,13 +276,20 @@ class SynthesisLayout:
         v1 = np.stack([m[1] for m in moved])
         t = self.optimal_time(s1, v1)
         if error is not None and pose is not None and pose.any():
+            # the unshifted look-ahead only: see the end
             e1 = np.stack([np.broadcast_to(error + eps + u2 * dt, ss.shape)
                            for eps in shifts for _, u2 in velocities])
-            where = np.broadcast_to(pose, s1.shape)
-            t = np.where(where, 0.0, t)
+            centre = np.repeat(np.arange(len(shifts)) == len(shifts) // 2, len(velocities))
+            where = pose[None, ...] & centre.reshape(-1, *([1] * ss.ndim))
             t[where] = self._pose_time(s1[where], v1[where], e1[where], heading_tolerance, dt)
         q = (dt + t).reshape(len(shifts), len(velocities), *ss.shape)
-        return q[0] if len(shifts) == 1 else np.asarray((q[0] + 4.0 * q[1] + q[2]) / 6.0)
+        if len(shifts) == 1:
+            return q[0]
+        # Not for a pose: averaged over headings ±√3σ wider than its heading window, the
+        # look-ahead cannot aim into that window (with the tuned spread 0.18 rad, 13 % of
+        # the pose starts of `optimality --pose` failed; with 0.05 rad, 10 %).
+        mean = np.asarray((q[0] + 4.0 * q[1] + q[2]) / 6.0)
+        return mean if pose is None else np.where(pose, q[1], mean)
 
     def _pose_time(self, s: NDArray[np.float64], v: NDArray[np.float64],
                    error: NDArray[np.float64], tolerance: float,

@@ -14,6 +14,7 @@ from analysis.optimality import run_optimality
 from hybrid.controller import paper_controller
 from hybrid.controller_file import controller_from_dict, load_controller, save_controller
 from hybrid.disc_goals import time_to_disc
+from hybrid.geometry import wrap_pi
 from hybrid.modes import PAPER_MODES, propagate
 from hybrid.robot import nominal_robot
 from hybrid.simulate import Campaign, simulate
@@ -217,6 +218,19 @@ def test_a_pose_goal_is_reached_within_the_heading_tolerance(start, goal) -> Non
     optimal = time_to_pose(start[2] - bearing, goal[2] - bearing,
                            math.hypot(goal[0] - start[0], goal[1] - start[1]))
     assert res.time_to_reach[0] <= 1.2 * float(optimal) + DT
+
+
+@pytest.mark.parametrize(("start", "goal"), [
+    ((0.0, 0.0, math.radians(-41.103151)), (11.592322, 0.0, math.radians(-113.941931))),
+    ((0.0, 0.0, math.radians(-99.218133)), (12.495020, 0.0, math.radians(-158.681797)))])
+def test_a_layout_tuned_for_noise_still_arrives_at_a_pose(start, goal) -> None:
+    # the spread (heading average) of a tuned file is for points: averaged over headings
+    # +-17 deg, these starts of `optimality --pose --seed 0` never entered the 5 deg window
+    tuned = SYNTHESIS.replace(layout=SYNTHESIS.layout.replace(spread=0.177, hysteresis=0.0098,
+                                                              dwell=3))
+    res = simulate(tuned, None, Campaign(start, goal))
+    assert res.reached[0]
+    assert abs(float(wrap_pi(res.final_pose[0][2] - goal[2]))) <= tuned.heading_tolerance
 
 
 @settings(max_examples=200)
