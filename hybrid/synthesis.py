@@ -276,12 +276,12 @@ class SynthesisLayout:
         v1 = np.stack([m[1] for m in moved])
         t = self.optimal_time(s1, v1)
         if error is not None and pose is not None and pose.any():
-            # the unshifted look-ahead only: see the end
-            e1 = np.stack([np.broadcast_to(error + eps + u2 * dt, ss.shape)
-                           for eps in shifts for _, u2 in velocities])
-            centre = np.repeat(np.arange(len(shifts)) == len(shifts) // 2, len(velocities))
-            where = pose[None, ...] & centre.reshape(-1, *([1] * ss.ndim))
-            t[where] = self._pose_time(s1[where], v1[where], e1[where], heading_tolerance, dt)
+            first = len(shifts) // 2 * len(velocities)  # the unshifted look-ahead: see the end
+            rows = slice(first, first + len(velocities))
+            e1 = np.stack([np.broadcast_to(error + u2 * dt, ss.shape) for _, u2 in velocities])
+            where = np.broadcast_to(pose, e1.shape)
+            t[rows][where] = self._pose_time(s1[rows][where], v1[rows][where], e1[where],
+                                             heading_tolerance, dt)
         q = (dt + t).reshape(len(shifts), len(velocities), *ss.shape)
         if len(shifts) == 1:
             return q[0]
