@@ -135,14 +135,20 @@ def _robot(args: argparse.Namespace, ctrl: Any) -> Any:
     return robot.replace(**changes) if changes else robot
 
 
-def _check_scale(args: argparse.Namespace, ctrl: Any, points: dict[str, list[float]]) -> None:
-    """Coordinates and a time limit the simulator can represent, or one usage line."""
-    from hybrid.simulate import MAX_COORDINATE, MAX_SAMPLES
+def _check_scale(args: argparse.Namespace, ctrl: Any, points: dict[str, list[float]],
+                 angles: dict[str, list[float]]) -> None:
+    """Coordinates, headings (rad) and a time limit the simulator can represent, or one
+    usage line."""
+    from hybrid.simulate import MAX_COORDINATE, MAX_HEADING, MAX_SAMPLES
 
     for name, values in points.items():
         if any(abs(v) > MAX_COORDINATE for v in values):
             raise UsageError(f"{name} coordinates must be within ±{MAX_COORDINATE:.0e} R_min, "
                              f"got {','.join(f'{v:g}' for v in values)}")
+    for name, values in angles.items():
+        if any(abs(v) > MAX_HEADING for v in values):
+            raise UsageError(f"{name} headings must be within ±{MAX_HEADING:.0e} rad, got "
+                             f"{','.join(f'{v:g}' for v in values)}")
     if args.time_limit is not None and args.time_limit / ctrl.sample_time > MAX_SAMPLES:
         raise UsageError(f"--time-limit must be at most {MAX_SAMPLES:.0e} samples "
                          f"({MAX_SAMPLES * ctrl.sample_time:.3g} s), got {args.time_limit:g}")
@@ -158,7 +164,9 @@ def _simulate(args: argparse.Namespace) -> CommandResult:
     waypoints = _waypoints(args.waypoints, args.deg)
     ctrl = _controller(args)
     _check_scale(args, ctrl, {"--start": start[:2], "--goal": goal[:2],
-                              **{"--waypoints": [v for w in waypoints or [] for v in w[:2]]}})
+                              **{"--waypoints": [v for w in waypoints or [] for v in w[:2]]}},
+                 {"--start": start[2:], "--goal": goal[2:],
+                  "--waypoints": [v for w in waypoints or [] for v in w[2:]]})
     robot = _robot(args, ctrl)
     common: dict[str, Any] = {"waypoints": waypoints, "time_limit": args.time_limit}
     record: dict[str, Any] = {"record_every": 3, "record_runs": PLOT_RUNS} if args.plot else {}

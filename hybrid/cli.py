@@ -31,6 +31,7 @@ import contextlib
 import json
 import logging
 import math
+import os
 import signal
 import sys
 import textwrap
@@ -391,7 +392,12 @@ def run_command(argv: Sequence[str] | None = None) -> tuple[int, dict[str, Any] 
         except KeyboardInterrupt as exc:
             print(f"softdubins {args.command}: interrupted", file=sys.stderr)
             return 128 + getattr(exc, "signum", signal.SIGINT), None
-        print(json.dumps(outcome.data, indent=2) if args.json else outcome.text, flush=True)
+        try:
+            print(json.dumps(outcome.data, indent=2) if args.json else outcome.text,
+                  flush=True)
+        except BrokenPipeError:  # piped into `head`: the reader left; no traceback
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 128 + signal.SIGPIPE, outcome.data
         if outcome.error:
             _error(args.command, outcome.error, outcome.exit_code)
         return outcome.exit_code, outcome.data

@@ -52,6 +52,10 @@ ENGINES = ("auto", "numpy", "compiled")
 #: and small enough that distances, squares and s/s0 stay exact to ~1e-7 R_min.
 MAX_COORDINATE = 1e9
 
+#: Largest |θ| of a start or |φ| of a goal heading, rad: beyond it, float spacing
+#: (1.2e-10 rad at 10⁶) starts to blur the angle, and at 1e308 cos and wrapping are noise.
+MAX_HEADING = 1e6
+
 #: Most samples a run may take (a time limit of 10⁷ Δt is 7.7 days at 15 Hz).
 MAX_SAMPLES = 10**7
 
@@ -181,6 +185,13 @@ class Campaign:
                 worst = float(np.asarray(values).reshape(-1)[np.argmax(np.abs(values))])
                 raise ValueError(f"{name} coordinates must be within ±{MAX_COORDINATE:.0e} "
                                  f"R_min, got {worst!r}")
+        for name, angles in (("start heading", np.asarray(self.start)[..., 2]),
+                             ("goal heading", np.asarray(self.goal_heading, dtype=float)),
+                             ("waypoint headings", np.nan_to_num(mission.headings[:-1])
+                              if mission.headings is not None else np.zeros(0))):
+            if np.any(np.abs(angles) > MAX_HEADING):
+                worst = float(np.asarray(angles).reshape(-1)[np.argmax(np.abs(angles))])
+                raise ValueError(f"{name} must be within ±{MAX_HEADING:.0e} rad, got {worst!r}")
         object.__setattr__(self, "goal", goal)
         passes = ([math.nan] * (mission.size - 1) if mission.headings is None
                   else mission.headings[:-1].tolist())

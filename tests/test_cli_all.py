@@ -75,6 +75,8 @@ BAD_VALUES = [
     ["verify", "--grid", "small", "--processes", "0"],
     ["simulate", "--start", "0,0,0", "--goal", "5,0", "--runs", "0"],
     ["simulate", "--start", "0,0,0", "--goal", "5,0", "--amplitude", "inf"],
+    ["simulate", "--start", "0,0,1e308", "--goal", "5,0"],  # cos and wrapping are noise
+    ["simulate", "--start", "0,0,0", "--goal", "5,0,1e308", "--layout", "synthesis"],
     ["stability", "--runs", "0"],
     ["stability", "--layout", "nonsense"],
     ["tune", "--budget", "1"],
@@ -117,6 +119,20 @@ def test_console_entry_point_gives_the_same_one_line_error():
                          capture_output=True, text=True, timeout=60)
     assert top.returncode == 2
     assert top.stderr.count("\n") == 1 and "Traceback" not in top.stderr
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    # `softdubins simulate ... | head -1`: the pipe is closed before the result is printed
+    import os
+
+    read, write = os.pipe()
+    os.close(read)
+    with os.fdopen(write, "w") as out:
+        proc = subprocess.run([sys.executable, "-m", "hybrid", "simulate", "--start", "0,0,0",
+                               "--goal", "5,0", "--runs", "2", "--json"], stdout=out,
+                              stderr=subprocess.PIPE, text=True, timeout=120)
+    assert proc.returncode == 141  # 128 + SIGPIPE, as a shell reports a piped command
+    assert "Traceback" not in proc.stderr
 
 
 def _toy_layer(subparsers: argparse._SubParsersAction) -> None:
